@@ -1,0 +1,463 @@
+"""Muscle parameters and coordinates read from an OpenSim ``.osim`` model, without OpenSim.
+
+Only the XML is read (``xml.etree.ElementTree``): no geometry, no paths, no dynamics. Both the
+OpenSim 3 layout (``BodySet/.../Joint/<Type>/CoordinateSet/objects/Coordinate``, muscles with
+``<isDisabled>``) and the OpenSim 4 layout (``JointSet/objects/<Type>/coordinates/Coordinate``,
+muscles with ``<appliesForce>``) are understood.
+
+Muscles
+-------
+Any object in the model's ``ForceSet`` whose type name ends in ``Muscle`` (Thelen2003Muscle,
+Millard2012EquilibriumMuscle, DeGrooteFregly2016Muscle, ...) or that has the three required
+properties ``max_isometric_force``, ``optimal_fiber_length`` and ``tendon_slack_length`` is a
+muscle. Those three must be present and positive. ``pennation_angle_at_optimal`` and
+``max_contraction_velocity`` take OpenSim's defaults (0 rad and 10 optimal lengths per second)
+when absent; :attr:`OsimModel.defaulted_properties` lists where that happened. The maximal
+contraction velocity in :class:`Muscle` is in m/s: ``max_contraction_velocity x lM0``.
+``tendon_stiffness`` is left None (the solver chooses its default).
+
+Coordinate motion types
+-----------------------
+OpenSim 3 files state ``<motion_type>``; it is used as written. For OpenSim 4 files the type is
+derived from the joint as OpenSim 4 does: in a CustomJoint a coordinate is ``rotational`` if
+some rotation axis is a linear function of slope +-1 of that coordinate alone, else
+``translational`` if some translation axis is, else ``coupled`` (e.g. a patella coordinate
+driving splines); Pin/Universal/Ball/Gimbal/Ellipsoid joints are rotational, Slider joints
+translational, Planar/Free joints rotational for their rotations and translational for their
+translations. A coordinate in a joint type not known here gets ``unknown``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from muscle_redundancy.problem.muscles import Muscle
+
+__all__ = [
+    "CoordinateInfo",
+    "OsimModel",
+    "OsimModelError",
+    "read_osim_model",
+    "read_osim_muscles",
+]
+
+KNOWN_MUSCLE_TYPES = (
+    "Thelen2003Muscle",
+    "Millard2012EquilibriumMuscle",
+    "Millard2012AccelerationMuscle",
+    "DeGrooteFregly2016Muscle",
+    "RigidTendonMuscle",
+    "Schutte1993Muscle_Deprecated",
+    "Delp1990Muscle_Deprecated",
+    "McKibbenActuator",
+)
+# Forces that are known not to be muscles: skipped without a warning (listed in other_forces).
+KNOWN_NON_MUSCLE_TYPES = (
+    "CoordinateActuator",
+    "ActivationCoordinateActuator",
+    "PointActuator",
+    "TorqueActuator",
+    "BodyActuator",
+    "PointToPointActuator",
+    "CoordinateLimitForce",
+    "ExpressionBasedCoordinateForce",
+    "ExpressionBasedPointToPointForce",
+    "ExpressionBasedBushingForce",
+    "SpringGeneralizedForce",
+    "PointToPointSpring",
+    "BushingForce",
+    "ElasticFoundationForce",
+    "HuntCrossleyForce",
+    "SmoothSphereHalfSpaceForce",
+    "PrescribedForce",
+    "ExternalForce",
+    "PathSpring",
+    "Ligament",
+)
+_REQUIRED = ("max_isometric_force", "optimal_fiber_length", "tendon_slack_length")
+_OPENSIM_DEFAULTS = {"pennation_angle_at_optimal": 0.0, "max_contraction_velocity": 10.0}
+_ROTATIONAL_JOINTS = ("PinJoint", "UniversalJoint", "BallJoint", "GimbalJoint", "EllipsoidJoint")
+
+
+class OsimModelError(ValueError):
+    """An .osim file that cannot be read, or a muscle with unusable parameters."""
+
+
+@dataclass(frozen=True)
+class CoordinateInfo:
+    """One generalized coordinate of the model.
+
+    Attributes
+    ----------
+    name: the coordinate name.
+    joint: the name of the joint that owns it.
+    joint_type: the joint's XML type (CustomJoint, PinJoint, ...).
+    motion_type: 'rotational' (value in rad), 'translational' (m), 'coupled' or 'unknown'
+        (see the module docstring).
+    default_value: default value (rad or m).
+    range: (min, max) (rad or m), or None if absent.
+    locked: ``<locked>true</locked>``.
+    clamped: ``<clamped>true</clamped>``.
+    has_coupler_constraint: the coordinate is the dependent coordinate of an enforced
+        CoordinateCouplerConstraint (its value follows other coordinates).
+    coupler_independent_coordinates: the coordinates it follows in that case, else ().
+    """
+
+    name: str
+    joint: str
+    joint_type: str
+    motion_type: str
+    default_value: float
+    range: tuple[float, float] | None
+    locked: bool
+    clamped: bool = False
+    has_coupler_constraint: bool = False
+    coupler_independent_coordinates: tuple[str, ...] = ()
+
+    @property
+    def is_angle(self) -> bool:
+        """Whether the value is an angle (rad), i.e. converted when a file is in degrees."""
+        return self.motion_type == "rotational"
+
+
+@dataclass
+class OsimModel:
+    """What this package needs from an .osim model.
+
+    Attributes
+    ----------
+    path: the file.
+    name: the Model's name attribute.
+    opensim_version: the ``<OpenSimDocument Version=...>`` attribute as an int (e.g. 30000,
+        40500), or None if absent.
+    muscles: the enabled muscles, in file order.
+    muscle_types: muscle name -> XML type (e.g. 'Thelen2003Muscle').
+    tendon_strain_at_one_norm_force: muscle name -> tendon strain at isometric force where the
+        file gives it (DeGrooteFregly2016Muscle ``tendon_strain_at_one_norm_force``, Millard
+        ``TendonForceLengthCurve/strain_at_one_norm_force``, Thelen ``FmaxTendonStrain``).
+    coordinates: coordinate name -> :class:`CoordinateInfo`, in file order.
+    disabled_muscles: muscles skipped because disabled (isDisabled / appliesForce=false).
+    other_forces: name -> type of the ForceSet objects that are not muscles.
+    defaulted_properties: muscle name -> properties absent from the file that took OpenSim's
+        default (pennation_angle_at_optimal 0, max_contraction_velocity 10).
+    """
+
+    path: Path
+    name: str
+    opensim_version: int | None
+    muscles: list[Muscle]
+    muscle_types: dict[str, str]
+    tendon_strain_at_one_norm_force: dict[str, float]
+    coordinates: dict[str, CoordinateInfo]
+    disabled_muscles: tuple[str, ...] = ()
+    other_forces: dict[str, str] = field(default_factory=dict)
+    defaulted_properties: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    @property
+    def muscle_names(self) -> tuple[str, ...]:
+        """The names of the enabled muscles, in file order."""
+        return tuple(m.name for m in self.muscles)
+
+    def muscle(self, name: str) -> Muscle:
+        """One muscle by name (KeyError listing the muscles if absent)."""
+        for m in self.muscles:
+            if m.name == name:
+                return m
+        raise KeyError(
+            f"model {str(self.path)!r} has no enabled muscle {name!r}; "
+            f"its muscles are: {', '.join(self.muscle_names)}"
+        )
+
+
+def _bool(text: str | None) -> bool | None:
+    if text is None:
+        return None
+    t = text.strip().lower()
+    if t in ("true", "1", "yes"):
+        return True
+    if t in ("false", "0", "no"):
+        return False
+    return None
+
+
+def _floats(text: str | None) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        return [float(x) for x in text.split()]
+    except ValueError:
+        return None
+
+
+def _parse(path: Path) -> ET.Element:
+    if not path.is_file():
+        raise OsimModelError(f"model file {str(path)!r} does not exist; check the path.")
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        line, column = exc.position
+        raise OsimModelError(
+            f"model file {str(path)!r} is not well-formed XML (line {line}, column {column}: "
+            f"{exc}); fix the file there, or re-save the model from OpenSim."
+        ) from None
+
+
+def _muscle_is_disabled(elem: ET.Element) -> bool:
+    disabled = _bool(elem.findtext("isDisabled")) is True
+    return disabled or _bool(elem.findtext("appliesForce")) is False
+
+
+def _tendon_strain(elem: ET.Element, kind: str) -> float | None:
+    candidates = []
+    if kind.startswith("Thelen"):
+        candidates.append(elem.findtext("FmaxTendonStrain"))
+    candidates.append(elem.findtext("tendon_strain_at_one_norm_force"))
+    curve = elem.find("TendonForceLengthCurve")
+    if curve is not None:
+        inner = curve.find(".//strain_at_one_norm_force")
+        if inner is not None:
+            candidates.append(inner.text)
+    for text in candidates:
+        values = _floats(text)
+        if values and len(values) == 1:
+            return values[0]
+    return None
+
+
+def _read_muscle(path: Path, elem: ET.Element, kind: str) -> tuple[Muscle, tuple[str, ...]]:
+    name = elem.get("name") or "<unnamed>"
+    where = f"model file {str(path)!r}, muscle {name!r} ({kind})"
+    values: dict[str, float] = {}
+    defaulted = []
+    for prop in (*_REQUIRED, *_OPENSIM_DEFAULTS):
+        text = elem.findtext(prop)
+        if text is None or not text.strip():
+            if prop in _OPENSIM_DEFAULTS:
+                values[prop] = _OPENSIM_DEFAULTS[prop]
+                defaulted.append(prop)
+                continue
+            raise OsimModelError(
+                f"{where}: the property <{prop}> is missing; add it to the muscle in the model "
+                "(or disable the muscle)."
+            )
+        parsed = _floats(text)
+        if not parsed or len(parsed) != 1 or not math.isfinite(parsed[0]):
+            raise OsimModelError(
+                f"{where}: <{prop}> is {text.strip()!r}, not a finite number; fix it in the model."
+            )
+        values[prop] = parsed[0]
+    for prop in (*_REQUIRED, "max_contraction_velocity"):
+        if not values[prop] > 0:
+            raise OsimModelError(
+                f"{where}: <{prop}> is {values[prop]!r}, but it must be positive; fix it in the "
+                "model (or disable the muscle)."
+            )
+    alpha = values["pennation_angle_at_optimal"]
+    if not 0 <= alpha < math.pi / 2:
+        raise OsimModelError(
+            f"{where}: <pennation_angle_at_optimal> is {alpha!r} rad, but it must be in "
+            "[0, pi/2); fix it in the model."
+        )
+    lm0 = values["optimal_fiber_length"]
+    muscle = Muscle(
+        name=name,
+        max_isometric_force_N=values["max_isometric_force"],
+        optimal_fiber_length_m=lm0,
+        tendon_slack_length_m=values["tendon_slack_length"],
+        pennation_angle_at_optimal_rad=alpha,
+        max_contraction_velocity_m_per_s=values["max_contraction_velocity"] * lm0,
+        tendon_stiffness=None,
+    )
+    return muscle, tuple(defaulted)
+
+
+def _force_set_objects(root: ET.Element) -> list[ET.Element]:
+    model = root.find("Model")
+    if model is None:
+        model = root if root.tag == "Model" else None
+    if model is None:
+        return []
+    objs = model.find("ForceSet/objects")
+    return list(objs) if objs is not None else []
+
+
+def _is_muscle(elem: ET.Element) -> bool:
+    if elem.tag in KNOWN_MUSCLE_TYPES or elem.tag.endswith("Muscle"):
+        return True
+    if elem.tag in KNOWN_NON_MUSCLE_TYPES:
+        return False
+    return all(elem.find(p) is not None for p in _REQUIRED)
+
+
+def _axis_is_identity(axis: ET.Element) -> bool:
+    """A TransformAxis whose function is linear with slope +-1 (of one coordinate)."""
+    lin = axis.find(".//LinearFunction")
+    if lin is None:
+        return False
+    coefs = _floats(lin.findtext("coefficients"))
+    return bool(coefs) and math.isclose(abs(coefs[0]), 1.0)
+
+
+def _derive_motion_types(joint: ET.Element, names: list[str]) -> dict[str, str]:
+    kind = joint.tag
+    if kind in _ROTATIONAL_JOINTS:
+        return dict.fromkeys(names, "rotational")
+    if kind == "SliderJoint":
+        return dict.fromkeys(names, "translational")
+    if kind == "PlanarJoint":  # rz, tx, ty
+        return {n: ("rotational" if i == 0 else "translational") for i, n in enumerate(names)}
+    if kind == "FreeJoint":  # 3 rotations then 3 translations
+        return {n: ("rotational" if i < 3 else "translational") for i, n in enumerate(names)}
+    if kind == "CustomJoint":
+        result = {}
+        axes = joint.findall("SpatialTransform/TransformAxis")
+        for n in names:
+            motion = "coupled"
+            for prefix, label in (("rotation", "rotational"), ("translation", "translational")):
+                for axis in axes:
+                    coords = (axis.findtext("coordinates") or "").split()
+                    if (axis.get("name") or "").startswith(prefix) and coords == [n]:
+                        if _axis_is_identity(axis):
+                            motion = label
+                            break
+                if motion != "coupled":
+                    break
+            result[n] = motion
+        return result
+    return dict.fromkeys(names, "unknown")
+
+
+def _read_coordinates(root: ET.Element) -> dict[str, CoordinateInfo]:
+    parents = {child: parent for parent in root.iter() for child in parent}
+
+    couplers: dict[str, tuple[str, ...]] = {}
+    for con in root.iter("CoordinateCouplerConstraint"):
+        enforced = _bool(con.findtext("isEnforced"))
+        disabled = _bool(con.findtext("isDisabled"))
+        if enforced is False or disabled is True:
+            continue
+        dep = (con.findtext("dependent_coordinate_name") or "").strip()
+        if dep:
+            couplers[dep] = tuple((con.findtext("independent_coordinate_names") or "").split())
+
+    joints: dict[ET.Element, list[ET.Element]] = {}
+    for coord in root.iter("Coordinate"):
+        node = parents.get(coord)
+        while node is not None and not node.tag.endswith("Joint"):
+            node = parents.get(node)
+        if node is None:
+            continue
+        joints.setdefault(node, []).append(coord)
+
+    out: dict[str, CoordinateInfo] = {}
+    for joint, coords in joints.items():
+        names = [c.get("name") or "" for c in coords]
+        derived = _derive_motion_types(joint, names)
+        for coord, name in zip(coords, names, strict=True):
+            explicit = (coord.findtext("motion_type") or "").strip().lower()
+            motion = (
+                explicit
+                if explicit in ("rotational", "translational", "coupled")
+                else (derived[name])
+            )
+            default = _floats(coord.findtext("default_value"))
+            rng = _floats(coord.findtext("range"))
+            out[name] = CoordinateInfo(
+                name=name,
+                joint=joint.get("name") or "",
+                joint_type=joint.tag,
+                motion_type=motion,
+                default_value=default[0] if default else 0.0,
+                range=(rng[0], rng[1]) if rng and len(rng) == 2 else None,
+                locked=bool(_bool(coord.findtext("locked"))),
+                clamped=bool(_bool(coord.findtext("clamped"))),
+                has_coupler_constraint=name in couplers,
+                coupler_independent_coordinates=couplers.get(name, ()),
+            )
+    return out
+
+
+def read_osim_model(path: str | os.PathLike) -> OsimModel:
+    """Read muscles (parameters, types, tendon strain) and coordinates from an .osim file.
+
+    Disabled muscles are skipped (listed in ``disabled_muscles``). Forces that are not muscles
+    are skipped (listed in ``other_forces``), with a warning for types not known here.
+
+    Raises :class:`OsimModelError` naming the file (and the muscle and property) for: a missing
+    file, malformed XML (with the parser's line and column), no muscles, a muscle with a
+    missing, non-numeric or non-positive parameter.
+    """
+    path = Path(path)
+    root = _parse(path)
+    version_text = root.get("Version")
+    try:
+        version = int(version_text) if version_text is not None else None
+    except ValueError:
+        version = None
+    model_elem = root.find("Model") if root.tag != "Model" else root
+    model_name = (model_elem.get("name") if model_elem is not None else None) or path.stem
+
+    muscles: list[Muscle] = []
+    types: dict[str, str] = {}
+    strains: dict[str, float] = {}
+    disabled: list[str] = []
+    others: dict[str, str] = {}
+    unknown: dict[str, list[str]] = {}
+    defaulted: dict[str, tuple[str, ...]] = {}
+    for elem in _force_set_objects(root):
+        name = elem.get("name") or "<unnamed>"
+        if not _is_muscle(elem):
+            others[name] = elem.tag
+            if elem.tag not in KNOWN_NON_MUSCLE_TYPES:
+                unknown.setdefault(elem.tag, []).append(name)
+            continue
+        if _muscle_is_disabled(elem):
+            disabled.append(name)
+            continue
+        if name in types:
+            raise OsimModelError(
+                f"model file {str(path)!r}: two muscles are named {name!r}; rename one."
+            )
+        muscle, used_defaults = _read_muscle(path, elem, elem.tag)
+        muscles.append(muscle)
+        types[name] = elem.tag
+        strain = _tendon_strain(elem, elem.tag)
+        if strain is not None:
+            strains[name] = strain
+        if used_defaults:
+            defaulted[name] = used_defaults
+    for kind, names in unknown.items():
+        warnings.warn(
+            f"model file {str(path)!r}: skipped {len(names)} force(s) of type {kind!r} that are "
+            f"not muscles ({', '.join(names[:5])}{', ...' if len(names) > 5 else ''}).",
+            stacklevel=2,
+        )
+    if not muscles:
+        extra = f" ({len(disabled)} disabled muscles were skipped)" if disabled else ""
+        raise OsimModelError(
+            f"model file {str(path)!r} has no enabled muscles in its ForceSet{extra}; use a "
+            "model with muscles (Thelen2003Muscle, Millard2012EquilibriumMuscle, "
+            "DeGrooteFregly2016Muscle, ...)."
+        )
+    return OsimModel(
+        path=path,
+        name=model_name,
+        opensim_version=version,
+        muscles=muscles,
+        muscle_types=types,
+        tendon_strain_at_one_norm_force=strains,
+        coordinates=_read_coordinates(root),
+        disabled_muscles=tuple(disabled),
+        other_forces=others,
+        defaulted_properties=defaulted,
+    )
+
+
+def read_osim_muscles(path: str | os.PathLike) -> list[Muscle]:
+    """The enabled muscles of an .osim model, in file order (see :func:`read_osim_model`)."""
+    return read_osim_model(path).muscles
