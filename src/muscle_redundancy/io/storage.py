@@ -432,17 +432,14 @@ def write_storage(
     time = np.asarray(time_s, dtype=float).reshape(-1)
     if isinstance(columns, Mapping):
         labels = [str(k) for k in columns]
-        values = (
-            np.column_stack([np.asarray(v, dtype=float).reshape(-1) for v in columns.values()])
-            if labels
-            else np.empty((len(time), 0))
-        )
-        for label, v in columns.items():
-            if np.asarray(v).reshape(-1).shape != time.shape:
+        arrays = [np.asarray(v, dtype=float).reshape(-1) for v in columns.values()]
+        for label, v in zip(labels, arrays, strict=True):
+            if v.shape != time.shape:
                 raise StorageError(
-                    f"cannot write {where}: column {label!r} has {np.asarray(v).size} values "
+                    f"cannot write {where}: column {label!r} has {v.size} values "
                     f"but there are {time.size} time stamps."
                 )
+        values = np.column_stack(arrays) if arrays else np.empty((time.size, 0))
     else:
         labels = [str(s) for s in columns[0]]
         values = np.asarray(columns[1], dtype=float)

@@ -1,0 +1,128 @@
+"""Tests of reading muscle geometry from a MuscleAnalysis output folder."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from muscle_redundancy.io.muscle_analysis_folder import (
+    MuscleAnalysisFolderError,
+    read_muscle_analysis_folder,
+)
+from muscle_redundancy.io.storage import read_storage, write_storage
+
+TIME_S = np.array([0.0, 0.01, 0.02])
+
+
+def _make_folder(tmp_path, coordinates=("knee_angle_r", "ankle_angle_r"), muscles=("a", "b")):
+    folder = tmp_path / "ma"
+    folder.mkdir()
+    lengths = {m: 0.3 + 0.01 * i + TIME_S for i, m in enumerate(muscles)}
+    write_storage(folder / "run_MuscleAnalysis_Length.sto", TIME_S, lengths, name="Length")
+    for j, c in enumerate(coordinates):
+        arms = {m: np.full(3, 0.01 * (i + 1) + 0.1 * j) for i, m in enumerate(muscles)}
+        write_storage(folder / f"run_MuscleAnalysis_MomentArm_{c}.sto", TIME_S, arms)
+    return folder
+
+
+def test_real_gait2392_folder(shared_dir):
+    folder = shared_dir / "data/gait2392_walking/muscle_analysis"
+    coords = ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+    geometry = read_muscle_analysis_folder(folder, coords, ["soleus_r", "med_gas_r", "rect_fem_r"])
+    assert geometry.muscle_names == ("soleus_r", "med_gas_r", "rect_fem_r")
+    assert geometry.coordinate_names == tuple(coords)
+    assert geometry.lengths_m.shape == (87, 3)
+    assert geometry.moment_arms_m.shape == (87, 3, 3)
+    length = read_storage(folder / "Walking_IK_MuscleAnalysis_Length.sto")
+    np.testing.assert_array_equal(geometry.lengths_m[:, 0], length.column("soleus_r"))
+    # the soleus crosses the ankle only, the rectus femoris hip and knee
+    assert np.all(geometry.moment_arms_m[:, 0, :2] == 0)
+    assert np.all(geometry.moment_arms_m[:, 0, 2] < 0)
+    assert np.all(geometry.moment_arms_m[:, 2, 0] != 0)
+
+
+def test_real_folder_all_muscles(shared_dir):
+    folder = shared_dir / "data/gait2392_walking/muscle_analysis"
+    geometry = read_muscle_analysis_folder(folder, ["knee_angle_r"])
+    assert len(geometry.muscle_names) == 92
+    assert geometry.moment_arms_m.shape == (87, 92, 1)
+
+
+def test_small_folder_values(tmp_path):
+    folder = _make_folder(tmp_path)
+    geometry = read_muscle_analysis_folder(folder, ["ankle_angle_r", "knee_angle_r"], ["b", "a"])
+    np.testing.assert_allclose(geometry.lengths_m[:, 0], 0.31 + TIME_S)
+    np.testing.assert_allclose(geometry.moment_arms_m[0], [[0.12, 0.02], [0.11, 0.01]])
+
+
+def test_missing_folder(tmp_path):
+    with pytest.raises(MuscleAnalysisFolderError) as info:
+        read_muscle_analysis_folder(tmp_path / "absent", ["knee_angle_r"])
+    assert "absent" in str(info.value) and "does not exist" in str(info.value)
+
+
+def test_no_length_file(tmp_path):
+    folder = _make_folder(tmp_path)
+    (folder / "run_MuscleAnalysis_Length.sto").unlink()
+    with pytest.raises(MuscleAnalysisFolderError) as info:
+        read_muscle_analysis_folder(folder, ["knee_angle_r"])
+    assert str(folder) in str(info.value) and "_MuscleAnalysis_Length.sto" in str(info.value)
+
+
+def test_missing_moment_arm_file(tmp_path):
+    folder = _make_folder(tmp_path)
+    with pytest.raises(MuscleAnalysisFolderError) as info:
+        read_muscle_analysis_folder(folder, ["knee_angle_r", "hip_flexion_r"])
+    message = str(info.value)
+    assert str(folder) in message and "'hip_flexion_r'" in message
+    assert "ankle_angle_r, knee_angle_r" in message  # the coordinates that have a file
+
+
+def test_unknown_muscle(tmp_path):
+    folder = _make_folder(tmp_path)
+    with pytest.raises(MuscleAnalysisFolderError) as info:
+        read_muscle_analysis_folder(folder, ["knee_angle_r"], ["a", "soleus_r"])
+    message = str(info.value)
+    assert "run_MuscleAnalysis_Length.sto" in message and "'soleus_r'" in message
+
+
+def test_muscle_columns_disagree(tmp_path):
+    folder = _make_folder(tmp_path)
+    write_storage(
+        folder / "run_MuscleAnalysis_MomentArm_knee_angle_r.sto",
+        TIME_S,
+        {"a": np.zeros(3), "c": np.zeros(3)},
+        overwrite=True,
+    )
+    with pytest.raises(MuscleAnalysisFolderError) as info:
+        read_muscle_analysis_folder(folder, ["knee_angle_r"])
+    message = str(info.value)
+    assert "MomentArm_knee_angle_r.sto" in message and "'b'" in message and "'c'" in message
+    with pytest.raises(MuscleAnalysisFolderError, match="no column for muscle.*'b'"):
+        read_muscle_analysis_folder(folder, ["knee_angle_r"], ["b"])
+    # a muscle present in all files is fine
+    geometry = read_muscle_analysis_folder(folder, ["knee_angle_r"], ["a"])
+    assert geometry.muscle_names == ("a",)
+
+
+def test_times_disagree(tmp_path):
+    folder = _make_folder(tmp_path)
+    write_storage(
+        folder / "run_MuscleAnalysis_MomentArm_ankle_angle_r.sto",
+        TIME_S + np.array([0.0, 0.0, 0.005]),
+        {"a": np.zeros(3), "b": np.zeros(3)},
+        overwrite=True,
+    )
+    with pytest.raises(MuscleAnalysisFolderError) as info:
+        read_muscle_analysis_folder(folder, ["ankle_angle_r"])
+    message = str(info.value)
+    assert "MomentArm_ankle_angle_r.sto" in message and "row 3" in message
+
+
+def test_several_runs_need_prefix(tmp_path):
+    folder = _make_folder(tmp_path)
+    write_storage(folder / "other_MuscleAnalysis_Length.sto", TIME_S, {"a": np.ones(3)})
+    with pytest.raises(MuscleAnalysisFolderError, match="prefix="):
+        read_muscle_analysis_folder(folder, ["knee_angle_r"])
+    geometry = read_muscle_analysis_folder(folder, ["knee_angle_r"], prefix="run")
+    assert geometry.muscle_names == ("a", "b")

@@ -1,0 +1,265 @@
+"""Tests of reading muscles and coordinates from .osim files."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import pytest
+
+from muscle_redundancy.io.osim_model import (
+    OsimModelError,
+    read_osim_model,
+    read_osim_muscles,
+)
+from muscle_redundancy.problem.muscles import Muscle
+
+
+def _muscle_xml(kind, name, extra="", **props):
+    values = {
+        "max_isometric_force": "1000",
+        "optimal_fiber_length": "0.1",
+        "tendon_slack_length": "0.2",
+        "pennation_angle_at_optimal": "0.1",
+        "max_contraction_velocity": "10",
+    }
+    values.update(props)
+    body = "".join(f"<{key}>{value}</{key}>" for key, value in values.items() if value is not None)
+    return f'<{kind} name="{name}">{body}{extra}</{kind}>'
+
+
+def _model_xml(forces, version="40000", coordinates=""):
+    return f"""<?xml version="1.0" encoding="UTF-8" ?>
+<OpenSimDocument Version="{version}">
+  <Model name="tiny">
+    <JointSet><objects>{coordinates}</objects></JointSet>
+    <ForceSet name="forceset"><objects>{"".join(forces)}</objects></ForceSet>
+  </Model>
+</OpenSimDocument>
+"""
+
+
+def _write(tmp_path, text, name="model.osim"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+# --- real shared models --------------------------------------------------------------------
+
+
+def test_gait2392_thelen_opensim3(shared_dir):
+    model = read_osim_model(shared_dir / "data/gait2392_walking/subject1.osim")
+    assert model.opensim_version == 30000
+    assert model.name == "subject1"
+    assert len(model.muscles) == 92
+    assert set(model.muscle_types.values()) == {"Thelen2003Muscle"}
+    soleus = model.muscle("soleus_r")
+    assert math.sin(soleus.pennation_angle_at_optimal_rad) == pytest.approx(0.4226, abs=1e-4)
+    assert math.degrees(soleus.pennation_angle_at_optimal_rad) == pytest.approx(25.0, abs=1e-6)
+    assert soleus.max_contraction_velocity_m_per_s == pytest.approx(
+        10 * soleus.optimal_fiber_length_m
+    )
+    assert soleus.tendon_stiffness is None
+    assert model.tendon_strain_at_one_norm_force["soleus_r"] == pytest.approx(0.033)
+    assert len(model.coordinates) == 23
+    knee = model.coordinates["knee_angle_r"]
+    assert knee.motion_type == "rotational" and knee.joint == "knee_r"
+    assert model.coordinates["pelvis_tx"].motion_type == "translational"
+
+
+def test_gait2392_ultrasound_model(shared_dir):
+    muscles = read_osim_muscles(shared_dir / "data/gait2392_ultrasound/model.osim")
+    assert len(muscles) == 92
+    assert all(isinstance(m, Muscle) for m in muscles)
+    assert "med_gas_l" in {m.name for m in muscles}
+
+
+def test_gait10dof18musc_millard_opensim4(shared_dir):
+    model = read_osim_model(shared_dir / "data/gait10dof18musc_walking/subject01.osim")
+    assert model.opensim_version == 40000
+    assert len(model.muscles) == 18
+    assert set(model.muscle_types.values()) == {"Millard2012EquilibriumMuscle"}
+    assert list(model.coordinates) == [
+        "pelvis_tilt",
+        "pelvis_tx",
+        "pelvis_ty",
+        "hip_flexion_r",
+        "knee_angle_r",
+        "ankle_angle_r",
+        "hip_flexion_l",
+        "knee_angle_l",
+        "ankle_angle_l",
+        "lumbar_extension",
+    ]
+    assert model.coordinates["pelvis_ty"].motion_type == "translational"
+    assert model.coordinates["pelvis_ty"].default_value == pytest.approx(1.015)
+    assert model.coordinates["hip_flexion_r"].joint_type == "PinJoint"
+    assert model.coordinates["knee_angle_r"].motion_type == "rotational"
+
+
+def test_rajagopal_millard_defaults_and_coupler(shared_dir):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # CoordinateActuators are skipped silently
+        model = read_osim_model(shared_dir / "data/rajagopal_walking_3d/subject_walk_scaled.osim")
+    assert model.opensim_version == 40500
+    assert len(model.muscles) == 80
+    assert set(model.muscle_types.values()) == {"Millard2012EquilibriumMuscle"}
+    assert set(model.other_forces.values()) == {"CoordinateActuator"}
+    # the file omits max_contraction_velocity: OpenSim's default 10 lM0/s is used
+    soleus = model.muscle("soleus_r")
+    assert model.defaulted_properties["soleus_r"] == ("max_contraction_velocity",)
+    assert soleus.max_contraction_velocity_m_per_s == pytest.approx(
+        10 * soleus.optimal_fiber_length_m
+    )
+    beta = model.coordinates["knee_angle_r_beta"]
+    assert beta.has_coupler_constraint
+    assert beta.coupler_independent_coordinates == ("knee_angle_r",)
+    assert beta.motion_type == "coupled"
+    assert not model.coordinates["knee_angle_r"].has_coupler_constraint
+
+
+# --- small models --------------------------------------------------------------------------
+
+
+def test_types_strains_and_disabled(tmp_path):
+    forces = [
+        _muscle_xml("Thelen2003Muscle", "thelen", "<FmaxTendonStrain>0.04</FmaxTendonStrain>"),
+        _muscle_xml(
+            "DeGrooteFregly2016Muscle",
+            "dgf",
+            "<tendon_strain_at_one_norm_force>0.05</tendon_strain_at_one_norm_force>",
+        ),
+        _muscle_xml(
+            "Millard2012EquilibriumMuscle",
+            "millard",
+            "<TendonForceLengthCurve><strain_at_one_norm_force>0.06</strain_at_one_norm_force>"
+            "</TendonForceLengthCurve>",
+        ),
+        _muscle_xml("Thelen2003Muscle", "off3", "<isDisabled>true</isDisabled>"),
+        _muscle_xml("Millard2012EquilibriumMuscle", "off4", "<appliesForce>false</appliesForce>"),
+        '<CoordinateActuator name="reserve"><optimal_force>1</optimal_force></CoordinateActuator>',
+    ]
+    model = read_osim_model(_write(tmp_path, _model_xml(forces)))
+    assert model.muscle_names == ("thelen", "dgf", "millard")
+    assert model.muscle_types == {
+        "thelen": "Thelen2003Muscle",
+        "dgf": "DeGrooteFregly2016Muscle",
+        "millard": "Millard2012EquilibriumMuscle",
+    }
+    assert model.tendon_strain_at_one_norm_force == pytest.approx(
+        {"thelen": 0.04, "dgf": 0.05, "millard": 0.06}
+    )
+    assert model.disabled_muscles == ("off3", "off4")
+    assert model.other_forces == {"reserve": "CoordinateActuator"}
+    dgf = model.muscle("dgf")
+    assert dgf.max_isometric_force_N == 1000
+    assert dgf.max_contraction_velocity_m_per_s == pytest.approx(1.0)
+
+
+def test_unknown_force_warns(tmp_path):
+    forces = [_muscle_xml("Thelen2003Muscle", "m"), '<WeirdForce name="w"><a>1</a></WeirdForce>']
+    path = _write(tmp_path, _model_xml(forces), "weird.osim")
+    with pytest.warns(UserWarning, match="weird.osim.*'WeirdForce'.*w"):
+        model = read_osim_model(path)
+    assert model.muscle_names == ("m",)
+
+
+def test_custom_joint_motion_types(tmp_path):
+    coordinates = """
+    <CustomJoint name="j">
+      <coordinates>
+        <Coordinate name="rot"><default_value>0</default_value></Coordinate>
+        <Coordinate name="tra"><default_value>0.5</default_value>
+          <range>-1 2</range><locked>true</locked></Coordinate>
+        <Coordinate name="spl"/>
+      </coordinates>
+      <SpatialTransform>
+        <TransformAxis name="rotation1"><coordinates>rot</coordinates><axis>0 0 1</axis>
+          <LinearFunction name="function"><coefficients> -1 0</coefficients></LinearFunction>
+        </TransformAxis>
+        <TransformAxis name="rotation2"><coordinates>spl</coordinates><axis>0 1 0</axis>
+          <SimmSpline name="function"><x>0 1</x><y>0 2</y></SimmSpline>
+        </TransformAxis>
+        <TransformAxis name="translation1"><coordinates>tra</coordinates><axis>1 0 0</axis>
+          <LinearFunction name="function"><coefficients> 1 0</coefficients></LinearFunction>
+        </TransformAxis>
+      </SpatialTransform>
+    </CustomJoint>"""
+    path = _write(
+        tmp_path, _model_xml([_muscle_xml("Thelen2003Muscle", "m")], "40000", coordinates)
+    )
+    coords = read_osim_model(path).coordinates
+    assert {n: c.motion_type for n, c in coords.items()} == {
+        "rot": "rotational",
+        "tra": "translational",
+        "spl": "coupled",
+    }
+    assert coords["tra"].locked and coords["tra"].range == (-1.0, 2.0)
+    assert coords["tra"].default_value == 0.5 and not coords["rot"].locked
+
+
+# --- bad input -----------------------------------------------------------------------------
+
+
+def test_missing_file(tmp_path):
+    path = tmp_path / "absent.osim"
+    with pytest.raises(OsimModelError) as info:
+        read_osim_model(path)
+    assert "absent.osim" in str(info.value) and "does not exist" in str(info.value)
+
+
+def test_malformed_xml(tmp_path):
+    text = _model_xml([_muscle_xml("Thelen2003Muscle", "m")]).replace("</Model>", "</Modl>")
+    path = _write(tmp_path, text, "broken.osim")
+    with pytest.raises(OsimModelError) as info:
+        read_osim_model(path)
+    message = str(info.value)
+    assert "broken.osim" in message and "line 6" in message and "column" in message
+
+
+def test_no_muscles(tmp_path):
+    forces = [_muscle_xml("Thelen2003Muscle", "off", "<isDisabled>true</isDisabled>")]
+    path = _write(tmp_path, _model_xml(forces), "nomuscle.osim")
+    with pytest.raises(OsimModelError) as info:
+        read_osim_model(path)
+    message = str(info.value)
+    assert "nomuscle.osim" in message and "no enabled muscles" in message
+    assert "1 disabled" in message
+
+
+def test_missing_parameter(tmp_path):
+    forces = [_muscle_xml("Millard2012EquilibriumMuscle", "vasti_r", tendon_slack_length=None)]
+    path = _write(tmp_path, _model_xml(forces), "missing.osim")
+    with pytest.raises(OsimModelError) as info:
+        read_osim_model(path)
+    message = str(info.value)
+    assert "missing.osim" in message and "'vasti_r'" in message
+    assert "<tendon_slack_length>" in message and "missing" in message
+
+
+@pytest.mark.parametrize(
+    ("prop", "value"),
+    [
+        ("max_isometric_force", "0"),
+        ("optimal_fiber_length", "-0.1"),
+        ("max_contraction_velocity", "0"),
+        ("tendon_slack_length", "abc"),
+    ],
+)
+def test_bad_parameter(tmp_path, prop, value):
+    forces = [_muscle_xml("Thelen2003Muscle", "soleus_r", **{prop: value})]
+    path = _write(tmp_path, _model_xml(forces), "bad.osim")
+    with pytest.raises(OsimModelError) as info:
+        read_osim_model(path)
+    message = str(info.value)
+    assert "bad.osim" in message and "'soleus_r'" in message and f"<{prop}>" in message
+
+
+def test_bad_pennation(tmp_path):
+    forces = [_muscle_xml("Thelen2003Muscle", "pen", pennation_angle_at_optimal="1.6")]
+    path = _write(tmp_path, _model_xml(forces), "pen.osim")
+    with pytest.raises(OsimModelError) as info:
+        read_osim_model(path)
+    message = str(info.value)
+    assert "pen.osim" in message and "'pen'" in message and "pennation_angle_at_optimal" in message
