@@ -39,6 +39,14 @@ arms for that coordinate are obtained by central finite differences of assembled
 Only muscles that can span a coordinate are evaluated (spanning is detected numerically at a few
 frames: a muscle whose lengthening speed is exactly zero for a unit speed of q at all probe frames
 does not cross q's joint, and gets a zero moment arm).
+
+Measured agreement with OpenSim's own ``Muscle.computeMomentArm`` (MomentArmSolver): about 1e-9 m
+on gait10dof18musc, gait2392 and 78 of the 80 Rajagopal muscles. The exception is the Rajagopal
+``gaslat_r/l`` (two wrap objects on different bodies), where the two OpenSim-internal methods
+(path forces vs. path speeds) differ by up to 1.6 mm; there neither equals -dL/dq from finite
+differences of the length (which is 2x smaller), because the sequential wrap solution is not a
+stationary path. For multi-wrap adductors and gluteus maximus, too, finite differences of the
+length differ from both by up to ~0.5 mm; this worker follows OpenSim's moment-arm definition.
 """
 
 from __future__ import annotations
@@ -69,7 +77,7 @@ class WorkerError(Exception):
 
 
 def read_motion(path: str) -> tuple[list[str], np.ndarray, bool]:
-    """Read an OpenSim .mot/.sto file: (column labels without time, data with time first, inDegrees).
+    """Read an OpenSim .mot/.sto file: (labels without time, data with time first, inDegrees).
 
     Handles version 1 and version 3 headers; ``inDegrees`` defaults to no when absent.
     """
@@ -87,7 +95,9 @@ def read_motion(path: str) -> tuple[list[str], np.ndarray, bool]:
             header_end = i
             break
     if header_end is None:
-        raise WorkerError(f"motion file {path} has no 'endheader' line; is it an OpenSim .mot/.sto?")
+        raise WorkerError(
+            f"motion file {path} has no 'endheader' line; is it an OpenSim .mot/.sto?"
+        )
     label_line = header_end + 1
     while label_line < len(lines) and not lines[label_line].strip():
         label_line += 1
@@ -283,7 +293,9 @@ def analyze(
             column_of[cname] = j + 1
     for name in coordinates:
         if name not in column_of:
-            raise WorkerError(f"chosen coordinate {name!r} is not a column of motion file {motion_path}")
+            raise WorkerError(
+                f"chosen coordinate {name!r} is not a column of motion file {motion_path}"
+            )
 
     rotational = osim.Coordinate.Rotational
     set_list = []  # (coordinate, column, scale)
@@ -299,9 +311,9 @@ def analyze(
             continue
         scale = math.pi / 180.0 if (in_degrees and coord.getMotionType() == rotational) else 1.0
         set_list.append((coord, column_of[name], scale))
-    values = np.array(
-        [data[:, col] * scale for (_, col, scale) in set_list], dtype=float
-    ).reshape(len(set_list), len(times))
+    values = np.array([data[:, col] * scale for (_, col, scale) in set_list], dtype=float).reshape(
+        len(set_list), len(times)
+    )
 
     coupler_items = [
         (model_coords[dep], [model_coords[x] for x in indep], fn, osim.Vector(len(indep), 0.0))
@@ -445,7 +457,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--model", required=True, help=".osim model file")
     p.add_argument("--motion", required=True, help=".mot/.sto coordinates file")
-    p.add_argument("--coordinate", action="append", required=True, help="chosen coordinate (repeat)")
+    p.add_argument(
+        "--coordinate", action="append", required=True, help="chosen coordinate (repeat)"
+    )
     p.add_argument("--muscle", action="append", help="muscle (repeat; default: all enabled)")
     p.add_argument("--function-based-paths", help="FunctionBasedPathSet .xml")
     p.add_argument("--t0", type=float, help="window start (s)")
