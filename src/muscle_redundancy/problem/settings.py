@@ -1,0 +1,149 @@
+"""Validated settings of a muscle redundancy solve, with the paper's defaults.
+
+Every field has the value De Groote et al. (2016) used unless noted. A wrong value is refused
+with a message naming the field and the reason (pydantic ``ValidationError``).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from .formulation import Formulation
+
+
+class Bounds(BaseModel):
+    """A closed interval [lower, upper]."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    lower: float
+    upper: float
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Bounds:
+        if not self.lower < self.upper:
+            raise ValueError(f"lower bound {self.lower} must be below upper bound {self.upper}")
+        return self
+
+
+def _bounds(lower: float, upper: float):
+    return Field(default_factory=lambda: Bounds(lower=lower, upper=upper))
+
+
+class SolverSettings(BaseModel):
+    """IPOPT options (paper: exact Hessian, tolerance 1e-6, at most 2000 iterations)."""
+
+    model_config = ConfigDict(extra="forbid")
+    tolerance: float = Field(1e-6, gt=0, lt=1)
+    max_iterations: int = Field(2000, ge=1)
+    hessian: Literal["exact", "limited-memory"] = "exact"
+    linear_solver: Literal["mumps", "ma27", "ma57", "ma86", "ma97"] = "mumps"
+    print_level: int = Field(0, ge=0, le=12)
+    options: dict[str, float | int | str] = Field(
+        default_factory=dict, description="further IPOPT options, passed as they are"
+    )
+
+
+class Settings(BaseModel):
+    """Settings of the optimal control problem, its transcription and its solution.
+
+    Units: seconds, N m; normalized quantities: a, e (0..1), F~T = FT/FM0, l~M = lM/lM0,
+    uv = v~M = vM/vMmax, uF (dF~T/dt = 10 uF), eT (reserve torque = eT * reserve_scale_Nm).
+    """
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    formulation: Formulation = Formulation.TENDON_FORCE_IMPLICIT
+    transcription: Literal["radau", "trapezoidal"] = "radau"
+    radau_degree: int = Field(3, ge=1, le=9, description="collocation points per interval")
+    mesh_intervals: int | None = Field(
+        None, ge=2, le=100_000,
+        description="intervals over the whole padded window (default 100, as the paper)",
+    )
+    mesh_interval_s: float | None = Field(
+        None, gt=0, description="alternatively, the length of one interval (MocoInverse: 0.02)"
+    )
+    padding_samples: int = Field(
+        5, ge=0, description="data samples added at each end of the window and discarded"
+    )
+
+    curve_set: Literal["paper", "opensim"] = "paper"
+    activation_time_constant_s: float = Field(0.015, gt=0, le=1)
+    deactivation_time_constant_s: float = Field(0.060, gt=0, le=1)
+    activation_smoothing: float = Field(0.1, gt=0, description="tanh steepness b of eq. 1")
+    tendon_stiffness: float | None = Field(
+        None, gt=0, description="kT for every muscle without its own (None: curve set default)"
+    )
+    ignore_passive_fiber_force: bool = False
+    active_force_width_scale: float = Field(1.0, ge=1.0)
+
+    activation_lower_bound: float = Field(0.01, ge=0, lt=1)
+    tendon_force_bounds: Bounds = _bounds(0.0, 3.0)
+    fiber_length_bounds: Bounds = _bounds(0.4, 1.6)
+    tendon_force_control_bounds: Bounds = _bounds(-50.0, 50.0)
+    fiber_velocity_bounds: Bounds = _bounds(-1.0, 1.0)
+    fiber_length_margin_above_width: float = Field(
+        0.05,
+        ge=0,
+        description="l~M >= sin(alpha0) + margin, so fiber-length formulations stay defined",
+    )
+
+    reserve_scale_Nm: float = Field(150.0, gt=0, description="Tmax: reserve torque = eT Tmax")
+    reserve_weight: float = Field(1000.0, ge=0, description="w of eq. 8 on eT^2")
+    extra_control_weight: float = Field(
+        0.0, ge=0, description="weight on uF^2 or uv^2 (authors' v2.1 solver: 0.01; paper: 0)"
+    )
+
+    initial_guess: Literal["static-optimization", "arbitrary"] = "static-optimization"
+    solver: SolverSettings = Field(default_factory=SolverSettings)
+
+    @field_validator("formulation", mode="before")
+    @classmethod
+    def _formulation_aliases(cls, value):
+        if isinstance(value, str):
+            key = value.strip()
+            aliases = {"1": "F1", "2": "F2", "3": "F3", "4": "F4", "f1": "F1", "f2": "F2",
+                       "f3": "F3", "f4": "F4", "rigid-tendon": "rigid", "RIGID": "rigid"}
+            key = aliases.get(key, aliases.get(key.lower(), key))
+            valid = [f.value for f in Formulation]
+            if key not in valid:
+                raise ValueError(
+                    f"unknown formulation {value!r}: choose one of {', '.join(valid)}"
+                )
+            return key
+        return value
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Settings:
+        if self.mesh_intervals is not None and self.mesh_interval_s is not None:
+            raise ValueError("give either mesh_intervals or mesh_interval_s, not both")
+        explicit = self.formulation in (
+            Formulation.TENDON_FORCE_EXPLICIT, Formulation.FIBER_LENGTH_EXPLICIT
+        )
+        if explicit and self.activation_lower_bound <= 0:
+            raise ValueError(
+                f"formulation {self.formulation.value} divides by the activation: "
+                "activation_lower_bound must be positive (the paper uses 0.01); "
+                "use F3 or F4 for a lower bound of 0"
+            )
+        if self.fiber_length_bounds.lower <= 0.15:
+            raise ValueError(
+                "fiber_length_bounds.lower must be above 0.15: the active force-length curve "
+                "has a pole at l~M = 0.1495"
+            )
+        if self.tendon_force_bounds.lower < 0:
+            raise ValueError("tendon_force_bounds.lower must be >= 0 (the tendon only pulls)")
+        return self
+
+    def number_of_intervals(self, duration_s: float) -> int:
+        """Mesh intervals over a window of the given duration."""
+        if self.mesh_interval_s is not None:
+            return max(2, int(round(duration_s / self.mesh_interval_s)))
+        return 100 if self.mesh_intervals is None else self.mesh_intervals
+
+    def with_changes(self, **changes) -> Settings:
+        """A validated copy with some fields changed."""
+        data = self.model_dump()
+        data.update(changes)
+        return Settings.model_validate(data)

@@ -1,0 +1,148 @@
+"""A trial: what the optimal control problem needs to know about one motion.
+
+Muscles, their muscle-tendon lengths and moment arms over time, and the inverse-dynamics
+moments of the chosen coordinates. Inputs are splined (cubic) so the transcription can evaluate
+them at its collocation points; muscle-tendon velocity is the derivative of the lMT spline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from .muscle_geometry import MuscleGeometry
+from .muscles import Muscle
+
+
+@dataclass(frozen=True)
+class TrialInputs:
+    """Inputs evaluated at given times (arrays with time along the first axis)."""
+
+    time_s: np.ndarray
+    lengths_m: np.ndarray  # (n, n_muscles) lMT
+    velocities_m_per_s: np.ndarray  # (n, n_muscles) vMT
+    moment_arms_m: np.ndarray  # (n, n_muscles, n_coordinates)
+    moments_Nm: np.ndarray  # (n, n_coordinates) inverse-dynamics moments
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One motion to solve.
+
+    Attributes
+    ----------
+    muscles: the muscles, in the order of the geometry's columns.
+    geometry: lMT and moment arms sampled in time.
+    moments_Nm: (n_times, n_coordinates) inverse-dynamics moments at ``geometry.time_s``.
+    window_s: (start, end) of the motion cycle to report; ``None`` is the whole data.
+    name: a label for results and reports.
+    """
+
+    muscles: tuple[Muscle, ...]
+    geometry: MuscleGeometry
+    moments_Nm: np.ndarray
+    window_s: tuple[float, float] | None = None
+    name: str = "trial"
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        names = tuple(m.name for m in self.muscles)
+        if names != self.geometry.muscle_names:
+            raise ValueError(
+                "muscles and geometry disagree: muscles "
+                f"{list(names)} vs geometry columns {list(self.geometry.muscle_names)}"
+            )
+        expected = (len(self.geometry.time_s), len(self.geometry.coordinate_names))
+        if np.shape(self.moments_Nm) != expected:
+            raise ValueError(f"moments_Nm has shape {np.shape(self.moments_Nm)}, expected {expected}")
+        time = np.asarray(self.geometry.time_s)
+        if len(time) < 4 or np.any(np.diff(time) <= 0):
+            raise ValueError("trial time samples must be at least 4 and strictly increasing")
+        for label, values in (
+            ("muscle-tendon lengths", self.geometry.lengths_m),
+            ("moment arms", self.geometry.moment_arms_m),
+            ("moments", self.moments_Nm),
+        ):
+            if not np.all(np.isfinite(values)):
+                raise ValueError(f"trial {self.name!r}: {label} contain NaN or infinite values")
+        if self.window_s is not None:
+            start, end = self.window_s
+            if not (time[0] - 1e-9 <= start < end <= time[-1] + 1e-9):
+                raise ValueError(
+                    f"trial {self.name!r}: window {start:g}-{end:g} s lies outside the data "
+                    f"({time[0]:g}-{time[-1]:g} s); choose a window inside the data"
+                )
+
+    @property
+    def muscle_names(self) -> tuple[str, ...]:
+        return self.geometry.muscle_names
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        return self.geometry.coordinate_names
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return self.geometry.time_s
+
+    @property
+    def cycle_s(self) -> tuple[float, float]:
+        """The window to report (the whole data if no window was given)."""
+        if self.window_s is None:
+            return float(self.time_s[0]), float(self.time_s[-1])
+        return float(self.window_s[0]), float(self.window_s[1])
+
+    def padded_window_s(self, padding_samples: int) -> tuple[tuple[float, float], int, int]:
+        """The window extended by up to ``padding_samples`` data samples at each end.
+
+        Returns ((start, end), samples added before, samples added after); padding is cut
+        short where the data end.
+        """
+        time = self.time_s
+        start, end = self.cycle_s
+        i0 = int(np.searchsorted(time, start - 1e-9))
+        i1 = int(np.searchsorted(time, end + 1e-9)) - 1
+        j0 = max(0, i0 - padding_samples)
+        j1 = min(len(time) - 1, i1 + padding_samples)
+        padded_start = min(start, time[j0])
+        padded_end = max(end, time[j1])
+        return (float(padded_start), float(padded_end)), i0 - j0, j1 - i1
+
+    def splines(self) -> TrialSplines:
+        return TrialSplines(self)
+
+    def select_muscles(self, names) -> Trial:
+        """The same trial with a subset of muscles (in the given order)."""
+        geometry = self.geometry.select(muscle_names=names)
+        by_name = {m.name: m for m in self.muscles}
+        return Trial(
+            tuple(by_name[n] for n in geometry.muscle_names),
+            geometry,
+            self.moments_Nm,
+            self.window_s,
+            self.name,
+            self.metadata,
+        )
+
+
+class TrialSplines:
+    """Cubic splines of a trial's inputs; ``evaluate(t)`` gives ``TrialInputs`` at times t."""
+
+    def __init__(self, trial: Trial) -> None:
+        time = trial.time_s
+        self._lengths = CubicSpline(time, trial.geometry.lengths_m, axis=0)
+        self._velocities = self._lengths.derivative()
+        self._moment_arms = CubicSpline(time, trial.geometry.moment_arms_m, axis=0)
+        self._moments = CubicSpline(time, np.asarray(trial.moments_Nm, dtype=float), axis=0)
+
+    def evaluate(self, time_s) -> TrialInputs:
+        t = np.asarray(time_s, dtype=float)
+        return TrialInputs(
+            time_s=t,
+            lengths_m=self._lengths(t),
+            velocities_m_per_s=self._velocities(t),
+            moment_arms_m=self._moment_arms(t),
+            moments_Nm=self._moments(t),
+        )

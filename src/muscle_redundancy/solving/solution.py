@@ -1,0 +1,108 @@
+"""The result of a solve: status, statistics and the time series, as tables.
+
+A solution whose solver did not converge keeps its numbers (for diagnosis) but says so:
+``converged`` is False, ``status`` gives IPOPT's reason, and ``require_converged()`` raises.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+
+class SolverDidNotConverge(RuntimeError):
+    """IPOPT stopped without an optimal solution; ``solution`` holds what it had."""
+
+    def __init__(self, message: str, solution: Solution) -> None:
+        super().__init__(message)
+        self.solution = solution
+
+
+@dataclass
+class Solution:
+    """Time series at the collocation points inside the reported window (padding discarded).
+
+    Tables (pandas, index ``time`` in s, one column per muscle or coordinate):
+    excitations, activations (normalized), tendon_forces_normalized (F~T), tendon_forces_N,
+    fiber_lengths_normalized (l~M), fiber_velocities_normalized (v~M), reserve_torques_Nm,
+    plus ``moments_id_Nm`` (inverse dynamics) and ``muscle_moments_Nm`` (sum of d FT).
+    """
+
+    trial_name: str
+    formulation: str
+    transcription: str
+    converged: bool
+    status: str
+    iterations: int
+    objective: float
+    wall_time_s: float
+    cpu_time_s: float
+    build_time_s: float
+    excitations: pd.DataFrame
+    activations: pd.DataFrame
+    tendon_forces_normalized: pd.DataFrame
+    tendon_forces_N: pd.DataFrame
+    fiber_lengths_normalized: pd.DataFrame
+    fiber_velocities_normalized: pd.DataFrame
+    reserve_torques_Nm: pd.DataFrame
+    moments_id_Nm: pd.DataFrame
+    muscle_moments_Nm: pd.DataFrame
+    settings: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+    ipopt_log: str = ""
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return self.excitations.index.to_numpy()
+
+    @property
+    def max_reserve_torque_Nm(self) -> float:
+        return float(np.abs(self.reserve_torques_Nm.to_numpy()).max())
+
+    @property
+    def max_moment_error_Nm(self) -> float:
+        """Largest |T_ID - muscle moments - reserves| over time and coordinates."""
+        error = self.moments_id_Nm - self.muscle_moments_Nm - self.reserve_torques_Nm
+        return float(np.abs(error.to_numpy()).max())
+
+    def require_converged(self) -> Solution:
+        if not self.converged:
+            raise SolverDidNotConverge(
+                f"the solver did not converge for trial {self.trial_name!r} "
+                f"({self.formulation}, {self.transcription}): IPOPT status {self.status!r} after "
+                f"{self.iterations} iterations; this is not a solution. Try the static-"
+                "optimization initial guess, formulation F3, more iterations or a finer mesh.",
+                self,
+            )
+        return self
+
+    def summary(self) -> dict:
+        """Status, statistics and settings as a JSON-ready dict."""
+        return {
+            "trial": self.trial_name,
+            "converged": self.converged,
+            "status": self.status,
+            "formulation": self.formulation,
+            "transcription": self.transcription,
+            "iterations": self.iterations,
+            "objective": self.objective,
+            "wall_time_s": self.wall_time_s,
+            "cpu_time_s": self.cpu_time_s,
+            "build_time_s": self.build_time_s,
+            "max_reserve_torque_Nm": self.max_reserve_torque_Nm,
+            "max_moment_error_Nm": self.max_moment_error_Nm,
+            "peak_activation": {k: float(v) for k, v in self.activations.max().items()},
+            "muscles": list(self.activations.columns),
+            "coordinates": list(self.reserve_torques_Nm.columns),
+            "settings": self.settings,
+            **self.info,
+        }
+
+    def write(self, folder, overwrite: bool = False) -> Path:
+        """Write .sto tables, a Moco-style solution file, summary.json and the IPOPT log."""
+        from ..io.solution_files import write_solution
+
+        return write_solution(self, folder, overwrite=overwrite)

@@ -1,0 +1,151 @@
+"""Solving the transcribed problem with IPOPT (CasADi), and collecting the solution."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time as _time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import pandas as pd
+
+from ..problem.formulation import Formulation
+from ..problem.settings import Settings
+from ..problem.trial import Trial
+from ..transcription.nlp import MuscleRedundancyNLP, build_nlp
+from .initial_guess import arbitrary_guess, static_optimization_guess
+from .solution import Solution
+
+
+def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
+    s = settings.solver
+    ipopt = {
+        "tol": s.tolerance,
+        "max_iter": s.max_iterations,
+        "linear_solver": s.linear_solver,
+        "print_level": s.print_level if log_path is None else max(s.print_level, 5),
+        "sb": "yes",
+        "hessian_approximation": "exact" if s.hessian == "exact" else "limited-memory",
+    }
+    if log_path is not None:
+        ipopt["output_file"] = log_path
+        ipopt["file_print_level"] = 5
+        ipopt["print_level"] = s.print_level
+    ipopt.update(s.options)
+    return {"ipopt": ipopt, "print_time": False, "error_on_fail": False, "expand": True}
+
+
+@dataclass
+class PreparedProblem:
+    """A transcribed problem with its initial guess, ready for IPOPT (the escape hatch:
+    change ``nlp.lbw``/``nlp.ubw``, the guess or the CasADi problem before ``solve()``)."""
+
+    nlp: MuscleRedundancyNLP
+    initial_guess: np.ndarray
+    build_time_s: float
+    static_optimization: object | None = None
+
+    def solve(self, raise_on_failure: bool = True) -> Solution:
+        return run_ipopt(self, raise_on_failure=raise_on_failure)
+
+
+def prepare(trial: Trial, settings: Settings | None = None) -> PreparedProblem:
+    settings = settings or Settings()
+    started = _time.perf_counter()
+    nlp = build_nlp(trial, settings)
+    so = None
+    if settings.initial_guess == "arbitrary":
+        guess = arbitrary_guess(nlp)
+    else:
+        guess, so = static_optimization_guess(nlp)
+    return PreparedProblem(nlp, guess, _time.perf_counter() - started, so)
+
+
+def solve(trial: Trial, settings: Settings | None = None, raise_on_failure: bool = True) -> Solution:
+    """Solve the muscle redundancy problem of one trial.
+
+    Raises ``SolverDidNotConverge`` (with the solution attached) when IPOPT fails, unless
+    ``raise_on_failure`` is False; then check ``solution.converged``.
+    """
+    return prepare(trial, settings).solve(raise_on_failure=raise_on_failure)
+
+
+def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solution:
+    problem = prepared.nlp
+    settings = problem.settings
+    build_started = _time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        log_path = os.path.join(tmp, "ipopt.log")
+        solver = ca.nlpsol("muscle_redundancy", "ipopt", problem.nlp, ipopt_options(settings, log_path))
+        build_s = _time.perf_counter() - build_started
+        wall0, cpu0 = _time.perf_counter(), _time.process_time()
+        result = solver(x0=prepared.initial_guess, lbx=problem.lbw, ubx=problem.ubw,
+                        lbg=problem.lbg, ubg=problem.ubg)
+        wall, cpu = _time.perf_counter() - wall0, _time.process_time() - cpu0
+        stats = solver.stats()
+        try:
+            with open(log_path, encoding="utf-8", errors="replace") as handle:
+                log = handle.read()
+        except OSError:
+            log = ""
+    w = np.array(result["x"]).ravel()
+    solution = collect_solution(problem, w, stats, float(result["f"]), wall, cpu,
+                                prepared.build_time_s + build_s, log)
+    if prepared.static_optimization is not None:
+        solution.info["static_optimization_time_s"] = prepared.static_optimization.wall_time_s
+    if raise_on_failure:
+        solution.require_converged()
+    return solution
+
+
+def collect_solution(problem: MuscleRedundancyNLP, w, stats, objective, wall, cpu, build, log) -> Solution:
+    X, U = problem.unpack(w)
+    grid, model = problem.grid, problem.model
+    M, K = model.n_muscles, model.n_coordinates
+    outputs = problem.evaluate_outputs(X, U)
+    times = grid.collocated_times_s
+    start, end = problem.trial.cycle_s
+    keep = (times >= start - 1e-9) & (times <= end + 1e-9)
+    index = pd.Index(times[keep], name="time")
+    muscles = list(problem.trial.muscle_names)
+    coords = list(problem.trial.coordinate_names)
+
+    def table(values, columns):
+        return pd.DataFrame(np.asarray(values)[:, keep].T, index=index, columns=columns)
+
+    ft = outputs["tendon_force"]
+    fm0 = problem.params.max_isometric_force_N[:, None]
+    inputs = problem.node_inputs
+    arms = inputs.moment_arms_m[grid.collocated]  # (n, M, K)
+    muscle_moments = np.einsum("nmk,mn->kn", arms, ft * fm0)
+    formulation = Formulation(problem.settings.formulation)
+    return Solution(
+        trial_name=problem.trial.name,
+        formulation=formulation.value,
+        transcription=grid.name,
+        converged=bool(stats.get("success", False)),
+        status=str(stats.get("return_status", "unknown")),
+        iterations=int(stats.get("iter_count", -1)),
+        objective=objective,
+        wall_time_s=wall,
+        cpu_time_s=cpu,
+        build_time_s=build,
+        excitations=table(U[:M], muscles),
+        activations=table(X[:M, grid.collocated], muscles),
+        tendon_forces_normalized=table(ft, muscles),
+        tendon_forces_N=table(ft * fm0, muscles),
+        fiber_lengths_normalized=table(outputs["fiber_length"], muscles),
+        fiber_velocities_normalized=table(outputs["fiber_velocity"], muscles),
+        reserve_torques_Nm=table(U[M + model.n_extra:] * problem.settings.reserve_scale_Nm, coords),
+        moments_id_Nm=table(inputs.moments_Nm[grid.collocated].T, coords),
+        muscle_moments_Nm=table(muscle_moments, coords),
+        settings=problem.settings.model_dump(mode="json"),
+        info={"mesh_intervals": len(grid.mesh_times_s) - 1,
+              "padded_window_s": list(problem.padded_window_s),
+              "window_s": [start, end],
+              "nlp_variables": int(problem.nlp["x"].shape[0]),
+              "nlp_constraints": int(problem.nlp["g"].shape[0])},
+        ipopt_log=log,
+    )

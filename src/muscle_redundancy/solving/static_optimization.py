@@ -1,0 +1,122 @@
+"""Static optimization with a rigid tendon, all time samples in one convex QP.
+
+At every time t (independently):  minimize  sum_m a_m^2 + w sum_k eT_k^2
+subject to  sum_m d_mk FM0_m (A_m a_m + P_m) + Tmax eT_k = T_ID,k,  0 <= a <= 1, -1 <= eT <= 1,
+where A = fact(l~M) fv(v~M) cos(alpha) and P = fpas(l~M) cos(alpha) follow from rigid-tendon
+kinematics (lT = lTs). This is the paper's static-optimization comparison and our hot start.
+All samples are stacked into one sparse QP and solved by IPOPT in a single call.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy import sparse
+
+from ..physics import musculotendon as mt
+from ..problem.settings import Settings
+from ..problem.trial import Trial, TrialInputs
+from ..transcription.nlp import curves_for, muscle_parameters_for
+
+
+@dataclass
+class StaticOptimizationResult:
+    """Activations (n, M), reserve controls (n, K), normalized tendon forces, per sample time."""
+
+    time_s: np.ndarray
+    activations: np.ndarray
+    reserve_controls: np.ndarray
+    tendon_forces_normalized: np.ndarray
+    fiber_lengths_normalized: np.ndarray
+    fiber_velocities_normalized: np.ndarray
+    objective: float
+    converged: bool
+    status: str
+    iterations: int
+    wall_time_s: float
+    muscle_names: tuple[str, ...]
+    coordinate_names: tuple[str, ...]
+
+    @property
+    def reserve_torques_Nm(self) -> np.ndarray:
+        return self.reserve_controls * self._reserve_scale_Nm
+
+    _reserve_scale_Nm: float = 150.0
+
+
+def solve_static_optimization(trial: Trial, settings: Settings | None = None, time_s=None,
+                              inputs: TrialInputs | None = None) -> StaticOptimizationResult:
+    """Rigid-tendon static optimization at ``time_s`` (default: the trial's samples).
+
+    The activation lower bound is 0, as in the paper's static optimization; the reserve scale
+    and weight and the curves come from ``settings``.
+    """
+    settings = settings or Settings()
+    curves = curves_for(settings)
+    params = muscle_parameters_for(trial, settings, curves)
+    if inputs is None:
+        t = trial.time_s if time_s is None else np.asarray(time_s, dtype=float)
+        inputs = trial.splines().evaluate(t)
+    t = inputs.time_s
+    n, M, K = len(t), len(trial.muscles), len(trial.coordinate_names)
+    active, passive, l_m, v_m = mt.rigid_tendon_force_coefficients(
+        curves, params, inputs.lengths_m, inputs.velocities_m_per_s
+    )
+    fm0 = params.max_isometric_force_N
+    Tmax = settings.reserve_scale_Nm
+    # equality: for sample i, coordinate k:
+    #   sum_m d[i,m,k] FM0_m A[i,m] a[i,m] + Tmax eT[i,k] = T_ID[i,k] - sum_m d FM0 P
+    coeff = inputs.moment_arms_m * (fm0 * active)[:, :, None]  # (n, M, K)
+    rhs = inputs.moments_Nm - np.einsum("nmk,nm->nk", inputs.moment_arms_m, fm0 * passive)
+    rows = (np.arange(n)[:, None, None] * K + np.arange(K)[None, None, :]) * np.ones((1, M, 1))
+    cols = (np.arange(n)[:, None, None] * M + np.arange(M)[None, :, None]) * np.ones((1, 1, K))
+    A_muscle = sparse.csr_matrix((coeff.ravel(), (rows.ravel().astype(int), cols.ravel().astype(int))),
+                                 shape=(n * K, n * M))
+    A_reserve = sparse.identity(n * K, format="csr") * Tmax
+    A = sparse.hstack([A_muscle, A_reserve], format="csc")
+    n_var = n * (M + K)
+    H = sparse.diags(np.r_[np.full(n * M, 2.0), np.full(n * K, 2.0 * settings.reserve_weight)], format="csc")
+    lbx = np.r_[np.zeros(n * M), -np.ones(n * K)]
+    ubx = np.r_[np.ones(n * M), np.ones(n * K)]
+
+    started = _time.perf_counter()
+    x = ca.MX.sym("x", n_var)
+    Hdm = _to_dm(H)
+    Adm = _to_dm(A)
+    nlp = {"x": x, "f": 0.5 * ca.bilin(Hdm, x, x), "g": ca.mtimes(Adm, x)}
+    options = {
+        "print_time": False,
+        "ipopt": {
+            "print_level": 0, "sb": "yes", "tol": 1e-8, "hessian_constant": "yes",
+            "jac_c_constant": "yes", "jac_d_constant": "yes", "mu_strategy": "adaptive",
+            "linear_solver": settings.solver.linear_solver, "max_iter": 500,
+        },
+    }
+    solver = ca.nlpsol("static_optimization", "ipopt", nlp, options)
+    b = rhs.ravel()
+    x0 = np.r_[np.full(n * M, 0.1), np.zeros(n * K)]
+    solution = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=b, ubg=b)
+    stats = solver.stats()
+    wall = _time.perf_counter() - started
+    values = np.array(solution["x"]).ravel()
+    a = values[: n * M].reshape(n, M)
+    eT = values[n * M:].reshape(n, K)
+    result = StaticOptimizationResult(
+        time_s=t, activations=a, reserve_controls=eT,
+        tendon_forces_normalized=active * a + passive,
+        fiber_lengths_normalized=l_m, fiber_velocities_normalized=v_m,
+        objective=float(solution["f"]), converged=bool(stats["success"]),
+        status=str(stats["return_status"]), iterations=int(stats["iter_count"]),
+        wall_time_s=wall, muscle_names=trial.muscle_names, coordinate_names=trial.coordinate_names,
+    )
+    result._reserve_scale_Nm = Tmax
+    return result
+
+
+def _to_dm(matrix) -> ca.DM:
+    coo = sparse.csc_matrix(matrix)
+    sp = ca.Sparsity(coo.shape[0], coo.shape[1], coo.indptr.tolist(), coo.indices.tolist())
+    return ca.DM(sp, coo.data.tolist())

@@ -1,0 +1,260 @@
+"""The muscle redundancy problem transcribed into a nonlinear program (NLP).
+
+Optimal control problem (De Groote et al. 2016, eqs. 1-17), for M muscles and K coordinates:
+
+    minimize   integral of  sum_m e_m^2 + w sum_k eT_k^2 (+ w_u sum_m u_m^2)  dt
+    subject to da/dt = activation dynamics (eq. 2)
+               contraction dynamics of the chosen formulation (F1-F4; none for a rigid tendon)
+               sum_m d_mk FT_m + Tmax eT_k = T_ID,k               (eq. 11, every collocated node)
+               Hill equilibrium residual = 0                      (F3, F4 only)
+               bounds of method.md 1.6; initial and final states free.
+
+Decision vector, in this order (column-major blocks, so each block runs node by node):
+
+    X  (n_states, n_nodes)        rows: a_1..a_M, then s_1..s_M  (s = F~T for F1/F3,
+                                  l~M for F2/F4; absent for a rigid tendon)
+    U  (n_controls, n_collocated) rows: e_1..e_M, then u_1..u_M (uF for F3, uv for F4;
+                                  absent otherwise), then eT_1..eT_K
+
+Constraints g (all equalities, in this order):
+
+    defects     (n_states, n_defects)   X S^T - h F(X, U) D^T (see ``CollocationGrid``)
+    equilibrium (M, n_collocated)       Hill residual / FM0 (F3, F4)
+    moments     (K, n_collocated)       (sum_m d_mk FM0_m F~T_m + Tmax eT_k - T_ID,k) / Tmax
+
+The point-wise model is one CasADi function of (x, u, data) built once from SX symbols and
+mapped over the collocated nodes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..physics import musculotendon as mt
+from ..physics.activation import ActivationDynamics
+from ..physics.curves import CurveSet, adjusted_curves
+from ..problem.formulation import Formulation
+from ..problem.settings import Settings
+from ..problem.trial import Trial, TrialInputs
+from .grid import CollocationGrid
+from . import make_grid
+
+
+def curves_for(settings: Settings) -> CurveSet:
+    return adjusted_curves(
+        CurveSet.named(settings.curve_set),
+        ignore_passive=settings.ignore_passive_fiber_force,
+        active_width_scale=settings.active_force_width_scale,
+    )
+
+
+def activation_for(settings: Settings) -> ActivationDynamics:
+    return ActivationDynamics(
+        settings.activation_time_constant_s,
+        settings.deactivation_time_constant_s,
+        settings.activation_smoothing,
+    )
+
+
+def muscle_parameters_for(trial: Trial, settings: Settings, curves: CurveSet) -> mt.MuscleParameters:
+    muscles = trial.muscles
+    if settings.tendon_stiffness is not None:
+        muscles = [
+            m if m.tendon_stiffness is not None else m.with_changes(tendon_stiffness=settings.tendon_stiffness)
+            for m in muscles
+        ]
+    return mt.MuscleParameters.from_muscles(muscles, curves)
+
+
+@dataclass
+class PointModel:
+    """The model at one time point as CasADi functions of (x, u, data).
+
+    data = [lMT (M), vMT (M), moment arms (M*K, muscle-major), T_ID (K)].
+    """
+
+    dynamics: ca.Function  # (x, u, data) -> (xdot, equilibrium, moments, integrand)
+    outputs: ca.Function  # (x, u, data) -> (F~T, l~M, v~M)
+    n_muscles: int
+    n_coordinates: int
+    n_states: int
+    n_controls: int
+    n_extra: int
+
+
+def build_point_model(formulation: Formulation, curves: CurveSet, activation: ActivationDynamics,
+                      params: mt.MuscleParameters, settings: Settings, n_coordinates: int) -> PointModel:
+    M, K = len(params.max_isometric_force_N), n_coordinates
+    has_state = formulation.has_contraction_state
+    n_extra = M if formulation.is_implicit else 0
+    n_states = M * (2 if has_state else 1)
+    n_controls = M + n_extra + K
+    x = ca.SX.sym("x", n_states)
+    u = ca.SX.sym("u", n_controls)
+    data = ca.SX.sym("data", 2 * M + M * K + K)
+    a, s = x[:M], x[M:]
+    e, extra, reserve = u[:M], u[M:M + n_extra], u[M + n_extra:]
+    lMT, vMT = data[:M], data[M:2 * M]
+    arms = ca.reshape(data[2 * M:2 * M + M * K], K, M).T  # (M, K)
+    moments_id = data[2 * M + M * K:]
+
+    adot = activation.derivative(e, a)
+    equilibrium = ca.SX(0, 1)
+    if formulation is Formulation.TENDON_FORCE_EXPLICIT:
+        sdot, state = mt.tendon_force_explicit(curves, params, a, s, lMT, vMT)
+    elif formulation is Formulation.FIBER_LENGTH_EXPLICIT:
+        sdot, state = mt.fiber_length_explicit(curves, params, a, s, lMT, vMT)
+    elif formulation is Formulation.TENDON_FORCE_IMPLICIT:
+        equilibrium, state = mt.tendon_force_implicit(curves, params, a, s, extra, lMT, vMT)
+        sdot = mt.TENDON_FORCE_RATE_SCALE_PER_S * extra
+    elif formulation is Formulation.FIBER_LENGTH_IMPLICIT:
+        equilibrium, state = mt.fiber_length_implicit(curves, params, a, s, extra, lMT)
+        sdot = params.max_contraction_velocity_m_per_s / params.optimal_fiber_length_m * extra
+    else:
+        state = mt.rigid_tendon(curves, params, a, lMT, vMT)
+        sdot = ca.SX(0, 1)
+    xdot = ca.vertcat(adot, sdot)
+    tendon_force_N = params.max_isometric_force_N * state.normalized_tendon_force
+    moments = (ca.mtimes(arms.T, tendon_force_N) + settings.reserve_scale_Nm * reserve - moments_id) / (
+        settings.reserve_scale_Nm
+    )
+    integrand = ca.sumsqr(e) + settings.reserve_weight * ca.sumsqr(reserve)
+    if n_extra and settings.extra_control_weight > 0:
+        integrand += settings.extra_control_weight * ca.sumsqr(extra)
+    dynamics = ca.Function("point_dynamics", [x, u, data], [xdot, equilibrium, moments, integrand],
+                           ["x", "u", "data"], ["xdot", "equilibrium", "moments", "integrand"])
+    outputs = ca.Function(
+        "point_outputs", [x, u, data],
+        [state.normalized_tendon_force, state.normalized_fiber_length, state.normalized_fiber_velocity],
+        ["x", "u", "data"], ["tendon_force", "fiber_length", "fiber_velocity"],
+    )
+    return PointModel(dynamics, outputs, M, K, n_states, n_controls, n_extra)
+
+
+def pack_data(inputs: TrialInputs) -> np.ndarray:
+    """Point data as columns: (2M + M K + K, n_times)."""
+    n = len(inputs.time_s)
+    arms = inputs.moment_arms_m.reshape(n, -1)  # muscle-major: m*K + k
+    return np.hstack([inputs.lengths_m, inputs.velocities_m_per_s, arms, inputs.moments_Nm]).T
+
+
+@dataclass
+class MuscleRedundancyNLP:
+    """The NLP of one trial: symbols, bounds and the layout needed to unpack a solution.
+
+    ``nlp`` is the CasADi problem dictionary {x, f, g}; ``lbw``/``ubw`` the variable bounds,
+    ``lbg``/``ubg`` the constraint bounds (all zero); ``grid`` the collocation grid.
+    """
+
+    trial: Trial
+    settings: Settings
+    grid: CollocationGrid
+    model: PointModel
+    params: mt.MuscleParameters
+    curves: CurveSet
+    activation: ActivationDynamics
+    node_inputs: TrialInputs
+    node_data: np.ndarray
+    nlp: dict
+    lbw: np.ndarray
+    ubw: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    padded_window_s: tuple[float, float]
+
+    @property
+    def n_state_values(self) -> int:
+        return self.model.n_states * self.grid.n_nodes
+
+    def unpack(self, w) -> tuple[np.ndarray, np.ndarray]:
+        """(X (n_states, n_nodes), U (n_controls, n_collocated)) from a decision vector."""
+        w = np.asarray(w, dtype=float).ravel()
+        nx = self.n_state_values
+        X = w[:nx].reshape(self.grid.n_nodes, self.model.n_states).T
+        U = w[nx:].reshape(self.grid.n_collocated, self.model.n_controls).T
+        return X, U
+
+    def pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        return np.r_[np.asarray(X).T.ravel(), np.asarray(U).T.ravel()]
+
+    def evaluate_outputs(self, X: np.ndarray, U: np.ndarray) -> dict[str, np.ndarray]:
+        """F~T, l~M, v~M at the collocated nodes, each (M, n_collocated)."""
+        mapped = self.model.outputs.map(self.grid.n_collocated)
+        data = self.node_data[:, self.grid.collocated]
+        ft, lm, vm = mapped(X[:, self.grid.collocated], U, data)
+        return {
+            "tendon_force": np.array(ft),
+            "fiber_length": np.array(lm),
+            "fiber_velocity": np.array(vm),
+        }
+
+
+def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
+    """Transcribe the trial's optimal control problem with the settings' scheme and mesh."""
+    formulation = Formulation(settings.formulation)
+    curves = curves_for(settings)
+    activation = activation_for(settings)
+    params = muscle_parameters_for(trial, settings, curves)
+    (start, end), _, _ = trial.padded_window_s(settings.padding_samples)
+    n_intervals = settings.number_of_intervals(end - start)
+    grid = make_grid(settings.transcription, np.linspace(start, end, n_intervals + 1), settings.radau_degree)
+    inputs = trial.splines().evaluate(grid.node_times_s)
+    data = pack_data(inputs)
+    model = build_point_model(formulation, curves, activation, params, settings, len(trial.coordinate_names))
+
+    M, K = model.n_muscles, model.n_coordinates
+    X = ca.MX.sym("X", model.n_states, grid.n_nodes)
+    U = ca.MX.sym("U", model.n_controls, grid.n_collocated)
+    mapped = model.dynamics.map(grid.n_collocated)
+    xdot, equilibrium, moments, integrand = mapped(X[:, grid.collocated], U, ca.DM(data[:, grid.collocated]))
+    defects = ca.mtimes(X, ca.DM(grid.state_matrix.T)) - ca.mtimes(xdot, ca.DM(grid.derivative_matrix.T))
+    cost = ca.mtimes(integrand, ca.DM(grid.quadrature_weights_s))
+    g = ca.vertcat(ca.vec(defects), ca.vec(equilibrium), ca.vec(moments))
+    w = ca.vertcat(ca.vec(X), ca.vec(U))
+
+    # bounds, node by node
+    lbx, ubx = _state_bounds(formulation, settings, trial, M)
+    lbu, ubu = _control_bounds(formulation, settings, M, K)
+    lbw = np.r_[np.tile(lbx, grid.n_nodes), np.tile(lbu, grid.n_collocated)]
+    ubw = np.r_[np.tile(ubx, grid.n_nodes), np.tile(ubu, grid.n_collocated)]
+    n_g = g.shape[0]
+    return MuscleRedundancyNLP(
+        trial=trial, settings=settings, grid=grid, model=model, params=params, curves=curves,
+        activation=activation, node_inputs=inputs, node_data=data,
+        nlp={"x": w, "f": cost, "g": g}, lbw=lbw, ubw=ubw, lbg=np.zeros(n_g), ubg=np.zeros(n_g),
+        padded_window_s=(start, end),
+    )
+
+
+def fiber_length_lower_bounds(settings: Settings, trial: Trial) -> np.ndarray:
+    """Per-muscle lower bound of l~M: the setting, raised to sin(alpha0) + margin."""
+    sin_alpha0 = np.array([np.sin(m.pennation_angle_at_optimal_rad) for m in trial.muscles])
+    return np.maximum(settings.fiber_length_bounds.lower, sin_alpha0 + settings.fiber_length_margin_above_width)
+
+
+def _state_bounds(formulation, settings, trial, M):
+    lower = [np.full(M, settings.activation_lower_bound)]
+    upper = [np.ones(M)]
+    if formulation.state_is_tendon_force:
+        lower.append(np.full(M, settings.tendon_force_bounds.lower))
+        upper.append(np.full(M, settings.tendon_force_bounds.upper))
+    elif formulation.state_is_fiber_length:
+        lower.append(fiber_length_lower_bounds(settings, trial))
+        upper.append(np.full(M, settings.fiber_length_bounds.upper))
+    return np.concatenate(lower), np.concatenate(upper)
+
+
+def _control_bounds(formulation, settings, M, K):
+    lower, upper = [np.zeros(M)], [np.ones(M)]
+    if formulation is Formulation.TENDON_FORCE_IMPLICIT:
+        lower.append(np.full(M, settings.tendon_force_control_bounds.lower))
+        upper.append(np.full(M, settings.tendon_force_control_bounds.upper))
+    elif formulation is Formulation.FIBER_LENGTH_IMPLICIT:
+        lower.append(np.full(M, settings.fiber_velocity_bounds.lower))
+        upper.append(np.full(M, settings.fiber_velocity_bounds.upper))
+    lower.append(-np.ones(K))
+    upper.append(np.ones(K))
+    return np.concatenate(lower), np.concatenate(upper)
