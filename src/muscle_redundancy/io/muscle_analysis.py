@@ -1,0 +1,251 @@
+"""Muscle analysis from OpenSim files: lMT and moment arms along a motion, as a MuscleGeometry.
+
+OpenSim runs in a separate process because the ``opensim`` and ``casadi`` wheels cannot be
+imported into one process; nothing here imports opensim. The worker script
+(``muscle_redundancy/io/opensim_worker.py``, also runnable as ``python -m
+muscle_redundancy.io.opensim_worker``) is started by its file path, so it imports none of the
+package's ``__init__`` modules (which may import casadi) and works with an interpreter that does
+not have this package installed. The interpreter is ``$MRS_OPENSIM_PYTHON`` if set, else
+``sys.executable``.
+
+Results are cached on disk (``$MRS_CACHE_DIR``, else ``~/.cache/muscle-redundancy/muscle-analysis``,
+or the ``cache_dir`` argument), keyed by a sha256 of the *contents* of the model, motion and
+function-based-path files plus the coordinate list, muscle list, time window, stride and the
+worker version, so editing a file invalidates the entry while moving it does not.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
+
+#: Bump when the worker's numbers change; part of the cache key.
+#: (Kept equal to ``opensim_worker.WORKER_VERSION``; not imported to keep this module light.)
+WORKER_VERSION = "mrs-opensim-worker-1"
+
+_INSTALL_HINT = (
+    'install it with `pip install "muscle-redundancy[opensim]"` (or `pip install opensim`), '
+    "or set MRS_OPENSIM_PYTHON to a Python interpreter that has opensim"
+)
+
+
+class MuscleAnalysisError(RuntimeError):
+    """The muscle analysis failed; the message includes the worker's stderr."""
+
+
+def opensim_python() -> str:
+    """The Python interpreter that runs the OpenSim worker."""
+    return os.environ.get("MRS_OPENSIM_PYTHON") or sys.executable
+
+
+@functools.lru_cache(maxsize=8)
+def _opensim_available(python: str) -> bool:
+    try:
+        proc = subprocess.run(
+            [python, "-c", "import opensim"],
+            capture_output=True,
+            timeout=120,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return proc.returncode == 0
+
+
+def opensim_available() -> bool:
+    """Whether ``import opensim`` works in the worker interpreter (checked in a subprocess)."""
+    return _opensim_available(opensim_python())
+
+
+def default_cache_dir() -> Path:
+    env = os.environ.get("MRS_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    return Path.home() / ".cache" / "muscle-redundancy" / "muscle-analysis"
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _cache_key(
+    model: Path,
+    motion: Path,
+    fbp: Path | None,
+    coordinates: list[str],
+    muscles: list[str] | None,
+    window: tuple[float, float] | None,
+    stride: int,
+) -> str:
+    payload = {
+        "worker": WORKER_VERSION,
+        "model": _file_digest(model),
+        "motion": _file_digest(motion),
+        "function_based_paths": _file_digest(fbp) if fbp is not None else None,
+        "coordinates": coordinates,
+        "muscles": muscles,
+        "window": [repr(float(w)) for w in window] if window is not None else None,
+        "stride": stride,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+WORKER_SCRIPT = Path(__file__).resolve().with_name("opensim_worker.py")
+
+
+def _geometry_from_npz(path: Path) -> MuscleGeometry:
+    with np.load(path, allow_pickle=False) as d:
+        return MuscleGeometry(
+            time_s=np.asarray(d["time"], dtype=float),
+            muscle_names=tuple(str(x) for x in d["muscle_names"]),
+            coordinate_names=tuple(str(x) for x in d["coordinate_names"]),
+            lengths_m=np.asarray(d["lengths"], dtype=float),
+            moment_arms_m=np.asarray(d["moment_arms"], dtype=float),
+        )
+
+
+def _run_worker(
+    model: Path,
+    motion: Path,
+    fbp: Path | None,
+    coordinates: list[str],
+    muscles: list[str] | None,
+    window: tuple[float, float] | None,
+    stride: int,
+    output: Path,
+) -> None:
+    python = opensim_python()
+    cmd = [python, str(WORKER_SCRIPT)]
+    cmd += ["--model", str(model), "--motion", str(motion), "--output", str(output)]
+    for c in coordinates:
+        cmd += ["--coordinate", c]
+    for m in muscles or []:
+        cmd += ["--muscle", m]
+    if fbp is not None:
+        cmd += ["--function-based-paths", str(fbp)]
+    if window is not None:
+        cmd += [f"--t0={window[0]!r}", f"--t1={window[1]!r}"]
+    if stride != 1:
+        cmd += ["--stride", str(stride)]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise MuscleAnalysisError(
+            f"cannot start the OpenSim worker with Python {python!r} ({exc}); {_INSTALL_HINT}"
+        ) from exc
+    if proc.returncode != 0:
+        stderr = proc.stderr.strip()
+        if "cannot import opensim" in stderr or "No module named 'opensim'" in stderr:
+            raise MuscleAnalysisError(
+                f"opensim is not importable in {python}: {_INSTALL_HINT}.\nworker stderr:\n{stderr}"
+            )
+        raise MuscleAnalysisError(
+            f"muscle analysis of {motion} with model {model} failed "
+            f"(worker exit status {proc.returncode}):\n{stderr or proc.stdout.strip()}"
+        )
+    if not output.is_file():
+        raise MuscleAnalysisError(f"the OpenSim worker wrote no result file {output}")
+
+
+def compute_muscle_geometry(
+    model_path,
+    motion_path,
+    coordinates,
+    muscles=None,
+    function_based_paths=None,
+    time_window_s=None,
+    cache_dir=None,
+    *,
+    stride: int = 1,
+    use_cache: bool = True,
+) -> MuscleGeometry:
+    """Muscle-tendon lengths and moment arms of ``muscles`` about ``coordinates`` along a motion.
+
+    Parameters
+    ----------
+    model_path: the .osim model.
+    motion_path: a .mot/.sto coordinates file (degrees or radians per its ``inDegrees`` header;
+        plain coordinate names or full-path ``/jointset/.../<coordinate>/value`` labels). Model
+        coordinates absent from the motion keep their default values; columns that are not model
+        coordinates are ignored; dependent coordinates of coupler constraints (e.g. the patella
+        ``knee_angle_r_beta``) are recomputed from their coupler, whatever the file says.
+    coordinates: the chosen coordinates (all must be columns of the motion).
+    muscles: muscle names, default all enabled muscles of the model (in model order).
+    function_based_paths: optional FunctionBasedPathSet .xml replacing the muscle paths
+        (as Moco's ``ModOpReplacePathsWithFunctionBasedPaths``).
+    time_window_s: optional (t0, t1): only frames with t0 <= t <= t1.
+    cache_dir: cache folder (default ``$MRS_CACHE_DIR`` or ``~/.cache/muscle-redundancy/...``).
+    stride: use every ``stride``-th frame of the window.
+    use_cache: read/write the disk cache.
+
+    Raises
+    ------
+    FileNotFoundError: a file does not exist.
+    MuscleAnalysisError: the worker failed (message includes its stderr), e.g. a chosen
+        coordinate missing from the motion, an unknown muscle, or opensim not installed.
+    """
+    model = Path(model_path).expanduser().resolve()
+    motion = Path(motion_path).expanduser().resolve()
+    fbp = Path(function_based_paths).expanduser().resolve() if function_based_paths else None
+    for kind, p in (("model", model), ("motion", motion), ("function-based path", fbp)):
+        if p is not None and not p.is_file():
+            raise FileNotFoundError(f"{kind} file not found: {p}")
+    if isinstance(coordinates, str):
+        coordinates = [coordinates]
+    coords = [str(c) for c in coordinates]
+    if not coords:
+        raise ValueError("choose at least one coordinate")
+    if len(set(coords)) != len(coords):
+        raise ValueError(f"repeated coordinate names in {coords}")
+    if isinstance(muscles, str):
+        muscles = [muscles]
+    mus = [str(m) for m in muscles] if muscles is not None else None
+    window = None
+    if time_window_s is not None:
+        t0, t1 = (float(t) for t in time_window_s)
+        if not t1 >= t0:
+            raise ValueError(f"time window {time_window_s} has end before start")
+        window = (t0, t1)
+    stride = int(stride)
+    if stride < 1:
+        raise ValueError("stride must be >= 1")
+
+    cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+    cached = None
+    if use_cache:
+        key = _cache_key(model, motion, fbp, coords, mus, window, stride)
+        cached = cache / f"{key}.npz"
+        if cached.is_file():
+            try:
+                return _geometry_from_npz(cached)
+            except Exception:  # a corrupt entry: recompute
+                pass
+
+    with tempfile.TemporaryDirectory(prefix="mrs-muscle-analysis-") as tmp:
+        out = Path(tmp) / "result.npz"
+        _run_worker(model, motion, fbp, coords, mus, window, stride, out)
+        geometry = _geometry_from_npz(out)
+        if cached is not None:
+            try:
+                cache.mkdir(parents=True, exist_ok=True)
+                fd, part = tempfile.mkstemp(dir=cache, prefix=".part-", suffix=".npz")
+                os.close(fd)
+                with open(out, "rb") as src, open(part, "wb") as dst:
+                    dst.write(src.read())
+                os.replace(part, cached)
+            except OSError:
+                pass  # a read-only cache is not an error
+    return geometry
