@@ -316,3 +316,10 @@ def test_missing_model_file(data, cache, tmp_path):
 def test_opensim_available_with_a_bad_interpreter(monkeypatch):
     monkeypatch.setenv("MRS_OPENSIM_PYTHON", "/nonexistent/python")
     assert opensim_available() is False
+
+
+def test_worker_version_matches():
+    # the worker module imports opensim only inside analyze(), so importing it here is safe
+    from muscle_redundancy.io import opensim_worker
+
+    assert ma.WORKER_VERSION == opensim_worker.WORKER_VERSION
