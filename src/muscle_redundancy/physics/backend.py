@@ -1,7 +1,8 @@
 """Elementary functions that work on plain numbers, NumPy arrays and CasADi symbols alike.
 
 The physics modules call ``math_for(x)`` and get a namespace with ``exp``, ``log``, ``sqrt``,
-``tanh``, ``sinh``, ``asinh``: NumPy's for numbers and arrays, CasADi's for SX/MX/DM. CasADi is
+``tanh``, ``sinh``, ``cosh``, ``asinh`` and ``where``
+(an if-else): NumPy's for numbers and arrays, CasADi's for SX/MX/DM. CasADi is
 used here only as a symbolic algebra library; no solver is imported.
 """
 
@@ -12,7 +13,8 @@ from types import SimpleNamespace
 import numpy as np
 
 _NUMPY = SimpleNamespace(
-    exp=np.exp, log=np.log, sqrt=np.sqrt, tanh=np.tanh, sinh=np.sinh, asinh=np.arcsinh
+    exp=np.exp, log=np.log, sqrt=np.sqrt, tanh=np.tanh, sinh=np.sinh, cosh=np.cosh,
+    asinh=np.arcsinh, where=np.where,
 )
 _CASADI = None
 
@@ -28,7 +30,9 @@ def _casadi_namespace() -> SimpleNamespace:
             sqrt=casadi.sqrt,
             tanh=casadi.tanh,
             sinh=casadi.sinh,
+            cosh=casadi.cosh,
             asinh=casadi.asinh,
+            where=casadi.if_else,
         )
     return _CASADI
 

@@ -176,6 +176,21 @@ class ForceVelocity:
         m = math_for(force_velocity_multiplier)
         return (m.sinh((force_velocity_multiplier - self.d4) / self.d1) - self.d3) / self.d2
 
+    def inverse_extended(self, force_velocity_multiplier, argument_limit: float = 3.5):
+        """The inverse, continued linearly (C1) where |(fv - d4)/d1| > ``argument_limit``.
+
+        With the default limit the inverse is exact for |v~M| up to about 2, twice the curve's
+        domain, so solutions inside the domain are unchanged; beyond it the exponential growth
+        of sinh, which makes explicit formulations overflow far from the solution, is replaced
+        by its tangent. Used by the explicit formulations F1 and F2.
+        """
+        m = math_for(force_velocity_multiplier)
+        z = (force_velocity_multiplier - self.d4) / self.d1
+        z0 = argument_limit
+        s0, c0 = math.sinh(z0), math.cosh(z0)
+        sinh_z = m.where(z > z0, s0 + c0 * (z - z0), m.where(z < -z0, -s0 + c0 * (z + z0), m.sinh(z)))
+        return (sinh_z - self.d3) / self.d2
+
 
 @dataclass(frozen=True)
 class CurveSet:

@@ -110,11 +110,15 @@ def geometry_from_fiber_length(params, lMT_m, l_m_norm):
 
 
 def _fiber_velocity_from_force(curves, activation, l_m_norm, fiber_force_norm):
-    """v~M = fv^-1((F~M - fpas)/(a fact)): divides by a fact (formulations 1 and 2)."""
+    """v~M = fv^-1((F~M - fpas)/(a fact)): divides by a fact (formulations 1 and 2).
+
+    Uses the inverse continued linearly far outside the curve's domain (|v~M| > ~2), see
+    ``ForceVelocity.inverse_extended``.
+    """
     fv_value = (fiber_force_norm - curves.passive_force_length(l_m_norm)) / (
         activation * curves.active_force_length(l_m_norm)
     )
-    return curves.force_velocity.inverse(fv_value)
+    return curves.force_velocity.inverse_extended(fv_value)
 
 
 def tendon_force_explicit(curves, params, activation, tendon_force_norm, lMT_m, vMT_m_per_s):
@@ -122,7 +126,6 @@ def tendon_force_explicit(curves, params, activation, tendon_force_norm, lMT_m, 
 
     Returns (dF~T/dt, MusculotendonState).
     """
-    m = math_for(activation, tendon_force_norm, lMT_m)
     kT = params.tendon_stiffness
     l_t_norm = curves.tendon.inverse(tendon_force_norm, kT)
     l_m, cos_alpha = geometry_from_tendon_length(params, lMT_m, l_t_norm * params.tendon_slack_length_m)
@@ -130,7 +133,6 @@ def tendon_force_explicit(curves, params, activation, tendon_force_norm, lMT_m, 
     v_m_norm = _fiber_velocity_from_force(curves, activation, l_m_norm, tendon_force_norm / cos_alpha)
     v_t = vMT_m_per_s - v_m_norm * params.max_contraction_velocity_m_per_s / cos_alpha
     rate = curves.tendon.derivative(l_t_norm, kT) * v_t / params.tendon_slack_length_m
-    del m
     return rate, MusculotendonState(tendon_force_norm, l_m_norm, v_m_norm, cos_alpha, l_t_norm)
 
 

@@ -22,6 +22,12 @@ Constraints g (all equalities, in this order):
     equilibrium (M, n_collocated)       Hill residual / FM0 (F3, F4)
     moments     (K, n_collocated)       (sum_m d_mk FM0_m F~T_m + Tmax eT_k - T_ID,k) / Tmax
 
+and one set of inequalities, so that all formulations share one feasible set:
+
+    other state (M, n_collocated)       F2, F4: F~T = ft(l~T) within the tendon-force bounds
+                                        F1, F3: l~M within the fiber-length bounds
+                                        (a slack tendon could otherwise push: ft(1) < 0)
+
 The point-wise model is one CasADi function of (x, u, data) built once from SX symbols and
 mapped over the collocated nodes.
 """
@@ -76,7 +82,7 @@ class PointModel:
     data = [lMT (M), vMT (M), moment arms (M*K, muscle-major), T_ID (K)].
     """
 
-    dynamics: ca.Function  # (x, u, data) -> (xdot, equilibrium, moments, integrand)
+    dynamics: ca.Function  # (x, u, data) -> (xdot, equilibrium, moments, integrand, other)
     outputs: ca.Function  # (x, u, data) -> (F~T, l~M, v~M)
     n_muscles: int
     n_coordinates: int
@@ -124,8 +130,16 @@ def build_point_model(formulation: Formulation, curves: CurveSet, activation: Ac
     integrand = ca.sumsqr(e) + settings.reserve_weight * ca.sumsqr(reserve)
     if n_extra and settings.extra_control_weight > 0:
         integrand += settings.extra_control_weight * ca.sumsqr(extra)
-    dynamics = ca.Function("point_dynamics", [x, u, data], [xdot, equilibrium, moments, integrand],
-                           ["x", "u", "data"], ["xdot", "equilibrium", "moments", "integrand"])
+    if formulation.state_is_fiber_length:
+        other = state.normalized_tendon_force
+    elif formulation.state_is_tendon_force:
+        other = state.normalized_fiber_length
+    else:
+        other = ca.SX(0, 1)
+    dynamics = ca.Function(
+        "point_dynamics", [x, u, data], [xdot, equilibrium, moments, integrand, other],
+        ["x", "u", "data"], ["xdot", "equilibrium", "moments", "integrand", "other_state"],
+    )
     outputs = ca.Function(
         "point_outputs", [x, u, data],
         [state.normalized_tendon_force, state.normalized_fiber_length, state.normalized_fiber_velocity],
@@ -209,10 +223,12 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     X = ca.MX.sym("X", model.n_states, grid.n_nodes)
     U = ca.MX.sym("U", model.n_controls, grid.n_collocated)
     mapped = model.dynamics.map(grid.n_collocated)
-    xdot, equilibrium, moments, integrand = mapped(X[:, grid.collocated], U, ca.DM(data[:, grid.collocated]))
+    xdot, equilibrium, moments, integrand, other = mapped(
+        X[:, grid.collocated], U, ca.DM(data[:, grid.collocated])
+    )
     defects = ca.mtimes(X, ca.DM(grid.state_matrix.T)) - ca.mtimes(xdot, ca.DM(grid.derivative_matrix.T))
     cost = ca.mtimes(integrand, ca.DM(grid.quadrature_weights_s))
-    g = ca.vertcat(ca.vec(defects), ca.vec(equilibrium), ca.vec(moments))
+    g = ca.vertcat(ca.vec(defects), ca.vec(equilibrium), ca.vec(moments), ca.vec(other))
     w = ca.vertcat(ca.vec(X), ca.vec(U))
 
     # bounds, node by node
@@ -220,11 +236,22 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     lbu, ubu = _control_bounds(formulation, settings, M, K)
     lbw = np.r_[np.tile(lbx, grid.n_nodes), np.tile(lbu, grid.n_collocated)]
     ubw = np.r_[np.tile(ubx, grid.n_nodes), np.tile(ubu, grid.n_collocated)]
-    n_g = g.shape[0]
+    n_equal = g.shape[0] - other.numel()
+    lbg, ubg = np.zeros(n_equal), np.zeros(n_equal)
+    if formulation.state_is_fiber_length:
+        lo = np.full(M, settings.tendon_force_bounds.lower)
+        hi = np.full(M, settings.tendon_force_bounds.upper)
+    elif formulation.state_is_tendon_force:
+        lo = fiber_length_lower_bounds(settings, trial)
+        hi = np.full(M, settings.fiber_length_bounds.upper)
+    else:
+        lo = hi = np.zeros(0)
+    lbg = np.r_[lbg, np.tile(lo, grid.n_collocated)]
+    ubg = np.r_[ubg, np.tile(hi, grid.n_collocated)]
     return MuscleRedundancyNLP(
         trial=trial, settings=settings, grid=grid, model=model, params=params, curves=curves,
         activation=activation, node_inputs=inputs, node_data=data,
-        nlp={"x": w, "f": cost, "g": g}, lbw=lbw, ubw=ubw, lbg=np.zeros(n_g), ubg=np.zeros(n_g),
+        nlp={"x": w, "f": cost, "g": g}, lbw=lbw, ubw=ubw, lbg=lbg, ubg=ubg,
         padded_window_s=(start, end),
     )
 
