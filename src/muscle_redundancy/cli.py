@@ -1,4 +1,7 @@
-"""The ``mrs`` command line."""
+"""The ``mrs`` command line: ``demo``, ``solve CONFIG.toml``, ``inspect FILE``."""
+
+# typer declares options as parameter defaults:
+# ruff: noqa: B008
 
 from __future__ import annotations
 
@@ -6,6 +9,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 app = typer.Typer(
@@ -27,7 +31,8 @@ def demo(
     output: Path = typer.Option(Path("mrs-demo"), "--output", "-o", help="folder for the results"),
     formulation: str = typer.Option("F3", help="F1, F2, F3, F4 or rigid"),
     transcription: str = typer.Option("radau", help="radau or trapezoidal"),
-    initial_guess: str = typer.Option("static-optimization", help="static-optimization or arbitrary"),
+    initial_guess: str = typer.Option("static-optimization",
+                                      help="static-optimization or arbitrary"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing output folder"),
 ) -> None:
     """Solve the built-in synthetic walking example (3 DOFs, 9 muscles) with a known answer."""
@@ -55,7 +60,8 @@ def demo(
     console.print(f"[green]converged[/green] ({s.status}) in {s.iterations} iterations, "
                   f"objective {s.objective:.5g}, solve {s.wall_time_s:.2f} s, "
                   f"build {s.build_time_s:.2f} s")
-    console.print(f"joint moments matched: RMS error of muscles alone {report.rms_moment_error_Nm:.3g} N m, "
+    console.print("joint moments matched: RMS error of muscles alone "
+                  f"{report.rms_moment_error_Nm:.3g} N m, "
                   f"largest reserve {report.max_reserve_Nm:.3f} N m")
     table = Table(title="tendon force vs the simulated ground truth")
     table.add_column("muscle")
@@ -65,6 +71,245 @@ def demo(
         table.add_row(name, f"{r:.3f}", f"{report.rms_tendon_force_difference_N[name]:.1f}")
     console.print(table)
     console.print(f"results and figure written to [bold]{report.folder}[/bold]")
+
+
+def _fail(message: str, code: int = 2) -> typer.Exit:
+    console.print(f"[bold red]error:[/bold red] {escape(message)}")
+    return typer.Exit(code)
+
+
+def _parse_value(text: str):
+    """A --set value: TOML syntax (numbers, true/false, "strings", [lists]), else a string."""
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _split_names(values: list[str] | None) -> list[str] | None:
+    if not values:
+        return None
+    names = [n.strip() for v in values for n in v.split(",") if n.strip()]
+    return names or None
+
+
+@app.command("solve")
+def solve_command(
+    config: Path = typer.Argument(..., help="the trial configuration (.toml, or config.json)"),
+    output: Path | None = typer.Option(None, "--output", "-o",
+                                       help="results folder (default: 'output' in the config)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing output folder"),
+    formulation: str | None = typer.Option(None, help="F1, F2, F3, F4 or rigid"),
+    transcription: str | None = typer.Option(None, help="radau or trapezoidal"),
+    radau_degree: int | None = typer.Option(None, help="collocation points per interval"),
+    mesh_intervals: int | None = typer.Option(None, help="mesh intervals over the padded window"),
+    mesh_interval_s: float | None = typer.Option(None, help="or the length of one interval (s)"),
+    padding_samples: int | None = typer.Option(None, help="data samples added at each end"),
+    initial_guess: str | None = typer.Option(None, help="static-optimization or arbitrary"),
+    curve_set: str | None = typer.Option(None, help="paper or opensim"),
+    tendon_stiffness: float | None = typer.Option(None, help="kT of every muscle without its own"),
+    max_iterations: int | None = typer.Option(None, help="IPOPT iteration limit"),
+    tolerance: float | None = typer.Option(None, help="IPOPT tolerance"),
+    window: tuple[float, float] | None = typer.Option(None, "--window",
+                                                      help="START END of the cycle (s)"),
+    coordinates: list[str] | None = typer.Option(None, "--coordinate", "-c",
+                                                 help="a coordinate (repeat, or comma-separate)"),
+    muscles: list[str] | None = typer.Option(None, "--muscle", "-m",
+                                             help="a muscle (repeat, or comma-separate)"),
+    model: Path | None = typer.Option(None, help=".osim model"),
+    motion: Path | None = typer.Option(None, help="inverse kinematics .mot/.sto"),
+    moments: Path | None = typer.Option(None, help="inverse dynamics .sto"),
+    muscle_analysis: Path | None = typer.Option(None, help="MuscleAnalysis output folder"),
+    function_based_paths: Path | None = typer.Option(None, help="FunctionBasedPathSet .xml"),
+    filter_hz: float | None = typer.Option(None, help="low-pass cutoff of every signal (Hz)"),
+    filter_order: int | None = typer.Option(None, help="Butterworth order"),
+    no_filter: bool = typer.Option(False, "--no-filter", help="do not filter the inputs"),
+    name: str | None = typer.Option(None, help="trial name for the results"),
+    report: bool = typer.Option(False, "--report", help="also write report.png"),
+    set_: list[str] | None = typer.Option(
+        None, "--set", help="any configuration field, dotted: settings.solver.tolerance=1e-4, "
+        "filter.moments_hz=false, overrides.'soleus_r'.tendon_stiffness=20 (repeatable)"),
+) -> None:
+    """Solve one trial described by a TOML configuration; options override the file.
+
+    Exit status: 0 converged, 1 not converged (results written for diagnosis, marked
+    NOT_CONVERGED.txt), 2 bad input (nothing solved).
+    """
+    from pydantic import ValidationError
+
+    from .io.config import TrialConfig
+    from .workflow import TrialInputError, solve_config
+
+    changes: dict = {}
+    for key, value in (
+        ("settings.formulation", formulation), ("settings.transcription", transcription),
+        ("settings.radau_degree", radau_degree), ("settings.mesh_intervals", mesh_intervals),
+        ("settings.mesh_interval_s", mesh_interval_s),
+        ("settings.padding_samples", padding_samples), ("settings.initial_guess", initial_guess),
+        ("settings.curve_set", curve_set), ("settings.tendon_stiffness", tendon_stiffness),
+        ("settings.solver.max_iterations", max_iterations),
+        ("settings.solver.tolerance", tolerance), ("filter.cutoff_hz", filter_hz),
+        ("filter.order", filter_order), ("name", name),
+        ("window_s", list(window) if window else None),
+        ("coordinates", _split_names(coordinates)), ("muscles", _split_names(muscles)),
+    ):
+        if value is not None:
+            changes[key] = value
+    for key, value in (("model", model), ("motion", motion), ("moments", moments),
+                       ("muscle_analysis", muscle_analysis),
+                       ("function_based_paths", function_based_paths)):
+        if value is not None:
+            changes[key] = str(value.resolve())
+    if mesh_intervals is not None:
+        changes.setdefault("settings.mesh_interval_s", None)
+    if mesh_interval_s is not None:
+        changes.setdefault("settings.mesh_intervals", None)
+    if no_filter:
+        changes["filter.enabled"] = False
+    for item in set_ or []:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise _fail(f"--set {item!r}: expected KEY=VALUE, e.g. settings.solver.tolerance=1e-4")
+        changes[key.strip().replace("'", "").replace('"', "")] = _parse_value(text.strip())
+
+    try:
+        cfg = TrialConfig.load(config)
+        if changes:
+            cfg = cfg.with_changes(changes)
+        with console.status(f"solving {cfg.trial_name} ({cfg.settings.formulation.value})..."):
+            solution = solve_config(cfg, output=output, overwrite=overwrite, report=report)
+    except (TrialInputError, ValidationError, FileExistsError) as error:
+        raise _fail(str(error)) from None
+    folder = solution.info.get("output_folder")
+    for note in solution.info.get("input_notes") or []:
+        console.print(f"[yellow]note:[/yellow] {escape(note)}")
+    if not solution.converged:
+        console.print(
+            f"[bold red]NOT CONVERGED[/bold red] [red]({escape(solution.status)} after "
+            f"{solution.iterations} iterations): the results written to {escape(str(folder))} "
+            "are the solver's last iterate for diagnosis; the results are not a solution.[/red]"
+        )
+        raise typer.Exit(1)
+    s = solution
+    console.print(
+        f"[green]converged[/green] ({escape(s.status)}) in {s.iterations} iterations: "
+        f"{len(s.activations.columns)} muscles, {len(s.reserve_torques_Nm.columns)} coordinates, "
+        f"objective {s.objective:.6g}, IPOPT {s.wall_time_s:.1f} s, build {s.build_time_s:.1f} s"
+    )
+    console.print(f"largest reserve torque {s.max_reserve_torque_Nm:.3f} N m, largest moment "
+                  f"error {s.max_moment_error_Nm:.2e} N m")
+    table = Table(title="peak activations (top 10)")
+    table.add_column("muscle")
+    table.add_column("peak activation", justify="right")
+    for muscle, value in s.activations.max().sort_values(ascending=False).head(10).items():
+        table.add_row(muscle, f"{value:.3f}")
+    console.print(table)
+    console.print(f"results written to [bold]{escape(str(folder))}[/bold]")
+
+
+@app.command("inspect")
+def inspect_command(
+    file: Path = typer.Argument(..., help="an .osim model or a .sto/.mot table"),
+    all_rows: bool = typer.Option(False, "--all", help="list every muscle/column"),
+) -> None:
+    """Summarize an .osim model (muscles, types, coordinates) or a .sto/.mot table."""
+    import warnings
+
+    if not file.is_file():
+        raise _fail(f"{file} does not exist (or is not a file)")
+    suffix = file.suffix.lower()
+    if suffix == ".osim":
+        from .io.osim_model import OsimModelError, read_osim_model
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                model = read_osim_model(file)
+        except OsimModelError as error:
+            raise _fail(str(error)) from None
+        _inspect_model(model, all_rows)
+    elif suffix in (".sto", ".mot", ".txt"):
+        from .io.storage import StorageError, read_storage
+
+        try:
+            table = read_storage(file)
+        except StorageError as error:
+            raise _fail(str(error)) from None
+        _inspect_table(table, all_rows)
+    else:
+        raise _fail(f"{file}: unknown kind of file; give an .osim, .sto or .mot file")
+
+
+def _inspect_model(model, all_rows: bool) -> None:
+    import math
+    from collections import Counter
+
+    types = Counter(model.muscle_types.values())
+    console.print(f"[bold]{escape(model.name)}[/bold] ({escape(str(model.path))}), OpenSim "
+                  f"document version {model.opensim_version}")
+    console.print(f"{len(model.muscles)} enabled muscles: "
+                  + ", ".join(f"{n} {escape(t)}" for t, n in types.items())
+                  + (f"; {len(model.disabled_muscles)} disabled" if model.disabled_muscles else ""))
+    table = Table(title="muscles")
+    for column in ("muscle", "type", "FM0 (N)", "lM0 (m)", "lTs (m)", "alpha0 (deg)",
+                   "vMmax (lM0/s)"):
+        table.add_column(column, justify="left" if column in ("muscle", "type") else "right")
+    shown = model.muscles if all_rows else model.muscles[:60]
+    for m in shown:
+        table.add_row(m.name, model.muscle_types[m.name], f"{m.max_isometric_force_N:.0f}",
+                      f"{m.optimal_fiber_length_m:.4f}", f"{m.tendon_slack_length_m:.4f}",
+                      f"{math.degrees(m.pennation_angle_at_optimal_rad):.1f}",
+                      f"{m.max_contraction_velocity_m_per_s / m.optimal_fiber_length_m:.3g}")
+    console.print(table)
+    if len(shown) < len(model.muscles):
+        console.print(f"... {len(model.muscles) - len(shown)} more (use --all)")
+    coords = Table(title=f"{len(model.coordinates)} coordinates")
+    for column in ("coordinate", "joint", "motion", "range", "notes"):
+        coords.add_column(column)
+    for c in model.coordinates.values():
+        if c.range is None:
+            rng = ""
+        elif c.is_angle:
+            rng = f"{math.degrees(c.range[0]):.0f} to {math.degrees(c.range[1]):.0f} deg"
+        else:
+            rng = f"{c.range[0]:.3g} to {c.range[1]:.3g}"
+        notes = []
+        if c.locked:
+            notes.append("locked")
+        if c.has_coupler_constraint:
+            notes.append("coupled to " + ", ".join(c.coupler_independent_coordinates))
+        coords.add_row(c.name, f"{c.joint} ({c.joint_type})", c.motion_type, rng,
+                       escape("; ".join(notes)))
+    console.print(coords)
+
+
+def _inspect_table(table, all_rows: bool) -> None:
+    import numpy as np
+
+    time = table.time_s
+    dt = np.diff(time)
+    rate = f", {1 / np.median(dt):.4g} Hz" if dt.size else ""
+    if table.in_degrees_declared:
+        degrees = "degrees (inDegrees=yes)" if table.in_degrees else "radians (inDegrees=no)"
+    else:
+        degrees = "no inDegrees header (read as radians)"
+    console.print(f"[bold]{escape(table.name)}[/bold] ({escape(str(table.path))})")
+    console.print(f"{len(time)} rows, {len(table.labels)} columns (plus time), time "
+                  f"{time[0]:g} to {time[-1]:g} s{rate}; angles in {degrees}")
+    out = Table(title="columns")
+    for column in ("column", "short label", "min", "max"):
+        out.add_column(column, justify="right" if column in ("min", "max") else "left")
+    labels = table.labels if all_rows else table.labels[:80]
+    for i, label in enumerate(labels):
+        short = table.short_labels[i]
+        values = table.values[:, i]
+        out.add_row(label, "" if short == label else short, f"{values.min():.4g}",
+                    f"{values.max():.4g}")
+    console.print(out)
+    if len(labels) < len(table.labels):
+        console.print(f"... {len(table.labels) - len(labels)} more (use --all)")
 
 
 def main() -> None:  # pragma: no cover

@@ -34,7 +34,7 @@ _MUSCLES = (
     ("bifemsh_r", 804.0, 0.1730, 0.089, 23.0, (0.0, -0.030, 0.0), (0.0, -0.008, 0.0), 0.70, 0.25, 8.0),
     ("glut_max_r", 1944.0, 0.1569, 0.111, 0.0, (-0.055, 0.0, 0.0), (0.015, 0.0, 0.0), 0.05, 0.40, 8.0),
     ("iliopsoas_r", 2342.0, 0.1066, 0.142, 7.0, (0.035, 0.0, 0.0), (0.0, 0.0, 0.0), 0.55, 0.35, 8.0),
-    ("rect_fem_r", 1169.0, 0.0759, 0.336, 5.0, (0.035, 0.045, 0.0), (0.0, 0.008, 0.0), 0.58, 0.20, 10.0),
+    ("rect_fem_r", 1169.0, 0.0759, 0.336, 5.0, (0.030, 0.035, 0.0), (0.0, 0.008, 0.0), 0.58, 0.20, 10.0),
     ("vasti_r", 5000.0, 0.0993, 0.130, 3.0, (0.0, 0.045, 0.0), (0.0, 0.010, 0.0), 0.08, 0.40, 10.0),
     ("gastroc_r", 2241.0, 0.0510, 0.384, 17.0, (0.0, -0.020, -0.050), (0.0, -0.005, 0.0), 0.40, 0.45, 10.0),
     ("soleus_r", 3549.0, 0.0440, 0.248, 25.0, (0.0, 0.0, -0.050), (0.0, 0.0, -0.005), 0.38, 0.40, 8.0),
@@ -90,13 +90,18 @@ def geometry_at(time_s: np.ndarray, muscles) -> tuple[np.ndarray, np.ndarray, np
     qdot = joint_velocities_rad_per_s(time_s)
     r0, r1 = _moment_arm_tables()
     arms = r0[None] + r1[None] * q[:, None, :]
-    # L0 puts the fiber near optimal length with a slightly stretched tendon at q = 0
+    # L0 puts the fiber at optimal length with a slightly stretched tendon at the cycle's
+    # mean angles, so fibers stay near the plateau of the force-length curve
     lm0 = np.array([m.optimal_fiber_length_m for m in muscles])
     lts = np.array([m.tendon_slack_length_m for m in muscles])
     alpha0 = np.array([m.pennation_angle_at_optimal_rad for m in muscles])
     reference = lts * 1.01 + lm0 * np.cos(alpha0)
-    integral = r0[None] * q[:, None, :] + 0.5 * r1[None] * q[:, None, :] ** 2
-    lengths = reference[None] - integral.sum(axis=2)
+    q_mean = joint_angles_rad(np.linspace(0.0, 1.0, 200, endpoint=False)).mean(axis=0)
+
+    def excursion(angles):
+        return (r0[None] * angles[:, None, :] + 0.5 * r1[None] * angles[:, None, :] ** 2).sum(axis=2)
+
+    lengths = reference[None] - (excursion(q) - excursion(q_mean[None]))
     velocities = -(arms * qdot[:, None, :]).sum(axis=2)
     return lengths, velocities, arms
 

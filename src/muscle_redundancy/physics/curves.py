@@ -28,22 +28,38 @@ from .backend import math_for
 
 @dataclass(frozen=True)
 class TendonForceLength:
-    """Tendon force-length curve ft(l~T) = c1 exp(kT (l~T - c2)) - c3 (supplement eq. S1).
+    """Tendon force-length curve ft(l~T) = c1 exp(kT (l~T - c2)) - c3 + shift(kT) (eq. S1).
 
     ``tendon_stiffness`` (kT) is the default; every method takes a per-muscle ``kT`` too.
     With the paper's constants ft(1) = -0.01175 (the tendon is not force-free at slack
     length) and ft = 1 at 4.74 % strain.
+
+    ``shift_reference_stiffness``: when set (the paper's curves: 35), a muscle with another kT
+    has its curve shifted vertically so that ft(1) keeps the value it has at that reference
+    stiffness, shift(kT) = c1 (exp(k_ref (1 - c2)) - exp(kT (1 - c2))), as the authors'
+    solver does (getShift.m); without it a stiff tendon would sit at 0.996 lTs instead of lTs.
+    Zero for kT = k_ref. OpenSim's curve (c2 = 1) needs no shift.
     """
 
     c1: float = 0.2
     c2: float = 0.995
     c3: float = 0.25
     tendon_stiffness: float = 35.0
+    shift_reference_stiffness: float | None = 35.0
+
+    def shift(self, kT=None):
+        """The vertical shift of the curve for stiffness kT (0 at the reference stiffness)."""
+        kT = self.tendon_stiffness if kT is None else kT
+        if self.shift_reference_stiffness is None:
+            return 0.0 * kT
+        m = math_for(kT)
+        reference = math.exp(self.shift_reference_stiffness * (1.0 - self.c2))
+        return self.c1 * (reference - m.exp(kT * (1.0 - self.c2)))
 
     def __call__(self, normalized_tendon_length, kT=None):
         kT = self.tendon_stiffness if kT is None else kT
         m = math_for(normalized_tendon_length, kT)
-        return self.c1 * m.exp(kT * (normalized_tendon_length - self.c2)) - self.c3
+        return self.c1 * m.exp(kT * (normalized_tendon_length - self.c2)) - self.c3 + self.shift(kT)
 
     def derivative(self, normalized_tendon_length, kT=None):
         """dft/dl~T = c1 kT exp(kT (l~T - c2))."""
@@ -52,13 +68,15 @@ class TendonForceLength:
         return self.c1 * kT * m.exp(kT * (normalized_tendon_length - self.c2))
 
     def inverse(self, normalized_tendon_force, kT=None):
-        """l~T = c2 + ln((F~T + c3)/c1)/kT, defined for F~T > -c3 (supplement eq. S6)."""
+        """l~T = c2 + ln((F~T + c3 - shift)/c1)/kT, for F~T > shift - c3 (eq. S6)."""
         kT = self.tendon_stiffness if kT is None else kT
         m = math_for(normalized_tendon_force, kT)
-        return self.c2 + m.log((normalized_tendon_force + self.c3) / self.c1) / kT
+        argument = (normalized_tendon_force + self.c3 - self.shift(kT)) / self.c1
+        return self.c2 + m.log(argument) / kT
 
     def stiffness_for_strain(self, strain_at_one_normalized_force: float) -> float:
-        """kT such that ft(1 + strain) = 1 (OpenSim's tendon_strain_at_one_norm_force)."""
+        """kT such that ft(1 + strain) = 1 (OpenSim's tendon_strain_at_one_norm_force);
+        exact for an unshifted curve."""
         return math.log((1.0 + self.c3) / self.c1) / (1.0 + strain_at_one_normalized_force - self.c2)
 
 
@@ -210,11 +228,13 @@ class CurveSet:
     @classmethod
     def opensim(cls, tendon_strain_at_one_normalized_force: float = 0.049) -> CurveSet:
         """OpenSim 4.6 DeGrooteFregly2016Muscle's curves (method.md section 4.5)."""
-        base = TendonForceLength(c1=0.2, c2=1.0, c3=0.2)
+        base = TendonForceLength(c1=0.2, c2=1.0, c3=0.2, shift_reference_stiffness=None)
         kT = base.stiffness_for_strain(tendon_strain_at_one_normalized_force)
         return cls(
             name="opensim",
-            tendon=TendonForceLength(c1=0.2, c2=1.0, c3=0.2, tendon_stiffness=kT),
+            tendon=TendonForceLength(
+                c1=0.2, c2=1.0, c3=0.2, tendon_stiffness=kT, shift_reference_stiffness=None
+            ),
             active_force_length=ActiveForceLength(
                 b1=(0.8150671134243542, 0.433004984392647, 0.1),
                 b2=(1.055033428970575, 0.716775413397760, 1.0),

@@ -8,7 +8,14 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from .formulation import Formulation
 
@@ -135,6 +142,17 @@ class Settings(BaseModel):
         if self.tendon_force_bounds.lower < 0:
             raise ValueError("tendon_force_bounds.lower must be >= 0 (the tendon only pulls)")
         return self
+
+    def __setattr__(self, name, value):
+        # pydantic issue #7105: when the "after" model validator refuses an assignment, the new
+        # value stays assigned; put the old one back so a refused change leaves no trace.
+        old = self.__dict__.get(name)
+        try:
+            super().__setattr__(name, value)
+        except ValidationError:
+            if name in type(self).model_fields:
+                self.__dict__[name] = old
+            raise
 
     def number_of_intervals(self, duration_s: float) -> int:
         """Mesh intervals over a window of the given duration."""

@@ -2,6 +2,7 @@
 
 At every time t (independently):  minimize  sum_m a_m^2 + w sum_k eT_k^2
 subject to  sum_m d_mk FM0_m (A_m a_m + P_m) + Tmax eT_k = T_ID,k,  0 <= a <= 1, -1 <= eT <= 1,
+and F~T = A a + P >= 0 (the same tendon-force lower bound as the dynamic problem),
 where A = fact(l~M) fv(v~M) cos(alpha) and P = fpas(l~M) cos(alpha) follow from rigid-tendon
 kinematics (lT = lTs). This is the paper's static-optimization comparison and our hot start.
 All samples are stacked into one sparse QP and solved by IPOPT in a single call.
@@ -79,7 +80,10 @@ def solve_static_optimization(trial: Trial, settings: Settings | None = None, ti
     A = sparse.hstack([A_muscle, A_reserve], format="csc")
     n_var = n * (M + K)
     H = sparse.diags(np.r_[np.full(n * M, 2.0), np.full(n * K, 2.0 * settings.reserve_weight)], format="csc")
-    lbx = np.r_[np.zeros(n * M), -np.ones(n * K)]
+    # the tendon only pulls: A a + P >= tendon_force_bounds.lower, i.e. a bound on a
+    # (the paper's passive curve is slightly negative below optimal length)
+    a_lower = np.clip((settings.tendon_force_bounds.lower - passive) / active, 0.0, 1.0)
+    lbx = np.r_[a_lower.ravel(), -np.ones(n * K)]
     ubx = np.r_[np.ones(n * M), np.ones(n * K)]
 
     started = _time.perf_counter()

@@ -1,0 +1,276 @@
+"""One configuration for a real trial: files, coordinates, muscles, window, filtering, muscle
+overrides, output and solver settings; read from TOML.
+
+Example (``trial.toml``; relative paths are relative to the TOML file's folder)::
+
+    name = "walking"
+    model = "subject1.osim"
+    motion = "Walking_IK.mot"            # inverse kinematics
+    moments = "Walking_ID.sto"           # inverse dynamics, columns <coordinate>_moment
+    muscle_analysis = "muscle_analysis"  # optional; else OpenSim computes lMT and moment arms
+    coordinates = ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+    # muscles = ["soleus_r", ...]        # optional; default: all muscles spanning them
+    window_s = [0.6, 1.9]
+    output = "results/walking"
+
+    [filter]                             # zero-phase Butterworth low-pass
+    cutoff_hz = 6                        # false switches filtering off
+    order = 4
+    moments_hz = false                   # per signal: lengths_hz, moment_arms_hz, moments_hz
+
+    [overrides."soleus_r|gas*"]          # exact names or fnmatch patterns, '|' separated
+    tendon_stiffness = 20
+
+    [settings]                           # muscle_redundancy.problem.settings.Settings
+    formulation = "F3"
+    mesh_intervals = 100
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from muscle_redundancy.problem.settings import Settings
+
+from .preprocessing import DEFAULT_CUTOFF_HZ, DEFAULT_MOMENT_ARM_THRESHOLD_M, TrialInputError
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10 with the tomli backport
+    import tomli as tomllib
+
+__all__ = [
+    "PATH_FIELDS",
+    "FilterConfig",
+    "TrialConfig",
+    "TrialInputError",
+    "format_validation_error",
+]
+
+#: Fields holding file or folder paths (resolved against the configuration file's folder).
+PATH_FIELDS = ("model", "motion", "moments", "muscle_analysis", "function_based_paths", "output",
+               "cache_dir")
+
+Cutoff = float | Literal["off"] | None
+
+
+def _cutoff(value):
+    off_words = ("off", "none", "no")
+    if value is False or (isinstance(value, str) and value.strip().lower() in off_words):
+        return "off"
+    if value is True:
+        raise ValueError("give a cutoff frequency in Hz, or false to switch the filter off")
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and value == 0:
+        return "off"
+    return value
+
+
+class FilterConfig(BaseModel):
+    """Zero-phase Butterworth low-pass of the inputs; per-signal cutoffs inherit ``cutoff_hz``.
+
+    A cutoff of ``false`` (or ``"off"``, 0) switches that signal's filter off.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    enabled: bool = True
+    cutoff_hz: Cutoff = Field(DEFAULT_CUTOFF_HZ, description="Hz, for every signal")
+    order: int = Field(4, ge=1, le=10, description="designed order (filtfilt doubles it)")
+    lengths_hz: Cutoff = Field(None, description="muscle-tendon lengths (None: cutoff_hz)")
+    moment_arms_hz: Cutoff = Field(None, description="moment arms (None: cutoff_hz)")
+    moments_hz: Cutoff = Field(None, description="inverse-dynamics moments (None: cutoff_hz)")
+
+    @field_validator("cutoff_hz", "lengths_hz", "moment_arms_hz", "moments_hz", mode="before")
+    @classmethod
+    def _normalize(cls, value):
+        return _cutoff(value)
+
+    @field_validator("cutoff_hz", "lengths_hz", "moment_arms_hz", "moments_hz")
+    @classmethod
+    def _positive(cls, value):
+        if isinstance(value, float) and not value > 0:
+            raise ValueError("a cutoff must be positive (or false to switch it off)")
+        return value
+
+    def cutoff(self, signal: Literal["lengths", "moment_arms", "moments"]) -> float | None:
+        """The cutoff in Hz for one signal, or None if it is not filtered."""
+        if not self.enabled:
+            return None
+        value = getattr(self, f"{signal}_hz")
+        if value is None:
+            value = self.cutoff_hz
+        return None if value in (None, "off") else float(value)
+
+
+class TrialConfig(BaseModel):
+    """Everything a real-trial solve needs (see the module docstring for a TOML example)."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    name: str | None = Field(None, description="label for results (default: the TOML file stem)")
+    model: Path = Field(description=".osim model (muscle parameters)")
+    motion: Path = Field(description="inverse kinematics .mot/.sto (coordinates)")
+    moments: Path = Field(description="inverse dynamics .sto with <coordinate>_moment columns")
+    muscle_analysis: Path | None = Field(
+        None, description="OpenSim MuscleAnalysis output folder; None: computed by OpenSim"
+    )
+    muscle_analysis_prefix: str | None = Field(
+        None, description="run name in the MuscleAnalysis folder, if it holds several runs"
+    )
+    function_based_paths: Path | None = Field(
+        None, description="FunctionBasedPathSet .xml replacing the model's muscle paths"
+    )
+    cache_dir: Path | None = Field(None, description="cache of OpenSim muscle analyses")
+    coordinates: list[str] = Field(min_length=1, description="the coordinates (DOFs) to solve")
+    muscles: list[str] | None = Field(
+        None, description="muscles to use; None: every muscle spanning a chosen coordinate"
+    )
+    moment_arm_threshold_m: float = Field(
+        DEFAULT_MOMENT_ARM_THRESHOLD_M, gt=0,
+        description="a muscle spans a coordinate if |moment arm| exceeds this at any frame",
+    )
+    window_s: tuple[float, float] | None = Field(
+        None, description="(start, end) of the cycle to solve and report; None: all data"
+    )
+    filter: FilterConfig = Field(default_factory=FilterConfig)
+    overrides: dict[str, dict[str, float | None]] = Field(
+        default_factory=dict, description="{muscle pattern: {parameter: value}}"
+    )
+    output: Path | None = Field(None, description="results folder (default: <name>_results)")
+    settings: Settings = Field(default_factory=Settings)
+
+    @field_validator("coordinates", "muscles")
+    @classmethod
+    def _unique(cls, value):
+        if value is None:
+            return value
+        repeated = sorted({v for v in value if value.count(v) > 1})
+        if repeated:
+            raise ValueError(f"names listed more than once: {repeated}")
+        if any(not v.strip() for v in value):
+            raise ValueError("empty name")
+        return value
+
+    @field_validator("muscles")
+    @classmethod
+    def _not_empty(cls, value):
+        if value is not None and not value:
+            raise ValueError("an empty muscle list; leave 'muscles' out to select them "
+                             "automatically")
+        return value
+
+    @model_validator(mode="after")
+    def _window(self) -> TrialConfig:
+        if self.window_s is not None and not self.window_s[0] < self.window_s[1]:
+            raise ValueError(f"window_s {list(self.window_s)}: the start must be before the end")
+        return self
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike) -> TrialConfig:
+        """Read a TOML file; relative paths are resolved against its folder.
+
+        Raises :class:`TrialInputError` naming the file (and the field) if the file is missing,
+        is not valid TOML or does not validate.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise TrialInputError(f"configuration file {str(path)!r} does not exist; check the "
+                                  "path")
+        try:
+            with open(path, "rb") as handle:
+                data = tomllib.load(handle)
+        except tomllib.TOMLDecodeError as error:
+            raise TrialInputError(
+                f"configuration file {str(path)!r} is not valid TOML: {error}"
+            ) from None
+        except UnicodeDecodeError as error:
+            raise TrialInputError(f"configuration file {str(path)!r}: {error}") from None
+        return cls.from_dict(data, base_dir=path.resolve().parent, source=path)
+
+    @classmethod
+    def from_json(cls, path: str | os.PathLike) -> TrialConfig:
+        """Read a JSON configuration (as written next to results as ``config.json``)."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as error:
+            raise TrialInputError(f"configuration file {str(path)!r}: {error}") from None
+        return cls.from_dict(data, base_dir=path.resolve().parent, source=path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> TrialConfig:
+        """A .toml or .json configuration file."""
+        return cls.from_json(path) if str(path).lower().endswith(".json") else cls.from_toml(path)
+
+    @classmethod
+    def from_dict(
+        cls, data: dict[str, Any], base_dir: str | os.PathLike | None = None, source=None
+    ) -> TrialConfig:
+        """Validate a dict; relative paths are resolved against ``base_dir`` (if given)."""
+        data = dict(data)
+        if base_dir is not None:
+            base = Path(base_dir)
+            for key in PATH_FIELDS:
+                value = data.get(key)
+                if isinstance(value, str) and value.strip():
+                    p = Path(value).expanduser()
+                    data[key] = str(p if p.is_absolute() else (base / p).resolve())
+        if source is not None and not data.get("name"):
+            data["name"] = Path(source).stem
+        try:
+            return cls.model_validate(data)
+        except ValidationError as error:
+            where = f"configuration file {str(source)!r}" if source else "configuration"
+            raise TrialInputError(format_validation_error(error, where)) from None
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def trial_name(self) -> str:
+        return self.name or Path(self.model).stem
+
+    def output_folder(self) -> Path:
+        return Path(self.output) if self.output is not None else Path(f"{self.trial_name}_results")
+
+    def with_changes(self, changes: dict[str, Any]) -> TrialConfig:
+        """A validated copy with changes; dotted keys reach nested fields
+        (``{"settings.solver.tolerance": 1e-4, "filter.cutoff_hz": 8}``)."""
+        data = self.model_dump(mode="json")
+        for key, value in changes.items():
+            target = data
+            parts = key.split(".")
+            for part in parts[:-1]:
+                if not isinstance(target.get(part), dict):
+                    if part in target and target[part] is not None:
+                        raise TrialInputError(f"option {key!r}: {part!r} is not a section")
+                    target[part] = {}
+                target = target[part]
+            target[parts[-1]] = value
+        try:
+            return TrialConfig.model_validate(data)
+        except ValidationError as error:
+            raise TrialInputError(format_validation_error(error, "options")) from None
+
+    def to_json(self) -> str:
+        return json.dumps(self.model_dump(mode="json"), indent=2)
+
+
+def format_validation_error(error: ValidationError, where: str) -> str:
+    """A pydantic error as one message naming each field (``settings.formulation``)."""
+    lines = []
+    for item in error.errors():
+        loc = ".".join(str(p) for p in item.get("loc", ()) if not str(p).startswith("function-"))
+        message = item.get("msg", "invalid")
+        if item.get("type") == "extra_forbidden":
+            message = "unknown field (check the spelling)"
+        elif item.get("type") == "missing":
+            message = "required field is missing"
+        value = item.get("input")
+        shown = "" if item.get("type") in ("missing",) or isinstance(value, dict) else (
+            f" (got {value!r})")
+        lines.append(f"  field {loc!r}: {message}{shown}")
+    return f"{where} is invalid:\n" + "\n".join(lines)

@@ -1,0 +1,237 @@
+"""Preparing measured inputs for a solve: low-pass filtering, resampling onto common times,
+automatic muscle selection and per-muscle parameter overrides.
+
+Filtering is a zero-phase Butterworth low-pass (``scipy.signal.butter`` as second-order
+sections, applied forward and backward with ``sosfiltfilt``), 6 Hz by default as in the authors'
+MATLAB solver. Because the filter runs twice, the effective order is twice the designed order and
+the cutoff is where the combined gain is 0.5 (-6 dB) rather than -3 dB. The filter needs uniform
+sampling; unevenly sampled signals are first resampled onto a uniform grid of the median step.
+
+Nothing here imports casadi or opensim.
+"""
+
+from __future__ import annotations
+
+import difflib
+import fnmatch
+from collections.abc import Mapping, Sequence
+from dataclasses import fields
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.signal import butter, sosfiltfilt
+
+from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
+from muscle_redundancy.problem.muscles import Muscle
+
+__all__ = [
+    "DEFAULT_CUTOFF_HZ",
+    "DEFAULT_MOMENT_ARM_THRESHOLD_M",
+    "OVERRIDABLE_PARAMETERS",
+    "TrialInputError",
+    "apply_overrides",
+    "filter_geometry",
+    "lowpass",
+    "resample",
+    "resample_geometry",
+    "select_spanning_muscles",
+    "spanned_coordinates",
+]
+
+DEFAULT_CUTOFF_HZ = 6.0
+DEFAULT_MOMENT_ARM_THRESHOLD_M = 1e-4
+
+
+class TrialInputError(ValueError):
+    """Input files or options that cannot make a trial; the message names the file, column or
+    muscle and says what to do."""
+
+
+def _uniform(time: np.ndarray, rtol: float = 1e-3) -> bool:
+    dt = np.diff(time)
+    return bool(dt.size) and float(np.ptp(dt)) <= rtol * float(np.median(dt))
+
+
+def lowpass(
+    time_s: Sequence[float] | np.ndarray,
+    values: np.ndarray,
+    cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
+    order: int = 4,
+    *,
+    what: str = "signal",
+) -> np.ndarray:
+    """Zero-phase Butterworth low-pass of ``values`` (time along axis 0) sampled at ``time_s``.
+
+    ``cutoff_hz`` None (or 0) returns a copy unfiltered. ``order`` is the designed order (the
+    forward-backward pass doubles it). Raises :class:`TrialInputError` if the cutoff is not
+    below the Nyquist frequency or there are too few samples for the filter.
+    """
+    time = np.asarray(time_s, dtype=float)
+    data = np.asarray(values, dtype=float)
+    if not cutoff_hz:
+        return data.copy()
+    if order < 1:
+        raise TrialInputError(f"filter order for the {what} must be at least 1, got {order}")
+    if time.size < 2 or np.any(np.diff(time) <= 0):
+        raise TrialInputError(f"cannot filter the {what}: time stamps must increase")
+    if not _uniform(time):
+        grid = np.linspace(time[0], time[-1], int(round((time[-1] - time[0])
+                                                        / np.median(np.diff(time)))) + 1)
+        filtered = lowpass(grid, CubicSpline(time, data, axis=0)(grid), cutoff_hz, order,
+                           what=what)
+        return CubicSpline(grid, filtered, axis=0)(time)
+    fs = 1.0 / float(np.median(np.diff(time)))
+    nyquist = fs / 2
+    if not 0 < cutoff_hz < nyquist:
+        raise TrialInputError(
+            f"the {what} filter cutoff {cutoff_hz:g} Hz must be positive and below the "
+            f"Nyquist frequency {nyquist:g} Hz of the data (sampled at {fs:g} Hz); lower the "
+            "cutoff or switch the filter off"
+        )
+    sos = butter(order, cutoff_hz / nyquist, btype="low", output="sos")
+    padlen = 3 * (2 * len(sos) + 1)
+    if time.size <= padlen:
+        raise TrialInputError(
+            f"cannot filter the {what}: {time.size} samples, the order-{order} filter needs "
+            f"more than {padlen}; use more data, a lower order, or switch the filter off"
+        )
+    return sosfiltfilt(sos, data, axis=0)
+
+
+def resample(
+    time_s: np.ndarray, values: np.ndarray, new_time_s: np.ndarray, *, what: str = "signal"
+) -> np.ndarray:
+    """Cubic-spline resampling of ``values`` (time along axis 0) onto ``new_time_s``.
+
+    The new times must lie inside the old ones (1 us tolerance; no extrapolation beyond it).
+    """
+    time = np.asarray(time_s, dtype=float)
+    new = np.asarray(new_time_s, dtype=float)
+    if time.shape == new.shape and np.allclose(time, new, rtol=0, atol=1e-9):
+        return np.asarray(values, dtype=float).copy()
+    tol = 1e-6
+    if new.size and (new[0] < time[0] - tol or new[-1] > time[-1] + tol):
+        raise TrialInputError(
+            f"cannot resample the {what} onto {new[0]:g}-{new[-1]:g} s: its data cover only "
+            f"{time[0]:g}-{time[-1]:g} s"
+        )
+    return CubicSpline(time, np.asarray(values, dtype=float), axis=0)(np.clip(new, time[0],
+                                                                             time[-1]))
+
+
+def resample_geometry(geometry: MuscleGeometry, new_time_s: np.ndarray) -> MuscleGeometry:
+    """The geometry on other time samples (cubic splines)."""
+    return MuscleGeometry(
+        time_s=np.asarray(new_time_s, dtype=float).copy(),
+        muscle_names=geometry.muscle_names,
+        coordinate_names=geometry.coordinate_names,
+        lengths_m=resample(geometry.time_s, geometry.lengths_m, new_time_s,
+                           what="muscle-tendon lengths"),
+        moment_arms_m=resample(geometry.time_s, geometry.moment_arms_m, new_time_s,
+                               what="moment arms"),
+    )
+
+
+def filter_geometry(
+    geometry: MuscleGeometry,
+    lengths_cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
+    moment_arms_cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
+    order: int = 4,
+) -> MuscleGeometry:
+    """The geometry with lMT and moment arms low-pass filtered (each cutoff None: unfiltered)."""
+    return MuscleGeometry(
+        time_s=geometry.time_s,
+        muscle_names=geometry.muscle_names,
+        coordinate_names=geometry.coordinate_names,
+        lengths_m=lowpass(geometry.time_s, geometry.lengths_m, lengths_cutoff_hz, order,
+                          what="muscle-tendon lengths"),
+        moment_arms_m=lowpass(geometry.time_s, geometry.moment_arms_m, moment_arms_cutoff_hz,
+                              order, what="moment arms"),
+    )
+
+
+def spanned_coordinates(
+    geometry: MuscleGeometry, threshold_m: float = DEFAULT_MOMENT_ARM_THRESHOLD_M
+) -> dict[str, tuple[str, ...]]:
+    """Muscle name -> the chosen coordinates it spans (|moment arm| > threshold at any frame)."""
+    peak = np.abs(geometry.moment_arms_m).max(axis=0)  # (n_muscles, n_coordinates)
+    return {
+        m: tuple(c for j, c in enumerate(geometry.coordinate_names) if peak[i, j] > threshold_m)
+        for i, m in enumerate(geometry.muscle_names)
+    }
+
+
+def select_spanning_muscles(
+    geometry: MuscleGeometry, threshold_m: float = DEFAULT_MOMENT_ARM_THRESHOLD_M
+) -> tuple[str, ...]:
+    """The muscles (in geometry order) whose |moment arm| about any chosen coordinate exceeds
+    ``threshold_m`` at any frame."""
+    spans = spanned_coordinates(geometry, threshold_m)
+    return tuple(m for m in geometry.muscle_names if spans[m])
+
+
+#: Muscle parameters an override may set (Muscle fields, plus short aliases).
+OVERRIDABLE_PARAMETERS = tuple(f.name for f in fields(Muscle) if f.name != "name")
+_ALIASES = {
+    "kT": "tendon_stiffness",
+    "max_isometric_force": "max_isometric_force_N",
+    "optimal_fiber_length": "optimal_fiber_length_m",
+    "tendon_slack_length": "tendon_slack_length_m",
+    "pennation_angle_at_optimal": "pennation_angle_at_optimal_rad",
+}
+
+
+def _match(pattern: str, names: Sequence[str]) -> list[str]:
+    hits = []
+    for alternative in (p.strip() for p in pattern.split("|")):
+        if not alternative:
+            continue
+        if alternative in names:
+            found = [alternative]
+        else:
+            found = [n for n in names if fnmatch.fnmatchcase(n, alternative)]
+        if not found:
+            close = difflib.get_close_matches(alternative, names, n=3)
+            raise TrialInputError(
+                f"muscle override {pattern!r}: {alternative!r} matches no muscle"
+                + (f" (close: {close})" if close else "")
+                + f". Muscles: {', '.join(names)}. Use exact names or fnmatch patterns "
+                "('gas*'), separated by '|'."
+            )
+        hits += [n for n in found if n not in hits]
+    return hits
+
+
+def apply_overrides(
+    muscles: Sequence[Muscle],
+    overrides: Mapping[str, Mapping[str, float]] | None,
+    known_names: Sequence[str] | None = None,
+) -> tuple[Muscle, ...]:
+    """Muscles with parameters changed per ``overrides``: ``{pattern: {parameter: value}}``.
+
+    A pattern is an exact muscle name or an ``fnmatch`` pattern, several joined by ``|``
+    (``"soleus_r|gas*"``). Patterns are checked against ``known_names`` (default: the muscles
+    given), so one may name a model muscle that was not selected; a part that matches nothing
+    is an error listing the muscles. Later entries win where patterns overlap. Parameters are
+    :data:`OVERRIDABLE_PARAMETERS` (or the OpenSim names, or ``kT``).
+    """
+    result = {m.name: m for m in muscles}
+    names = list(known_names) if known_names is not None else list(result)
+    for pattern, changes in (overrides or {}).items():
+        targets = _match(str(pattern), names)
+        clean = {}
+        for key, value in dict(changes).items():
+            field = _ALIASES.get(key, key)
+            if field not in OVERRIDABLE_PARAMETERS:
+                raise TrialInputError(
+                    f"muscle override {pattern!r}: unknown parameter {key!r}; choose from "
+                    f"{', '.join(OVERRIDABLE_PARAMETERS)}"
+                )
+            clean[field] = None if value is None else float(value)
+        for name in targets:
+            if name in result:
+                try:
+                    result[name] = result[name].with_changes(**clean)
+                except ValueError as error:
+                    raise TrialInputError(f"muscle override {pattern!r}: {error}") from None
+    return tuple(result[m.name] for m in muscles)

@@ -1,0 +1,371 @@
+"""Real trials end to end: OpenSim files -> :class:`Trial` -> solve -> results folder.
+
+``load_trial(config)`` reads the model's muscles, the inverse-dynamics moments and the muscle
+geometry (an OpenSim MuscleAnalysis folder, or OpenSim run in a subprocess), low-pass filters
+them, puts them on common times, checks the window, selects the muscles and applies the
+per-muscle overrides. ``solve_config(config)`` solves and writes the results with a copy of the
+effective configuration (``config.json``).
+
+Every problem with the inputs raises :class:`TrialInputError` (a ValueError) naming the file,
+column or muscle and saying what to do.
+
+Window at the edge of the data: a window edge that lies outside the data by less than half a
+sample step is clipped to the data (with a warning, noted in the trial's metadata and the
+results' ``summary.json``); a window further outside is an error stating both ranges. For
+example, the gait2392 MuscleAnalysis starts at 0.51667 s (a 60 Hz sample), so the authors'
+window 0.516-1.95 s becomes 0.51667-1.95 s. Padding (``Settings.padding_samples``) is cut short
+where the data end.
+"""
+
+from __future__ import annotations
+
+import difflib
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .io.config import TrialConfig
+from .io.preprocessing import (
+    TrialInputError,
+    apply_overrides,
+    filter_geometry,
+    lowpass,
+    resample,
+    resample_geometry,
+    spanned_coordinates,
+)
+from .problem.muscle_geometry import MuscleGeometry
+from .problem.trial import Trial
+
+__all__ = ["TrialInputError", "load_trial", "solve_config"]
+
+NOT_CONVERGED_FILE = "NOT_CONVERGED.txt"
+CONFIG_FILE = "config.json"
+
+
+def _close(name: str, names) -> str:
+    close = difflib.get_close_matches(name, list(names), n=3)
+    return f" (close: {', '.join(close)})" if close else ""
+
+
+def _as_config(config) -> TrialConfig:
+    if isinstance(config, TrialConfig):
+        return config
+    return TrialConfig.load(config)
+
+
+def _read_model(path: Path):
+    from .io.osim_model import OsimModelError, read_osim_model
+
+    if not Path(path).is_file():
+        raise TrialInputError(f"model file {str(path)!r} does not exist; check 'model' in the "
+                              "configuration")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return read_osim_model(path)
+    except OsimModelError as error:
+        raise TrialInputError(str(error)) from None
+
+
+def _read_table(path: Path, what: str, field: str):
+    from .io.storage import StorageError, read_storage
+
+    if not Path(path).is_file():
+        raise TrialInputError(f"{what} file {str(path)!r} does not exist; check '{field}' in the "
+                              "configuration")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return read_storage(path)
+    except StorageError as error:
+        raise TrialInputError(f"{what}: {error}") from None
+
+
+def _moment_columns(table, coordinates, path) -> np.ndarray:
+    available = [label for label in table.labels if label.endswith(("_moment", "_force"))]
+    columns = []
+    for c in coordinates:
+        label = f"{c}_moment"
+        if label not in table.labels:
+            raise TrialInputError(
+                f"inverse-dynamics file {str(path)!r} has no column {label!r} for coordinate "
+                f"{c!r}{_close(label, table.labels)}. Its moment columns are: "
+                f"{', '.join(available) or ', '.join(table.labels)}. Check the coordinate name "
+                "or run inverse dynamics for it."
+            )
+        columns.append(table.column(label))
+    return np.column_stack(columns)
+
+
+def _geometry(config: TrialConfig, model) -> tuple[MuscleGeometry, str]:
+    coords = list(config.coordinates)
+    if config.muscle_analysis is not None:
+        from .io.muscle_analysis_folder import (
+            MuscleAnalysisFolderError,
+            read_muscle_analysis_folder,
+        )
+        from .io.storage import StorageError
+
+        where = f"MuscleAnalysis folder {str(config.muscle_analysis)!r}"
+        try:
+            geometry = read_muscle_analysis_folder(
+                config.muscle_analysis, coords, prefix=config.muscle_analysis_prefix
+            )
+        except (MuscleAnalysisFolderError, StorageError) as error:
+            raise TrialInputError(str(error)) from None
+        return geometry, where
+
+    from .io.muscle_analysis import MuscleAnalysisError, compute_muscle_geometry
+
+    where = f"muscle analysis (OpenSim) of {str(config.motion)!r}"
+    try:
+        geometry = compute_muscle_geometry(
+            config.model, config.motion, coords, muscles=None,
+            function_based_paths=config.function_based_paths, cache_dir=config.cache_dir,
+        )
+    except FileNotFoundError as error:
+        raise TrialInputError(str(error)) from None
+    except MuscleAnalysisError as error:
+        raise TrialInputError(
+            f"the OpenSim muscle analysis failed: {error}\nAlternatively give a precomputed "
+            "MuscleAnalysis folder as 'muscle_analysis' in the configuration."
+        ) from None
+    return geometry, where
+
+
+def _check_finite(geometry: MuscleGeometry, where: str) -> None:
+    for label, values in (("muscle-tendon length", geometry.lengths_m),
+                          ("moment arm", geometry.moment_arms_m)):
+        bad = ~np.isfinite(values)
+        if bad.any():
+            idx = np.argwhere(bad)[0]
+            muscle = geometry.muscle_names[idx[1]]
+            extra = f" about {geometry.coordinate_names[idx[2]]!r}" if values.ndim == 3 else ""
+            raise TrialInputError(
+                f"{where}: the {label} of muscle {muscle!r}{extra} is NaN or infinite at time "
+                f"{geometry.time_s[idx[0]]:g} s; fix the model or the motion there, or leave the "
+                "muscle out"
+            )
+
+
+def _window(config: TrialConfig, t0: float, t1: float, dt: float, ranges: str,
+            notes: list[str]) -> tuple[float, float]:
+    if config.window_s is None:
+        return t0, t1
+    start, end = (float(w) for w in config.window_s)
+    tol = 0.5 * dt + 1e-9
+    problems = []
+    if start < t0:
+        if t0 - start <= tol:
+            notes.append(f"window start {start:g} s clipped to the first data sample {t0:g} s")
+            start = t0
+        else:
+            problems.append(f"starts at {start:g} s, before the data")
+    if end > t1:
+        if end - t1 <= tol:
+            notes.append(f"window end {end:g} s clipped to the last data sample {t1:g} s")
+            end = t1
+        else:
+            problems.append(f"ends at {end:g} s, after the data")
+    if start >= t1 or end <= t0:
+        problems.append("does not overlap the data")
+    if problems:
+        raise TrialInputError(
+            f"window_s {config.window_s[0]:g}-{config.window_s[1]:g} s {' and '.join(problems)}: "
+            f"the inputs cover {t0:g}-{t1:g} s ({ranges}). Choose a window inside "
+            f"{t0:g}-{t1:g} s (edges within half a sample, {0.5 * dt:.4g} s, are clipped)."
+        )
+    for note in notes:
+        warnings.warn(note, stacklevel=3)
+    return start, end
+
+
+def load_trial(config: TrialConfig | str | Path) -> Trial:
+    """Build the :class:`Trial` described by a configuration (or a .toml/.json file)."""
+    config = _as_config(config)
+    model = _read_model(config.model)
+    coords = list(config.coordinates)
+    unknown = [c for c in coords if c not in model.coordinates]
+    if unknown:
+        raise TrialInputError(
+            f"model file {str(config.model)!r} has no coordinate(s) "
+            + ", ".join(f"{c!r}{_close(c, model.coordinates)}" for c in unknown)
+            + f". Its coordinates are: {', '.join(model.coordinates)}."
+        )
+    if config.muscles is not None:
+        missing = [m for m in config.muscles if m not in model.muscle_names]
+        if missing:
+            raise TrialInputError(
+                f"model file {str(config.model)!r} has no enabled muscle(s) "
+                + ", ".join(f"{m!r}{_close(m, model.muscle_names)}" for m in missing)
+                + f". Its muscles are: {', '.join(model.muscle_names)}."
+            )
+
+    motion = _read_table(config.motion, "motion (inverse kinematics)", "motion")
+    absent = [c for c in coords if not motion.has_column(c)]
+    if absent:
+        raise TrialInputError(
+            f"motion file {str(config.motion)!r} has no column for coordinate(s) "
+            + ", ".join(f"{c!r}{_close(c, motion.short_labels)}" for c in absent)
+            + f". Its columns are: {', '.join(motion.labels)}."
+        )
+    id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
+    moments = _moment_columns(id_table, coords, config.moments)
+
+    geometry, where = _geometry(config, model)
+    _check_finite(geometry, where)
+    if len(geometry.time_s) < 4 or np.any(np.diff(geometry.time_s) <= 0):
+        raise TrialInputError(f"{where}: the time stamps must be at least 4 and increasing")
+
+    spans = spanned_coordinates(geometry, config.moment_arm_threshold_m)
+    in_model = [m for m in geometry.muscle_names if m in model.muscle_names]
+    if config.muscles is not None:
+        not_there = [m for m in config.muscles if m not in geometry.muscle_names]
+        if not_there:
+            raise TrialInputError(
+                f"{where} has no lengths and moment arms for muscle(s) {not_there}; rerun the "
+                "muscle analysis with these muscles, or leave them out"
+            )
+        idle = [m for m in config.muscles if not spans[m]]
+        if idle:
+            peak = np.abs(geometry.moment_arms_m).max(axis=0)
+            details = ", ".join(
+                f"{m!r} (largest |moment arm| "
+                f"{peak[geometry.muscle_names.index(m)].max():.2g} m)" for m in idle
+            )
+            raise TrialInputError(
+                f"muscle(s) {details} span none of the chosen coordinates "
+                f"{', '.join(coords)} (|moment arm| never above "
+                f"{config.moment_arm_threshold_m:g} m); remove them from 'muscles', or add the "
+                "coordinates they span"
+            )
+        selected = list(config.muscles)
+    else:
+        selected = [m for m in in_model if spans[m]]
+        if not selected:
+            raise TrialInputError(
+                f"no muscle of model {str(config.model)!r} spans the coordinates "
+                f"{', '.join(coords)} in {where} (|moment arm| above "
+                f"{config.moment_arm_threshold_m:g} m); check the coordinates"
+            )
+    geometry = geometry.select(muscle_names=selected)
+
+    order = config.filter.order
+    geometry = filter_geometry(geometry, config.filter.cutoff("lengths"),
+                               config.filter.cutoff("moment_arms"), order)
+    moments = lowpass(id_table.time_s, moments, config.filter.cutoff("moments"), order,
+                      what="inverse-dynamics moments")
+
+    # Common times: the geometry's samples inside the moments' time range.
+    g_time, m_time = geometry.time_s, id_table.time_s
+    tol = 1e-6
+    inside = (g_time >= m_time[0] - tol) & (g_time <= m_time[-1] + tol)
+    ranges = (f"muscle geometry from {where}: {g_time[0]:g}-{g_time[-1]:g} s; moments in "
+              f"{str(config.moments)!r}: {m_time[0]:g}-{m_time[-1]:g} s")
+    if inside.sum() < 4:
+        raise TrialInputError(f"the muscle geometry and the moments barely overlap in time "
+                              f"({ranges}); use files of the same trial")
+    time = g_time[inside]
+    geometry = resample_geometry(geometry, time)
+    moments = resample(m_time, moments, np.clip(time, m_time[0], m_time[-1]),
+                       what="inverse-dynamics moments")
+
+    notes: list[str] = []
+    dt = float(np.median(np.diff(time)))
+    window = _window(config, float(time[0]), float(time[-1]), dt, ranges, notes)
+
+    by_name = {m.name: m for m in model.muscles}
+    muscles = apply_overrides([by_name[m] for m in selected], config.overrides,
+                              known_names=model.muscle_names)
+    metadata = {
+        "model": str(config.model),
+        "motion": str(config.motion),
+        "moments": str(config.moments),
+        "geometry_source": where,
+        "selected_muscles": list(selected),
+        "filter_hz": {s: config.filter.cutoff(s) for s in ("lengths", "moment_arms", "moments")},
+        "filter_order": order,
+        "window_requested_s": list(config.window_s) if config.window_s else None,
+        "notes": notes,
+    }
+    try:
+        return Trial(tuple(muscles), geometry, moments, window, config.trial_name, metadata)
+    except ValueError as error:
+        raise TrialInputError(str(error)) from None
+
+
+def _check_output(folder: Path, overwrite: bool) -> None:
+    if folder.exists() and not overwrite:
+        raise TrialInputError(
+            f"output folder {str(folder)!r} already exists; nothing was overwritten. Choose "
+            "another output folder (--output) or pass --overwrite to replace it."
+        )
+
+
+def solve_config(config, output=None, overwrite: bool = False, report: bool = False):
+    """Load, solve (without raising on non-convergence) and write the results folder.
+
+    The folder gets the solution files, ``config.json`` (the effective configuration, absolute
+    paths) and, if IPOPT did not converge, ``NOT_CONVERGED.txt``. Returns the Solution; check
+    ``solution.converged`` (the caller decides the exit code). An existing output folder is an
+    error (checked before solving) unless ``overwrite``.
+    """
+    from .solving.solve import solve
+
+    config = _as_config(config)
+    folder = Path(output) if output is not None else config.output_folder()
+    _check_output(folder, overwrite)
+    trial = load_trial(config)
+    solution = solve(trial, config.settings, raise_on_failure=False)
+    solution.info.update({
+        "selected_muscles": trial.metadata.get("selected_muscles"),
+        "input_notes": trial.metadata.get("notes", []),
+        "geometry_source": trial.metadata.get("geometry_source"),
+        "filter_hz": trial.metadata.get("filter_hz"),
+    })
+    _check_output(folder, overwrite)
+    solution.write(folder, overwrite=overwrite)
+    effective = config.with_changes({"output": str(folder.resolve())})
+    (folder / CONFIG_FILE).write_text(effective.to_json() + "\n", encoding="utf-8")
+    if not solution.converged:
+        (folder / NOT_CONVERGED_FILE).write_text(
+            f"NOT CONVERGED: IPOPT status {solution.status!r} after {solution.iterations} "
+            "iterations.\nThe files in this folder are the solver's last iterate, for diagnosis; "
+            "they are not a solution.\n", encoding="utf-8")
+    if report:
+        _write_report(solution, folder / "report.png")
+    solution.info["output_folder"] = str(folder)
+    return solution
+
+
+def _write_report(solution, path: Path) -> None:
+    """A figure: activations and joint moments (ID vs muscles + reserves)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    coords = list(solution.moments_id_Nm.columns)
+    fig, axes = plt.subplots(1 + len(coords), 1, figsize=(8, 2.2 * (1 + len(coords))),
+                             sharex=True)
+    t = solution.time_s
+    ax = axes[0]
+    peaks = solution.activations.max().sort_values(ascending=False)
+    for name in peaks.index[:10]:
+        ax.plot(t, solution.activations[name], label=name)
+    ax.set_ylabel("activation")
+    ax.legend(fontsize=6, ncol=2)
+    status = "converged" if solution.converged else "NOT CONVERGED"
+    ax.set_title(f"{solution.trial_name}: {solution.formulation}, {status}")
+    for ax, c in zip(axes[1:], coords, strict=True):
+        ax.plot(t, solution.moments_id_Nm[c], "k", label="inverse dynamics")
+        ax.plot(t, solution.muscle_moments_Nm[c], label="muscles")
+        ax.plot(t, solution.reserve_torques_Nm[c], label="reserve")
+        ax.set_ylabel(f"{c}\n(N m)", fontsize=7)
+    axes[1].legend(fontsize=6)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,118 @@
+"""The built-in example solved by every formulation from both initial guesses (issue 2).
+
+The example's moments come from a forward simulation of the same muscle model, so they are
+producible by the muscles: every solve must match them with small reserves, and the four
+formulations (which share one feasible set) must find the same optimum.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from muscle_redundancy.examples.synthetic import make_example
+from muscle_redundancy.problem.settings import Settings
+from muscle_redundancy.solving.solution import SolverDidNotConverge
+from muscle_redundancy.solving.solve import solve
+from muscle_redundancy.solving.static_optimization import solve_static_optimization
+
+FORMULATIONS = ("F1", "F2", "F3", "F4")
+GUESSES = ("arbitrary", "static-optimization")
+
+
+@pytest.fixture(scope="module")
+def example():
+    return make_example()
+
+
+@pytest.fixture(scope="module")
+def solutions(example):
+    found = {}
+    for formulation in FORMULATIONS:
+        for guess in GUESSES:
+            settings = Settings(formulation=formulation, initial_guess=guess)
+            found[formulation, guess] = solve(example.trial, settings, raise_on_failure=False)
+    return found
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+@pytest.mark.parametrize("guess", GUESSES)
+def test_every_formulation_converges_and_matches_the_moments(solutions, formulation, guess):
+    solution = solutions[formulation, guess]
+    assert solution.converged, solution.status
+    assert solution.max_reserve_torque_Nm < 1.0
+    assert solution.max_moment_error_Nm < 1e-4
+    excitations = solution.excitations.to_numpy()
+    assert excitations.min() >= -1e-8 and excitations.max() <= 1 + 1e-8
+
+
+def test_formulations_and_guesses_agree(solutions):
+    reference = solutions["F3", "static-optimization"]
+    objectives = np.array([s.objective for s in solutions.values()])
+    spread = (objectives.max() - objectives.min()) / objectives.min()
+    assert spread < 0.02, {k: s.objective for k, s in solutions.items()}
+    for key, solution in solutions.items():
+        difference = solution.excitations.to_numpy() - reference.excitations.to_numpy()
+        rms = float(np.sqrt(np.mean(difference**2)))
+        assert rms < 0.02, (key, rms)
+
+
+def test_tendon_forces_follow_the_simulated_ground_truth(example, solutions):
+    solution = solutions["F3", "static-optimization"]
+    for i, name in enumerate(example.trial.muscle_names):
+        truth = np.interp(solution.time_s, example.trial.time_s, example.tendon_forces_N[:, i])
+        found = solution.tendon_forces_N[name].to_numpy()
+        # not the same (the truth is not minimal effort), but the same shape over the cycle
+        assert np.corrcoef(truth, found)[0, 1] > 0.8, name
+
+
+def test_static_optimization_limit(example):
+    """With tau_a = tau_d = 5 ms and kT = 1000 the dynamic solution approaches static
+    optimization (the paper: the RMS activation difference drops about tenfold)."""
+    differences = {}
+    for label, changes in (
+        ("default", {}),
+        ("limit", dict(activation_time_constant_s=0.005, deactivation_time_constant_s=0.005,
+                       tendon_stiffness=1000.0)),
+    ):
+        settings = Settings(formulation="F3", activation_lower_bound=0.0, **changes)
+        dynamic = solve(example.trial, settings)
+        static = solve_static_optimization(example.trial, settings, time_s=dynamic.time_s)
+        assert static.converged
+        difference = dynamic.activations.to_numpy() - static.activations
+        differences[label] = float(np.sqrt(np.mean(difference**2)))
+    assert differences["limit"] < differences["default"] / 5, differences
+
+
+def test_a_failed_solve_says_so(example, tmp_path):
+    settings = Settings(formulation="F3", initial_guess="arbitrary",
+                        solver={"max_iterations": 3})
+    with pytest.raises(SolverDidNotConverge, match="did not converge.*not a solution"):
+        solve(example.trial, settings)
+    solution = solve(example.trial, settings, raise_on_failure=False)
+    assert not solution.converged
+    assert "Maximum_Iterations" in solution.status
+    folder = solution.write(tmp_path / "failed")
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["converged"] is False
+    assert "converged=false" in (folder / "activations.sto").read_text()
+
+
+def test_solution_files(solutions, tmp_path):
+    from muscle_redundancy.io.storage import read_storage
+
+    solution = solutions["F3", "static-optimization"]
+    folder = solution.write(tmp_path / "out")
+    table = read_storage(folder / "activations.sto")
+    np.testing.assert_allclose(table.values, solution.activations.to_numpy(), rtol=1e-12)
+    moco = read_storage(folder / "moco_solution.sto")
+    np.testing.assert_allclose(moco.column("/forceset/soleus_r/activation"),
+                               solution.activations["soleus_r"].to_numpy(), rtol=1e-12)
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["converged"] is True and summary["iterations"] == solution.iterations
+    assert summary["settings"]["formulation"] == "F3"
+    with pytest.raises(FileExistsError, match="already exists"):
+        solution.write(folder)
+    assert read_storage(folder / "activations.sto").values.shape == table.values.shape
