@@ -65,7 +65,9 @@ class Settings(BaseModel):
     transcription: Literal["radau", "trapezoidal"] = "radau"
     radau_degree: int = Field(3, ge=1, le=9, description="collocation points per interval")
     mesh_intervals: int | None = Field(
-        None, ge=2, le=100_000,
+        None,
+        ge=2,
+        le=100_000,
         description="intervals over the whole padded window (default 100, as the paper)",
     )
     mesh_interval_s: float | None = Field(
@@ -110,14 +112,22 @@ class Settings(BaseModel):
     def _formulation_aliases(cls, value):
         if isinstance(value, str):
             key = value.strip()
-            aliases = {"1": "F1", "2": "F2", "3": "F3", "4": "F4", "f1": "F1", "f2": "F2",
-                       "f3": "F3", "f4": "F4", "rigid-tendon": "rigid", "RIGID": "rigid"}
+            aliases = {
+                "1": "F1",
+                "2": "F2",
+                "3": "F3",
+                "4": "F4",
+                "f1": "F1",
+                "f2": "F2",
+                "f3": "F3",
+                "f4": "F4",
+                "rigid-tendon": "rigid",
+                "RIGID": "rigid",
+            }
             key = aliases.get(key, aliases.get(key.lower(), key))
             valid = [f.value for f in Formulation]
             if key not in valid:
-                raise ValueError(
-                    f"unknown formulation {value!r}: choose one of {', '.join(valid)}"
-                )
+                raise ValueError(f"unknown formulation {value!r}: choose one of {', '.join(valid)}")
             return key
         return value
 
@@ -126,7 +136,8 @@ class Settings(BaseModel):
         if self.mesh_intervals is not None and self.mesh_interval_s is not None:
             raise ValueError("give either mesh_intervals or mesh_interval_s, not both")
         explicit = self.formulation in (
-            Formulation.TENDON_FORCE_EXPLICIT, Formulation.FIBER_LENGTH_EXPLICIT
+            Formulation.TENDON_FORCE_EXPLICIT,
+            Formulation.FIBER_LENGTH_EXPLICIT,
         )
         if explicit and self.activation_lower_bound <= 0:
             raise ValueError(

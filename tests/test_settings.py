@@ -1,0 +1,227 @@
+"""Settings: the paper's defaults (method.md 1.1, 1.4-1.8) and refusal of wrong values."""
+
+from __future__ import annotations
+
+import pytest
+from pydantic import ValidationError
+
+from muscle_redundancy.problem.formulation import Formulation
+from muscle_redundancy.problem.settings import Bounds, Settings, SolverSettings
+
+
+def test_defaults_are_the_papers():
+    s = Settings()
+    assert s.activation_time_constant_s == 0.015
+    assert s.deactivation_time_constant_s == 0.060
+    assert s.activation_smoothing == 0.1
+    assert s.activation_lower_bound == 0.01
+    assert (s.tendon_force_bounds.lower, s.tendon_force_bounds.upper) == (0.0, 3.0)
+    assert (s.fiber_length_bounds.lower, s.fiber_length_bounds.upper) == (0.4, 1.6)
+    assert (s.tendon_force_control_bounds.lower, s.tendon_force_control_bounds.upper) == (-50, 50)
+    assert (s.fiber_velocity_bounds.lower, s.fiber_velocity_bounds.upper) == (-1.0, 1.0)
+    assert s.reserve_weight == 1000.0
+    assert s.reserve_scale_Nm == 150.0
+    assert s.extra_control_weight == 0.0  # the v2.1 solver's 0.01 term is not in the paper
+    assert s.solver.tolerance == 1e-6
+    assert s.solver.max_iterations == 2000
+    assert s.solver.hessian == "exact"
+    assert s.padding_samples == 5
+    assert s.transcription == "radau"
+    assert s.radau_degree == 3
+    assert s.curve_set == "paper"
+    assert s.number_of_intervals(1.4) == 100  # 100 in total, not per second
+    assert s.number_of_intervals(3.0) == 100
+
+
+def test_interval_length_setting():
+    s = Settings(mesh_interval_s=0.02)
+    assert s.number_of_intervals(1.0) == 50
+    assert s.number_of_intervals(0.01) == 2  # never fewer than two
+    assert Settings(mesh_intervals=37).number_of_intervals(5.0) == 37
+
+
+def _message(excinfo) -> str:
+    return str(excinfo.value)
+
+
+def test_unknown_formulation_lists_the_valid_ones():
+    with pytest.raises(ValidationError) as excinfo:
+        Settings(formulation="F5")
+    message = _message(excinfo)
+    assert "unknown formulation 'F5'" in message
+    for valid in ("F1", "F2", "F3", "F4", "rigid"):
+        assert valid in message
+
+
+@pytest.mark.parametrize("formulation", ["F1", "F2"])
+def test_explicit_formulations_refuse_zero_activation(formulation):
+    with pytest.raises(ValidationError) as excinfo:
+        Settings(formulation=formulation, activation_lower_bound=0.0)
+    message = _message(excinfo)
+    assert "divides by the activation" in message
+    assert "F3 or F4" in message
+
+
+@pytest.mark.parametrize("formulation", ["F3", "F4", "rigid"])
+def test_other_formulations_accept_zero_activation(formulation):
+    assert Settings(formulation=formulation, activation_lower_bound=0.0).activation_lower_bound == 0
+
+
+def test_refused_assignment_leaves_the_settings_unchanged():
+    s = Settings(activation_lower_bound=0.0)
+    with pytest.raises(ValidationError, match="divides by the activation"):
+        s.formulation = "F1"
+    assert s.formulation is Formulation.TENDON_FORCE_IMPLICIT
+    with pytest.raises(ValidationError, match="not both"):
+        Settings(mesh_intervals=10).mesh_interval_s = 0.01
+    s = Settings(mesh_intervals=10)
+    with pytest.raises(ValidationError):
+        s.mesh_interval_s = 0.01
+    assert s.mesh_interval_s is None
+    s.formulation = "4"  # a valid assignment goes through, aliases too
+    assert s.formulation is Formulation.FIBER_LENGTH_IMPLICIT
+
+
+def test_one_mesh_interval_refused():
+    with pytest.raises(ValidationError) as excinfo:
+        Settings(mesh_intervals=1)
+    assert "mesh_intervals" in _message(excinfo)
+    assert "greater than or equal to 2" in _message(excinfo)
+
+
+def test_both_mesh_settings_refused():
+    with pytest.raises(ValidationError, match="either mesh_intervals or mesh_interval_s"):
+        Settings(mesh_intervals=50, mesh_interval_s=0.01)
+
+
+@pytest.mark.parametrize(
+    "field",
+    [
+        "tendon_force_bounds",
+        "fiber_length_bounds",
+        "tendon_force_control_bounds",
+        "fiber_velocity_bounds",
+    ],
+)
+def test_inverted_bounds_refused(field):
+    with pytest.raises(ValidationError) as excinfo:
+        Settings(**{field: {"lower": 1.2, "upper": 0.9}})
+    assert field in _message(excinfo)
+    assert "must be below upper bound" in _message(excinfo)
+
+
+def test_equal_bounds_refused():
+    with pytest.raises(ValidationError, match="must be below"):
+        Bounds(lower=1.0, upper=1.0)
+
+
+def test_unknown_field_refused():
+    with pytest.raises(ValidationError) as excinfo:
+        Settings(mesh_interval=0.01)
+    assert "mesh_interval" in _message(excinfo)
+    assert "Extra inputs are not permitted" in _message(excinfo)
+    with pytest.raises(ValidationError, match="Extra inputs"):
+        SolverSettings(tol=1e-8)
+    with pytest.raises(ValidationError, match="Extra inputs"):
+        Settings(tendon_force_bounds={"lower": 0.0, "upper": 3.0, "hi": 4.0})
+
+
+@pytest.mark.parametrize(
+    "field", ["activation_time_constant_s", "deactivation_time_constant_s", "activation_smoothing"]
+)
+def test_nonpositive_time_constants_refused(field):
+    for value in (-0.01, 0.0):
+        with pytest.raises(ValidationError) as excinfo:
+            Settings(**{field: value})
+        assert field in _message(excinfo)
+        assert "greater than 0" in _message(excinfo)
+
+
+@pytest.mark.parametrize("lower", [0.15, 0.1495, 0.1, -0.2])
+def test_fiber_length_lower_bound_at_the_pole_refused(lower):
+    with pytest.raises(ValidationError) as excinfo:
+        Settings(fiber_length_bounds={"lower": lower, "upper": 1.6})
+    assert "pole" in _message(excinfo)
+    assert "0.15" in _message(excinfo)
+
+
+def test_fiber_length_lower_bound_just_above_the_pole_accepted():
+    assert (
+        Settings(fiber_length_bounds={"lower": 0.2, "upper": 1.8}).fiber_length_bounds.lower == 0.2
+    )
+
+
+def test_negative_tendon_force_lower_bound_refused():
+    with pytest.raises(ValidationError, match="only pulls"):
+        Settings(tendon_force_bounds={"lower": -0.1, "upper": 3.0})
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"radau_degree": 0}, "radau_degree"),
+        ({"transcription": "euler"}, "transcription"),
+        ({"curve_set": "thelen"}, "curve_set"),
+        ({"activation_lower_bound": -0.01}, "activation_lower_bound"),
+        ({"activation_lower_bound": 1.0}, "activation_lower_bound"),
+        ({"reserve_scale_Nm": 0.0}, "reserve_scale_Nm"),
+        ({"reserve_weight": -1.0}, "reserve_weight"),
+        ({"active_force_width_scale": 0.9}, "active_force_width_scale"),
+        ({"padding_samples": -1}, "padding_samples"),
+        ({"solver": {"tolerance": 0.0}}, "tolerance"),
+        ({"solver": {"max_iterations": 0}}, "max_iterations"),
+        ({"solver": {"linear_solver": "pardiso"}}, "linear_solver"),
+    ],
+)
+def test_other_wrong_values_refused(kwargs, field):
+    with pytest.raises(ValidationError) as excinfo:
+        Settings(**kwargs)
+    assert field in _message(excinfo)
+
+
+@pytest.mark.parametrize(
+    "alias, expected",
+    [
+        ("1", Formulation.TENDON_FORCE_EXPLICIT),
+        ("2", Formulation.FIBER_LENGTH_EXPLICIT),
+        ("3", Formulation.TENDON_FORCE_IMPLICIT),
+        ("4", Formulation.FIBER_LENGTH_IMPLICIT),
+        ("f3", Formulation.TENDON_FORCE_IMPLICIT),
+        (" F2 ", Formulation.FIBER_LENGTH_EXPLICIT),
+        ("F4", Formulation.FIBER_LENGTH_IMPLICIT),
+        ("rigid", Formulation.RIGID_TENDON),
+        ("rigid-tendon", Formulation.RIGID_TENDON),
+        ("RIGID", Formulation.RIGID_TENDON),
+        (Formulation.TENDON_FORCE_EXPLICIT, Formulation.TENDON_FORCE_EXPLICIT),
+    ],
+)
+def test_formulation_aliases(alias, expected):
+    assert Settings(formulation=alias).formulation is expected
+
+
+def test_default_formulation_is_f3():
+    assert Settings().formulation is Formulation.TENDON_FORCE_IMPLICIT
+
+
+def test_with_changes_validates_and_copies():
+    s = Settings()
+    t = s.with_changes(formulation="2", mesh_intervals=40)
+    assert t.formulation is Formulation.FIBER_LENGTH_EXPLICIT
+    assert t.mesh_intervals == 40
+    assert s.formulation is Formulation.TENDON_FORCE_IMPLICIT and s.mesh_intervals is None
+    assert t.tendon_force_bounds == s.tendon_force_bounds
+    with pytest.raises(ValidationError, match="divides by the activation"):
+        s.with_changes(formulation="F1", activation_lower_bound=0.0)
+    with pytest.raises(ValidationError, match="Extra inputs"):
+        s.with_changes(bogus=1)
+
+
+def test_round_trip_through_a_dict():
+    s = Settings(
+        formulation="F4",
+        transcription="trapezoidal",
+        mesh_intervals=30,
+        fiber_length_bounds={"lower": 0.3, "upper": 1.7},
+    )
+    assert Settings.model_validate(s.model_dump()) == s
+    assert Settings.model_validate_json(s.model_dump_json()) == s
