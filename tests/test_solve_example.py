@@ -74,8 +74,14 @@ def test_static_optimization_limit(example):
     differences = {}
     for label, changes in (
         ("default", {}),
-        ("limit", dict(activation_time_constant_s=0.005, deactivation_time_constant_s=0.005,
-                       tendon_stiffness=1000.0)),
+        (
+            "limit",
+            dict(
+                activation_time_constant_s=0.005,
+                deactivation_time_constant_s=0.005,
+                tendon_stiffness=1000.0,
+            ),
+        ),
     ):
         settings = Settings(formulation="F3", activation_lower_bound=0.0, **changes)
         dynamic = solve(example.trial, settings)
@@ -87,8 +93,7 @@ def test_static_optimization_limit(example):
 
 
 def test_a_failed_solve_says_so(example, tmp_path):
-    settings = Settings(formulation="F3", initial_guess="arbitrary",
-                        solver={"max_iterations": 3})
+    settings = Settings(formulation="F3", initial_guess="arbitrary", solver={"max_iterations": 3})
     with pytest.raises(SolverDidNotConverge, match="did not converge.*not a solution"):
         solve(example.trial, settings)
     solution = solve(example.trial, settings, raise_on_failure=False)
@@ -108,8 +113,11 @@ def test_solution_files(solutions, tmp_path):
     table = read_storage(folder / "activations.sto")
     np.testing.assert_allclose(table.values, solution.activations.to_numpy(), rtol=1e-12)
     moco = read_storage(folder / "moco_solution.sto")
-    np.testing.assert_allclose(moco.column("/forceset/soleus_r/activation"),
-                               solution.activations["soleus_r"].to_numpy(), rtol=1e-12)
+    np.testing.assert_allclose(
+        moco.column("/forceset/soleus_r/activation"),
+        solution.activations["soleus_r"].to_numpy(),
+        rtol=1e-12,
+    )
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["converged"] is True and summary["iterations"] == solution.iterations
     assert summary["settings"]["formulation"] == "F3"

@@ -30,15 +30,103 @@ COORDINATES = ("hip_flexion_r", "knee_angle_r", "ankle_angle_r")
 #: name, FM0 (N), lM0 (m), lTs (m), alpha0 (deg), moment arms (m) about hip, knee, ankle at q=0,
 #: their slope with the angle (m/rad), excitation burst centre (fraction of cycle), height, width
 _MUSCLES = (
-    ("hamstrings_r", 2594.0, 0.0976, 0.319, 0.0, (-0.060, -0.030, 0.0), (0.010, -0.010, 0.0), 0.95, 0.35, 8.0),
-    ("bifemsh_r", 804.0, 0.1730, 0.089, 23.0, (0.0, -0.030, 0.0), (0.0, -0.008, 0.0), 0.70, 0.25, 8.0),
-    ("glut_max_r", 1944.0, 0.1569, 0.111, 0.0, (-0.055, 0.0, 0.0), (0.015, 0.0, 0.0), 0.05, 0.40, 8.0),
-    ("iliopsoas_r", 2342.0, 0.1066, 0.142, 7.0, (0.035, 0.0, 0.0), (0.0, 0.0, 0.0), 0.55, 0.35, 8.0),
-    ("rect_fem_r", 1169.0, 0.0759, 0.336, 5.0, (0.030, 0.035, 0.0), (0.0, 0.008, 0.0), 0.58, 0.20, 10.0),
+    (
+        "hamstrings_r",
+        2594.0,
+        0.0976,
+        0.319,
+        0.0,
+        (-0.060, -0.030, 0.0),
+        (0.010, -0.010, 0.0),
+        0.95,
+        0.35,
+        8.0,
+    ),
+    (
+        "bifemsh_r",
+        804.0,
+        0.1730,
+        0.089,
+        23.0,
+        (0.0, -0.030, 0.0),
+        (0.0, -0.008, 0.0),
+        0.70,
+        0.25,
+        8.0,
+    ),
+    (
+        "glut_max_r",
+        1944.0,
+        0.1569,
+        0.111,
+        0.0,
+        (-0.055, 0.0, 0.0),
+        (0.015, 0.0, 0.0),
+        0.05,
+        0.40,
+        8.0,
+    ),
+    (
+        "iliopsoas_r",
+        2342.0,
+        0.1066,
+        0.142,
+        7.0,
+        (0.035, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        0.55,
+        0.35,
+        8.0,
+    ),
+    (
+        "rect_fem_r",
+        1169.0,
+        0.0759,
+        0.336,
+        5.0,
+        (0.030, 0.035, 0.0),
+        (0.0, 0.008, 0.0),
+        0.58,
+        0.20,
+        10.0,
+    ),
     ("vasti_r", 5000.0, 0.0993, 0.130, 3.0, (0.0, 0.045, 0.0), (0.0, 0.010, 0.0), 0.08, 0.40, 10.0),
-    ("gastroc_r", 2241.0, 0.0510, 0.384, 17.0, (0.0, -0.020, -0.050), (0.0, -0.005, 0.0), 0.40, 0.45, 10.0),
-    ("soleus_r", 3549.0, 0.0440, 0.248, 25.0, (0.0, 0.0, -0.050), (0.0, 0.0, -0.005), 0.38, 0.40, 8.0),
-    ("tib_ant_r", 1579.0, 0.0683, 0.243, 5.0, (0.0, 0.0, 0.040), (0.0, 0.0, 0.004), 0.70, 0.35, 6.0),
+    (
+        "gastroc_r",
+        2241.0,
+        0.0510,
+        0.384,
+        17.0,
+        (0.0, -0.020, -0.050),
+        (0.0, -0.005, 0.0),
+        0.40,
+        0.45,
+        10.0,
+    ),
+    (
+        "soleus_r",
+        3549.0,
+        0.0440,
+        0.248,
+        25.0,
+        (0.0, 0.0, -0.050),
+        (0.0, 0.0, -0.005),
+        0.38,
+        0.40,
+        8.0,
+    ),
+    (
+        "tib_ant_r",
+        1579.0,
+        0.0683,
+        0.243,
+        5.0,
+        (0.0, 0.0, 0.040),
+        (0.0, 0.0, 0.004),
+        0.70,
+        0.35,
+        6.0,
+    ),
 )
 
 
@@ -57,7 +145,12 @@ def joint_angles_rad(time_s: np.ndarray) -> np.ndarray:
     """Gait-like hip flexion, knee angle (negative = flexion) and ankle angle, 1-s cycle."""
     phase = 2 * np.pi * np.asarray(time_s)
     hip = 0.20 + 0.40 * np.cos(phase) + 0.05 * np.sin(2 * phase)
-    knee = -0.55 + 0.25 * np.cos(phase + 0.3) - 0.30 * np.cos(2 * phase - 1.0) + 0.05 * np.sin(3 * phase)
+    knee = (
+        -0.55
+        + 0.25 * np.cos(phase + 0.3)
+        - 0.30 * np.cos(2 * phase - 1.0)
+        + 0.05 * np.sin(3 * phase)
+    )
     ankle = 0.02 + 0.15 * np.sin(phase - 0.8) + 0.10 * np.cos(2 * phase + 0.4)
     return np.stack([hip, knee, ankle], axis=-1)
 
@@ -68,7 +161,9 @@ def joint_velocities_rad_per_s(time_s: np.ndarray, step_s: float = 1e-6) -> np.n
 
 def _burst(time_s, centre, height, concentration):
     """A periodic smooth burst (von Mises shape) on a 1-s cycle."""
-    return height * np.exp(concentration * (np.cos(2 * np.pi * (np.asarray(time_s) - centre)) - 1.0))
+    return height * np.exp(
+        concentration * (np.cos(2 * np.pi * (np.asarray(time_s) - centre)) - 1.0)
+    )
 
 
 def make_muscles() -> tuple[Muscle, ...]:
@@ -85,7 +180,10 @@ def _moment_arm_tables():
 
 
 def geometry_at(time_s: np.ndarray, muscles) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(lMT (n, M), vMT (n, M), moment arms (n, M, 3)) with d = r0 + r1 q and lMT = L0 - int d dq."""
+    """(lMT (n, M), vMT (n, M), moment arms (n, M, 3)).
+
+    d = r0 + r1 q and lMT = L0 - integral of d dq, so dlMT/dq = -d exactly.
+    """
     q = joint_angles_rad(time_s)
     qdot = joint_velocities_rad_per_s(time_s)
     r0, r1 = _moment_arm_tables()
@@ -99,7 +197,9 @@ def geometry_at(time_s: np.ndarray, muscles) -> tuple[np.ndarray, np.ndarray, np
     q_mean = joint_angles_rad(np.linspace(0.0, 1.0, 200, endpoint=False)).mean(axis=0)
 
     def excursion(angles):
-        return (r0[None] * angles[:, None, :] + 0.5 * r1[None] * angles[:, None, :] ** 2).sum(axis=2)
+        return (r0[None] * angles[:, None, :] + 0.5 * r1[None] * angles[:, None, :] ** 2).sum(
+            axis=2
+        )
 
     lengths = reference[None] - (excursion(q) - excursion(q_mean[None]))
     velocities = -(arms * qdot[:, None, :]).sum(axis=2)
@@ -132,8 +232,16 @@ def make_example(sample_rate_Hz: float = 100.0, padding_s: float = 0.1) -> Synth
     t_start = -1.0 - padding_s
     y0 = np.r_[true_excitations(np.array([t_start]))[0], np.full(M, 0.1)]
     time = np.arange(-padding_s, 1.0 + padding_s + 1e-9, 1.0 / sample_rate_Hz)
-    simulation = solve_ivp(rhs, (t_start, time[-1]), y0, method="LSODA", t_eval=time,
-                           rtol=1e-9, atol=1e-10, max_step=0.005)
+    simulation = solve_ivp(
+        rhs,
+        (t_start, time[-1]),
+        y0,
+        method="LSODA",
+        t_eval=time,
+        rtol=1e-9,
+        atol=1e-10,
+        max_step=0.005,
+    )
     if not simulation.success:  # pragma: no cover - deterministic
         raise RuntimeError(f"forward simulation of the example failed: {simulation.message}")
     a, ft = simulation.y[:M].T, simulation.y[M:].T

@@ -26,7 +26,8 @@ TABLES = {
     "tendon_forces_N.sto": ("tendon_forces_N", "tendon force (N)"),
     "fiber_lengths_normalized.sto": ("fiber_lengths_normalized", "normalized fiber length lM/lM0"),
     "fiber_velocities_normalized.sto": (
-        "fiber_velocities_normalized", "normalized fiber velocity vM/vMmax",
+        "fiber_velocities_normalized",
+        "normalized fiber velocity vM/vMmax",
     ),
     "reserve_torques_Nm.sto": ("reserve_torques_Nm", "reserve torques (N m)"),
 }
@@ -52,23 +53,44 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
             "--overwrite (overwrite=True) to replace it"
         )
     folder.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".partial", dir=folder.parent))
+    staging = Path(
+        tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".partial", dir=folder.parent)
+    )
     try:
         status = {"status": solution.status, "converged": str(solution.converged).lower()}
         time = solution.time_s
         for file_name, (attribute, title) in TABLES.items():
             table = getattr(solution, attribute)
-            write_storage(staging / file_name, time, (list(table.columns), table.to_numpy()),
-                          name=title, extra_header=status)
+            write_storage(
+                staging / file_name,
+                time,
+                (list(table.columns), table.to_numpy()),
+                name=title,
+                extra_header=status,
+            )
         moments = {}
         for coordinate in solution.moments_id_Nm.columns:
             moments[f"{coordinate}_moment_id"] = solution.moments_id_Nm[coordinate].to_numpy()
-            moments[f"{coordinate}_moment_muscles"] = solution.muscle_moments_Nm[coordinate].to_numpy()
-            moments[f"{coordinate}_moment_reserve"] = solution.reserve_torques_Nm[coordinate].to_numpy()
-        write_storage(staging / "moments_Nm.sto", time, moments, name="joint moments (N m)",
-                      extra_header=status)
-        write_storage(staging / MOCO_SOLUTION, time, moco_columns(solution),
-                      name="muscle_redundancy solution", extra_header=status)
+            moments[f"{coordinate}_moment_muscles"] = solution.muscle_moments_Nm[
+                coordinate
+            ].to_numpy()
+            moments[f"{coordinate}_moment_reserve"] = solution.reserve_torques_Nm[
+                coordinate
+            ].to_numpy()
+        write_storage(
+            staging / "moments_Nm.sto",
+            time,
+            moments,
+            name="joint moments (N m)",
+            extra_header=status,
+        )
+        write_storage(
+            staging / MOCO_SOLUTION,
+            time,
+            moco_columns(solution),
+            name="muscle_redundancy solution",
+            extra_header=status,
+        )
         summary = solution.summary()
         summary["versions"] = _versions()
         (staging / SUMMARY).write_text(json.dumps(summary, indent=2, default=_json_default))
@@ -96,9 +118,9 @@ def moco_columns(solution) -> dict:
     columns = {}
     for muscle in solution.activations.columns:
         columns[f"/forceset/{muscle}/activation"] = solution.activations[muscle].to_numpy()
-        columns[f"/forceset/{muscle}/normalized_tendon_force"] = (
-            solution.tendon_forces_normalized[muscle].to_numpy()
-        )
+        columns[f"/forceset/{muscle}/normalized_tendon_force"] = solution.tendon_forces_normalized[
+            muscle
+        ].to_numpy()
     for muscle in solution.excitations.columns:
         columns[f"/forceset/{muscle}"] = solution.excitations[muscle].to_numpy()
     scale = solution.settings.get("reserve_scale_Nm", 1.0)

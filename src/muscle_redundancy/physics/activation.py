@@ -48,7 +48,10 @@ class ActivationDynamics:
         rate = np.asarray(activation_rate, dtype=float)
         g = 0.5 + 1.5 * a
         # first guess from the averaged time constant (b -> 0: f = 0)
-        e = a + rate / (0.5 / (self.activation_time_constant_s * g) + 0.5 * g / self.deactivation_time_constant_s)
+        e = a + rate / (
+            0.5 / (self.activation_time_constant_s * g)
+            + 0.5 * g / self.deactivation_time_constant_s
+        )
         for _ in range(20):
             residual = self.derivative(e, a) - rate
             step = 1e-7

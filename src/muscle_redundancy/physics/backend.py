@@ -13,8 +13,14 @@ from types import SimpleNamespace
 import numpy as np
 
 _NUMPY = SimpleNamespace(
-    exp=np.exp, log=np.log, sqrt=np.sqrt, tanh=np.tanh, sinh=np.sinh, cosh=np.cosh,
-    asinh=np.arcsinh, where=np.where,
+    exp=np.exp,
+    log=np.log,
+    sqrt=np.sqrt,
+    tanh=np.tanh,
+    sinh=np.sinh,
+    cosh=np.cosh,
+    asinh=np.arcsinh,
+    where=np.where,
 )
 _CASADI = None
 

@@ -77,7 +77,9 @@ class TendonForceLength:
     def stiffness_for_strain(self, strain_at_one_normalized_force: float) -> float:
         """kT such that ft(1 + strain) = 1 (OpenSim's tendon_strain_at_one_norm_force);
         exact for an unshifted curve."""
-        return math.log((1.0 + self.c3) / self.c1) / (1.0 + strain_at_one_normalized_force - self.c2)
+        return math.log((1.0 + self.c3) / self.c1) / (
+            1.0 + strain_at_one_normalized_force - self.c2
+        )
 
 
 @dataclass(frozen=True)
@@ -206,7 +208,9 @@ class ForceVelocity:
         z = (force_velocity_multiplier - self.d4) / self.d1
         z0 = argument_limit
         s0, c0 = math.sinh(z0), math.cosh(z0)
-        sinh_z = m.where(z > z0, s0 + c0 * (z - z0), m.where(z < -z0, -s0 + c0 * (z + z0), m.sinh(z)))
+        sinh_z = m.where(
+            z > z0, s0 + c0 * (z - z0), m.where(z < -z0, -s0 + c0 * (z + z0), m.sinh(z))
+        )
         return (sinh_z - self.d3) / self.d2
 
 
@@ -268,7 +272,9 @@ class NoPassiveForce:
         return 0.0 * normalized_fiber_length
 
 
-def adjusted_curves(curves: CurveSet, *, ignore_passive: bool = False, active_width_scale: float = 1.0) -> CurveSet:
+def adjusted_curves(
+    curves: CurveSet, *, ignore_passive: bool = False, active_width_scale: float = 1.0
+) -> CurveSet:
     """A curve set with the passive curve removed and/or the active curve widened."""
     from dataclasses import replace
 

@@ -56,7 +56,9 @@ class MuscleParameters:
             ),
             tendon_stiffness=np.array(
                 [
-                    curves.tendon.tendon_stiffness if m.tendon_stiffness is None else m.tendon_stiffness
+                    curves.tendon.tendon_stiffness
+                    if m.tendon_stiffness is None
+                    else m.tendon_stiffness
                     for m in muscles
                 ]
             ),
@@ -85,7 +87,10 @@ class MusculotendonState:
 
 
 def fiber_force_along_tendon(curves, params, activation, l_m_norm, v_m_norm, cos_alpha):
-    """(a fact(l~M) fv(v~M) + fpas(l~M)) cos(alpha): fiber force along the tendon / FM0 (eqs. 4, 7)."""
+    """(a fact(l~M) fv(v~M) + fpas(l~M)) cos(alpha): fiber force along the tendon / FM0.
+
+    Eqs. 4 and 7 of the paper.
+    """
     active = activation * curves.active_force_length(l_m_norm) * curves.force_velocity(v_m_norm)
     return (active + curves.passive_force_length(l_m_norm)) * cos_alpha
 
@@ -128,9 +133,13 @@ def tendon_force_explicit(curves, params, activation, tendon_force_norm, lMT_m, 
     """
     kT = params.tendon_stiffness
     l_t_norm = curves.tendon.inverse(tendon_force_norm, kT)
-    l_m, cos_alpha = geometry_from_tendon_length(params, lMT_m, l_t_norm * params.tendon_slack_length_m)
+    l_m, cos_alpha = geometry_from_tendon_length(
+        params, lMT_m, l_t_norm * params.tendon_slack_length_m
+    )
     l_m_norm = l_m / params.optimal_fiber_length_m
-    v_m_norm = _fiber_velocity_from_force(curves, activation, l_m_norm, tendon_force_norm / cos_alpha)
+    v_m_norm = _fiber_velocity_from_force(
+        curves, activation, l_m_norm, tendon_force_norm / cos_alpha
+    )
     v_t = vMT_m_per_s - v_m_norm * params.max_contraction_velocity_m_per_s / cos_alpha
     rate = curves.tendon.derivative(l_t_norm, kT) * v_t / params.tendon_slack_length_m
     return rate, MusculotendonState(tendon_force_norm, l_m_norm, v_m_norm, cos_alpha, l_t_norm)
@@ -144,12 +153,16 @@ def fiber_length_explicit(curves, params, activation, l_m_norm, lMT_m, vMT_m_per
     l_t, cos_alpha = geometry_from_fiber_length(params, lMT_m, l_m_norm)
     l_t_norm = l_t / params.tendon_slack_length_m
     tendon_force_norm = curves.tendon(l_t_norm, params.tendon_stiffness)
-    v_m_norm = _fiber_velocity_from_force(curves, activation, l_m_norm, tendon_force_norm / cos_alpha)
+    v_m_norm = _fiber_velocity_from_force(
+        curves, activation, l_m_norm, tendon_force_norm / cos_alpha
+    )
     rate = params.max_contraction_velocity_m_per_s / params.optimal_fiber_length_m * v_m_norm
     return rate, MusculotendonState(tendon_force_norm, l_m_norm, v_m_norm, cos_alpha, l_t_norm)
 
 
-def tendon_force_implicit(curves, params, activation, tendon_force_norm, tendon_force_control, lMT_m, vMT_m_per_s):
+def tendon_force_implicit(
+    curves, params, activation, tendon_force_norm, tendon_force_control, lMT_m, vMT_m_per_s
+):
     """Formulation 3: residual of the Hill equilibrium with dF~T/dt = 10 uF (supplement S24-S28).
 
     residual = (a fact fv(v~M) + fpas) cos(alpha) - F~T (normalized by FM0; the supplement's
@@ -157,7 +170,9 @@ def tendon_force_implicit(curves, params, activation, tendon_force_norm, tendon_
     """
     kT = params.tendon_stiffness
     l_t_norm = curves.tendon.inverse(tendon_force_norm, kT)
-    l_m, cos_alpha = geometry_from_tendon_length(params, lMT_m, l_t_norm * params.tendon_slack_length_m)
+    l_m, cos_alpha = geometry_from_tendon_length(
+        params, lMT_m, l_t_norm * params.tendon_slack_length_m
+    )
     l_m_norm = l_m / params.optimal_fiber_length_m
     tendon_force_rate = TENDON_FORCE_RATE_SCALE_PER_S * tendon_force_control
     v_t = tendon_force_rate / curves.tendon.derivative(l_t_norm, kT) * params.tendon_slack_length_m
@@ -178,7 +193,9 @@ def fiber_length_implicit(curves, params, activation, l_m_norm, fiber_velocity_c
     l_t_norm = l_t / params.tendon_slack_length_m
     tendon_force_norm = curves.tendon(l_t_norm, params.tendon_stiffness)
     residual = (
-        fiber_force_along_tendon(curves, params, activation, l_m_norm, fiber_velocity_control, cos_alpha)
+        fiber_force_along_tendon(
+            curves, params, activation, l_m_norm, fiber_velocity_control, cos_alpha
+        )
         - tendon_force_norm
     )
     return residual, MusculotendonState(

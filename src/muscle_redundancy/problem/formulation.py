@@ -1,12 +1,12 @@
 """The contraction-dynamics formulations of De Groote et al. (2016), as one enum.
 
-| value   | paper | state | extra control | dynamics                     | Hill model as            |
-|---------|-------|-------|---------------|------------------------------|--------------------------|
-| ``F1``  | 1     | F~T   | -             | dF~T/dt = f1(a, F~T)         | inside f1 (divides by a) |
-| ``F2``  | 2     | l~M   | -             | dl~M/dt = f2(a, l~M)         | inside f2 (divides by a) |
-| ``F3``  | 3     | F~T   | uF            | dF~T/dt = 10 uF              | path constraint          |
-| ``F4``  | 4     | l~M   | uv = v~M      | dl~M/dt = (vMmax/lM0) uv     | path constraint          |
-| ``rigid`` | -   | -     | -             | lT = lTs (F~T algebraic)     | -                        |
+| value | paper | state | extra control | dynamics                 | Hill model as     |
+|-------|-------|-------|---------------|--------------------------|-------------------|
+| F1    | 1     | F~T   | -             | dF~T/dt = f1(a, F~T)     | inside f1 (1/a)   |
+| F2    | 2     | l~M   | -             | dl~M/dt = f2(a, l~M)     | inside f2 (1/a)   |
+| F3    | 3     | F~T   | uF            | dF~T/dt = 10 uF          | path constraint   |
+| F4    | 4     | l~M   | uv = v~M      | dl~M/dt = (vMmax/lM0) uv | path constraint   |
+| rigid | -     | -     | -             | lT = lTs (F~T algebraic) | -                 |
 """
 
 from __future__ import annotations

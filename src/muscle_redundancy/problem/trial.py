@@ -56,7 +56,9 @@ class Trial:
             )
         expected = (len(self.geometry.time_s), len(self.geometry.coordinate_names))
         if np.shape(self.moments_Nm) != expected:
-            raise ValueError(f"moments_Nm has shape {np.shape(self.moments_Nm)}, expected {expected}")
+            raise ValueError(
+                f"moments_Nm has shape {np.shape(self.moments_Nm)}, expected {expected}"
+            )
         time = np.asarray(self.geometry.time_s)
         if len(time) < 4 or np.any(np.diff(time) <= 0):
             raise ValueError("trial time samples must be at least 4 and strictly increasing")

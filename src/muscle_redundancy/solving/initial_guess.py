@@ -42,9 +42,13 @@ def equilibrium_tendon_force(curves, params, activation, lMT_m, vMT_m_per_s, upp
 
     def residual(ft):
         l_t_norm = curves.tendon.inverse(ft, params.tendon_stiffness)
-        l_m, cos_alpha = mt.geometry_from_tendon_length(params, lMT_m, l_t_norm * params.tendon_slack_length_m)
+        l_m, cos_alpha = mt.geometry_from_tendon_length(
+            params, lMT_m, l_t_norm * params.tendon_slack_length_m
+        )
         l_m_norm = l_m / params.optimal_fiber_length_m
-        force = mt.fiber_force_along_tendon(curves, params, activation, l_m_norm, v_rigid, cos_alpha)
+        force = mt.fiber_force_along_tendon(
+            curves, params, activation, l_m_norm, v_rigid, cos_alpha
+        )
         return np.where(cos_alpha > 0, force - ft, -ft - 1.0)
 
     low = np.zeros(np.broadcast(activation, lMT_m).shape)
@@ -68,11 +72,15 @@ def static_optimization_guess(problem: MuscleRedundancyNLP):
     U = np.zeros((model.n_controls, grid.n_collocated))
     X[:M] = a
     U[:M] = a[:, grid.collocated]
-    U[M + model.n_extra:] = so.reserve_controls.T[:, grid.collocated]
+    U[M + model.n_extra :] = so.reserve_controls.T[:, grid.collocated]
     if formulation.has_contraction_state:
         inputs = problem.node_inputs
         ft = equilibrium_tendon_force(
-            problem.curves, problem.params, a.T, inputs.lengths_m, inputs.velocities_m_per_s,
+            problem.curves,
+            problem.params,
+            a.T,
+            inputs.lengths_m,
+            inputs.velocities_m_per_s,
             upper=settings.tendon_force_bounds.upper,
         )  # (n_nodes, M)
         times = grid.node_times_s
@@ -87,10 +95,16 @@ def static_optimization_guess(problem: MuscleRedundancyNLP):
             )
             state = (l_m / problem.params.optimal_fiber_length_m).T
             rate = np.gradient(state, times, axis=1)
-            extra = rate * (problem.params.optimal_fiber_length_m / problem.params.max_contraction_velocity_m_per_s)[:, None]
+            extra = (
+                rate
+                * (
+                    problem.params.optimal_fiber_length_m
+                    / problem.params.max_contraction_velocity_m_per_s
+                )[:, None]
+            )
         X[M:] = state
         if model.n_extra:
-            U[M:M + M] = extra[:, grid.collocated]
+            U[M : M + M] = extra[:, grid.collocated]
     return _clip(problem, problem.pack(X, U)), so
 
 

@@ -63,7 +63,9 @@ def prepare(trial: Trial, settings: Settings | None = None) -> PreparedProblem:
     return PreparedProblem(nlp, guess, _time.perf_counter() - started, so)
 
 
-def solve(trial: Trial, settings: Settings | None = None, raise_on_failure: bool = True) -> Solution:
+def solve(
+    trial: Trial, settings: Settings | None = None, raise_on_failure: bool = True
+) -> Solution:
     """Solve the muscle redundancy problem of one trial.
 
     Raises ``SolverDidNotConverge`` (with the solution attached) when IPOPT fails, unless
@@ -78,11 +80,18 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     build_started = _time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         log_path = os.path.join(tmp, "ipopt.log")
-        solver = ca.nlpsol("muscle_redundancy", "ipopt", problem.nlp, ipopt_options(settings, log_path))
+        solver = ca.nlpsol(
+            "muscle_redundancy", "ipopt", problem.nlp, ipopt_options(settings, log_path)
+        )
         build_s = _time.perf_counter() - build_started
         wall0, cpu0 = _time.perf_counter(), _time.process_time()
-        result = solver(x0=prepared.initial_guess, lbx=problem.lbw, ubx=problem.ubw,
-                        lbg=problem.lbg, ubg=problem.ubg)
+        result = solver(
+            x0=prepared.initial_guess,
+            lbx=problem.lbw,
+            ubx=problem.ubw,
+            lbg=problem.lbg,
+            ubg=problem.ubg,
+        )
         wall, cpu = _time.perf_counter() - wall0, _time.process_time() - cpu0
         stats = solver.stats()
         try:
@@ -91,8 +100,9 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         except OSError:
             log = ""
     w = np.array(result["x"]).ravel()
-    solution = collect_solution(problem, w, stats, float(result["f"]), wall, cpu,
-                                prepared.build_time_s + build_s, log)
+    solution = collect_solution(
+        problem, w, stats, float(result["f"]), wall, cpu, prepared.build_time_s + build_s, log
+    )
     if prepared.static_optimization is not None:
         solution.info["static_optimization_time_s"] = prepared.static_optimization.wall_time_s
     if raise_on_failure:
@@ -100,10 +110,12 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     return solution
 
 
-def collect_solution(problem: MuscleRedundancyNLP, w, stats, objective, wall, cpu, build, log) -> Solution:
+def collect_solution(
+    problem: MuscleRedundancyNLP, w, stats, objective, wall, cpu, build, log
+) -> Solution:
     X, U = problem.unpack(w)
     grid, model = problem.grid, problem.model
-    M, K = model.n_muscles, model.n_coordinates
+    M = model.n_muscles
     outputs = problem.evaluate_outputs(X, U)
     times = grid.collocated_times_s
     start, end = problem.trial.cycle_s
@@ -138,14 +150,18 @@ def collect_solution(problem: MuscleRedundancyNLP, w, stats, objective, wall, cp
         tendon_forces_N=table(ft * fm0, muscles),
         fiber_lengths_normalized=table(outputs["fiber_length"], muscles),
         fiber_velocities_normalized=table(outputs["fiber_velocity"], muscles),
-        reserve_torques_Nm=table(U[M + model.n_extra:] * problem.settings.reserve_scale_Nm, coords),
+        reserve_torques_Nm=table(
+            U[M + model.n_extra :] * problem.settings.reserve_scale_Nm, coords
+        ),
         moments_id_Nm=table(inputs.moments_Nm[grid.collocated].T, coords),
         muscle_moments_Nm=table(muscle_moments, coords),
         settings=problem.settings.model_dump(mode="json"),
-        info={"mesh_intervals": len(grid.mesh_times_s) - 1,
-              "padded_window_s": list(problem.padded_window_s),
-              "window_s": [start, end],
-              "nlp_variables": int(problem.nlp["x"].shape[0]),
-              "nlp_constraints": int(problem.nlp["g"].shape[0])},
+        info={
+            "mesh_intervals": len(grid.mesh_times_s) - 1,
+            "padded_window_s": list(problem.padded_window_s),
+            "window_s": [start, end],
+            "nlp_variables": int(problem.nlp["x"].shape[0]),
+            "nlp_constraints": int(problem.nlp["g"].shape[0]),
+        },
         ipopt_log=log,
     )

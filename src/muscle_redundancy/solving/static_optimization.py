@@ -48,8 +48,9 @@ class StaticOptimizationResult:
     _reserve_scale_Nm: float = 150.0
 
 
-def solve_static_optimization(trial: Trial, settings: Settings | None = None, time_s=None,
-                              inputs: TrialInputs | None = None) -> StaticOptimizationResult:
+def solve_static_optimization(
+    trial: Trial, settings: Settings | None = None, time_s=None, inputs: TrialInputs | None = None
+) -> StaticOptimizationResult:
     """Rigid-tendon static optimization at ``time_s`` (default: the trial's samples).
 
     The activation lower bound is 0, as in the paper's static optimization; the reserve scale
@@ -74,12 +75,15 @@ def solve_static_optimization(trial: Trial, settings: Settings | None = None, ti
     rhs = inputs.moments_Nm - np.einsum("nmk,nm->nk", inputs.moment_arms_m, fm0 * passive)
     rows = (np.arange(n)[:, None, None] * K + np.arange(K)[None, None, :]) * np.ones((1, M, 1))
     cols = (np.arange(n)[:, None, None] * M + np.arange(M)[None, :, None]) * np.ones((1, 1, K))
-    A_muscle = sparse.csr_matrix((coeff.ravel(), (rows.ravel().astype(int), cols.ravel().astype(int))),
-                                 shape=(n * K, n * M))
+    A_muscle = sparse.csr_matrix(
+        (coeff.ravel(), (rows.ravel().astype(int), cols.ravel().astype(int))), shape=(n * K, n * M)
+    )
     A_reserve = sparse.identity(n * K, format="csr") * Tmax
     A = sparse.hstack([A_muscle, A_reserve], format="csc")
     n_var = n * (M + K)
-    H = sparse.diags(np.r_[np.full(n * M, 2.0), np.full(n * K, 2.0 * settings.reserve_weight)], format="csc")
+    H = sparse.diags(
+        np.r_[np.full(n * M, 2.0), np.full(n * K, 2.0 * settings.reserve_weight)], format="csc"
+    )
     # the tendon only pulls: A a + P >= tendon_force_bounds.lower, i.e. a bound on a
     # (the paper's passive curve is slightly negative below optimal length)
     a_lower = np.clip((settings.tendon_force_bounds.lower - passive) / active, 0.0, 1.0)
@@ -94,9 +98,15 @@ def solve_static_optimization(trial: Trial, settings: Settings | None = None, ti
     options = {
         "print_time": False,
         "ipopt": {
-            "print_level": 0, "sb": "yes", "tol": 1e-8, "hessian_constant": "yes",
-            "jac_c_constant": "yes", "jac_d_constant": "yes", "mu_strategy": "adaptive",
-            "linear_solver": settings.solver.linear_solver, "max_iter": 500,
+            "print_level": 0,
+            "sb": "yes",
+            "tol": 1e-8,
+            "hessian_constant": "yes",
+            "jac_c_constant": "yes",
+            "jac_d_constant": "yes",
+            "mu_strategy": "adaptive",
+            "linear_solver": settings.solver.linear_solver,
+            "max_iter": 500,
         },
     }
     solver = ca.nlpsol("static_optimization", "ipopt", nlp, options)
@@ -107,14 +117,21 @@ def solve_static_optimization(trial: Trial, settings: Settings | None = None, ti
     wall = _time.perf_counter() - started
     values = np.array(solution["x"]).ravel()
     a = values[: n * M].reshape(n, M)
-    eT = values[n * M:].reshape(n, K)
+    eT = values[n * M :].reshape(n, K)
     result = StaticOptimizationResult(
-        time_s=t, activations=a, reserve_controls=eT,
+        time_s=t,
+        activations=a,
+        reserve_controls=eT,
         tendon_forces_normalized=active * a + passive,
-        fiber_lengths_normalized=l_m, fiber_velocities_normalized=v_m,
-        objective=float(solution["f"]), converged=bool(stats["success"]),
-        status=str(stats["return_status"]), iterations=int(stats["iter_count"]),
-        wall_time_s=wall, muscle_names=trial.muscle_names, coordinate_names=trial.coordinate_names,
+        fiber_lengths_normalized=l_m,
+        fiber_velocities_normalized=v_m,
+        objective=float(solution["f"]),
+        converged=bool(stats["success"]),
+        status=str(stats["return_status"]),
+        iterations=int(stats["iter_count"]),
+        wall_time_s=wall,
+        muscle_names=trial.muscle_names,
+        coordinate_names=trial.coordinate_names,
     )
     result._reserve_scale_Nm = Tmax
     return result

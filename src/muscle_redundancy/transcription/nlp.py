@@ -45,8 +45,8 @@ from ..physics.curves import CurveSet, adjusted_curves
 from ..problem.formulation import Formulation
 from ..problem.settings import Settings
 from ..problem.trial import Trial, TrialInputs
-from .grid import CollocationGrid
 from . import make_grid
+from .grid import CollocationGrid
 
 
 def curves_for(settings: Settings) -> CurveSet:
@@ -65,11 +65,15 @@ def activation_for(settings: Settings) -> ActivationDynamics:
     )
 
 
-def muscle_parameters_for(trial: Trial, settings: Settings, curves: CurveSet) -> mt.MuscleParameters:
+def muscle_parameters_for(
+    trial: Trial, settings: Settings, curves: CurveSet
+) -> mt.MuscleParameters:
     muscles = trial.muscles
     if settings.tendon_stiffness is not None:
         muscles = [
-            m if m.tendon_stiffness is not None else m.with_changes(tendon_stiffness=settings.tendon_stiffness)
+            m
+            if m.tendon_stiffness is not None
+            else m.with_changes(tendon_stiffness=settings.tendon_stiffness)
             for m in muscles
         ]
     return mt.MuscleParameters.from_muscles(muscles, curves)
@@ -91,8 +95,14 @@ class PointModel:
     n_extra: int
 
 
-def build_point_model(formulation: Formulation, curves: CurveSet, activation: ActivationDynamics,
-                      params: mt.MuscleParameters, settings: Settings, n_coordinates: int) -> PointModel:
+def build_point_model(
+    formulation: Formulation,
+    curves: CurveSet,
+    activation: ActivationDynamics,
+    params: mt.MuscleParameters,
+    settings: Settings,
+    n_coordinates: int,
+) -> PointModel:
     M, K = len(params.max_isometric_force_N), n_coordinates
     has_state = formulation.has_contraction_state
     n_extra = M if formulation.is_implicit else 0
@@ -102,10 +112,10 @@ def build_point_model(formulation: Formulation, curves: CurveSet, activation: Ac
     u = ca.SX.sym("u", n_controls)
     data = ca.SX.sym("data", 2 * M + M * K + K)
     a, s = x[:M], x[M:]
-    e, extra, reserve = u[:M], u[M:M + n_extra], u[M + n_extra:]
-    lMT, vMT = data[:M], data[M:2 * M]
-    arms = ca.reshape(data[2 * M:2 * M + M * K], K, M).T  # (M, K)
-    moments_id = data[2 * M + M * K:]
+    e, extra, reserve = u[:M], u[M : M + n_extra], u[M + n_extra :]
+    lMT, vMT = data[:M], data[M : 2 * M]
+    arms = ca.reshape(data[2 * M : 2 * M + M * K], K, M).T  # (M, K)
+    moments_id = data[2 * M + M * K :]
 
     adot = activation.derivative(e, a)
     equilibrium = ca.SX(0, 1)
@@ -124,9 +134,9 @@ def build_point_model(formulation: Formulation, curves: CurveSet, activation: Ac
         sdot = ca.SX(0, 1)
     xdot = ca.vertcat(adot, sdot)
     tendon_force_N = params.max_isometric_force_N * state.normalized_tendon_force
-    moments = (ca.mtimes(arms.T, tendon_force_N) + settings.reserve_scale_Nm * reserve - moments_id) / (
-        settings.reserve_scale_Nm
-    )
+    moments = (
+        ca.mtimes(arms.T, tendon_force_N) + settings.reserve_scale_Nm * reserve - moments_id
+    ) / (settings.reserve_scale_Nm)
     integrand = ca.sumsqr(e) + settings.reserve_weight * ca.sumsqr(reserve)
     if n_extra and settings.extra_control_weight > 0:
         integrand += settings.extra_control_weight * ca.sumsqr(extra)
@@ -137,13 +147,22 @@ def build_point_model(formulation: Formulation, curves: CurveSet, activation: Ac
     else:
         other = ca.SX(0, 1)
     dynamics = ca.Function(
-        "point_dynamics", [x, u, data], [xdot, equilibrium, moments, integrand, other],
-        ["x", "u", "data"], ["xdot", "equilibrium", "moments", "integrand", "other_state"],
+        "point_dynamics",
+        [x, u, data],
+        [xdot, equilibrium, moments, integrand, other],
+        ["x", "u", "data"],
+        ["xdot", "equilibrium", "moments", "integrand", "other_state"],
     )
     outputs = ca.Function(
-        "point_outputs", [x, u, data],
-        [state.normalized_tendon_force, state.normalized_fiber_length, state.normalized_fiber_velocity],
-        ["x", "u", "data"], ["tendon_force", "fiber_length", "fiber_velocity"],
+        "point_outputs",
+        [x, u, data],
+        [
+            state.normalized_tendon_force,
+            state.normalized_fiber_length,
+            state.normalized_fiber_velocity,
+        ],
+        ["x", "u", "data"],
+        ["tendon_force", "fiber_length", "fiber_velocity"],
     )
     return PointModel(dynamics, outputs, M, K, n_states, n_controls, n_extra)
 
@@ -214,10 +233,14 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     params = muscle_parameters_for(trial, settings, curves)
     (start, end), _, _ = trial.padded_window_s(settings.padding_samples)
     n_intervals = settings.number_of_intervals(end - start)
-    grid = make_grid(settings.transcription, np.linspace(start, end, n_intervals + 1), settings.radau_degree)
+    grid = make_grid(
+        settings.transcription, np.linspace(start, end, n_intervals + 1), settings.radau_degree
+    )
     inputs = trial.splines().evaluate(grid.node_times_s)
     data = pack_data(inputs)
-    model = build_point_model(formulation, curves, activation, params, settings, len(trial.coordinate_names))
+    model = build_point_model(
+        formulation, curves, activation, params, settings, len(trial.coordinate_names)
+    )
 
     M, K = model.n_muscles, model.n_coordinates
     X = ca.MX.sym("X", model.n_states, grid.n_nodes)
@@ -226,7 +249,9 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     xdot, equilibrium, moments, integrand, other = mapped(
         X[:, grid.collocated], U, ca.DM(data[:, grid.collocated])
     )
-    defects = ca.mtimes(X, ca.DM(grid.state_matrix.T)) - ca.mtimes(xdot, ca.DM(grid.derivative_matrix.T))
+    defects = ca.mtimes(X, ca.DM(grid.state_matrix.T)) - ca.mtimes(
+        xdot, ca.DM(grid.derivative_matrix.T)
+    )
     cost = ca.mtimes(integrand, ca.DM(grid.quadrature_weights_s))
     g = ca.vertcat(ca.vec(defects), ca.vec(equilibrium), ca.vec(moments), ca.vec(other))
     w = ca.vertcat(ca.vec(X), ca.vec(U))
@@ -249,9 +274,20 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     lbg = np.r_[lbg, np.tile(lo, grid.n_collocated)]
     ubg = np.r_[ubg, np.tile(hi, grid.n_collocated)]
     return MuscleRedundancyNLP(
-        trial=trial, settings=settings, grid=grid, model=model, params=params, curves=curves,
-        activation=activation, node_inputs=inputs, node_data=data,
-        nlp={"x": w, "f": cost, "g": g}, lbw=lbw, ubw=ubw, lbg=lbg, ubg=ubg,
+        trial=trial,
+        settings=settings,
+        grid=grid,
+        model=model,
+        params=params,
+        curves=curves,
+        activation=activation,
+        node_inputs=inputs,
+        node_data=data,
+        nlp={"x": w, "f": cost, "g": g},
+        lbw=lbw,
+        ubw=ubw,
+        lbg=lbg,
+        ubg=ubg,
         padded_window_s=(start, end),
     )
 
@@ -259,7 +295,9 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
 def fiber_length_lower_bounds(settings: Settings, trial: Trial) -> np.ndarray:
     """Per-muscle lower bound of l~M: the setting, raised to sin(alpha0) + margin."""
     sin_alpha0 = np.array([np.sin(m.pennation_angle_at_optimal_rad) for m in trial.muscles])
-    return np.maximum(settings.fiber_length_bounds.lower, sin_alpha0 + settings.fiber_length_margin_above_width)
+    return np.maximum(
+        settings.fiber_length_bounds.lower, sin_alpha0 + settings.fiber_length_margin_above_width
+    )
 
 
 def _state_bounds(formulation, settings, trial, M):

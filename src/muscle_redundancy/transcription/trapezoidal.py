@@ -19,7 +19,8 @@ def trapezoidal_grid(mesh_times_s: np.ndarray) -> CollocationGrid:
     h = np.diff(mesh)
     rows = np.arange(n)
     state = sparse.csr_matrix(
-        (np.r_[-np.ones(n), np.ones(n)], (np.r_[rows, rows], np.r_[rows, rows + 1])), shape=(n, n + 1)
+        (np.r_[-np.ones(n), np.ones(n)], (np.r_[rows, rows], np.r_[rows, rows + 1])),
+        shape=(n, n + 1),
     )
     derivative = sparse.csr_matrix(
         (np.r_[h / 2, h / 2], (np.r_[rows, rows], np.r_[rows, rows + 1])), shape=(n, n + 1)
