@@ -74,7 +74,7 @@ def demo(
 
 
 def _fail(message: str, code: int = 2) -> typer.Exit:
-    console.print(f"[bold red]error:[/bold red] {escape(message)}")
+    console.print(f"[bold red]error:[/bold red] {escape(message)}", soft_wrap=True)
     return typer.Exit(code)
 
 
@@ -189,7 +189,8 @@ def solve_command(
         console.print(
             f"[bold red]NOT CONVERGED[/bold red] [red]({escape(solution.status)} after "
             f"{solution.iterations} iterations): the results written to {escape(str(folder))} "
-            "are the solver's last iterate for diagnosis; the results are not a solution.[/red]"
+            "are the solver's last iterate for diagnosis; the results are not a solution.[/red]",
+            soft_wrap=True,
         )
         raise typer.Exit(1)
     s = solution

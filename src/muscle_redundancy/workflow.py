@@ -38,7 +38,7 @@ from .io.preprocessing import (
 from .problem.muscle_geometry import MuscleGeometry
 from .problem.trial import Trial
 
-__all__ = ["TrialInputError", "load_trial", "solve_config"]
+__all__ = ["TrialInputError", "fiber_length_warnings", "load_trial", "solve_config"]
 
 NOT_CONVERGED_FILE = "NOT_CONVERGED.txt"
 CONFIG_FILE = "config.json"
@@ -296,6 +296,33 @@ def load_trial(config: TrialConfig | str | Path) -> Trial:
         raise TrialInputError(str(error)) from None
 
 
+def fiber_length_warnings(trial: Trial, settings) -> list[str]:
+    """Muscles whose fiber would be shorter than its lower bound even with a slack tendon.
+
+    Rigid-tendon estimate: l~M = sqrt((lMT - lTs)^2 + w^2) / lM0 with the tendon at slack
+    length (a tendon force of zero stretches it only ~0.1 %). Below the per-muscle lower bound
+    (``fiber_length_bounds.lower``, raised to sin(alpha0) + margin) the problem is infeasible.
+    """
+    notes = []
+    lengths = trial.geometry.lengths_m
+    for i, m in enumerate(trial.muscles):
+        lower = max(settings.fiber_length_bounds.lower,
+                    np.sin(m.pennation_angle_at_optimal_rad)
+                    + settings.fiber_length_margin_above_width)
+        along = np.maximum(lengths[:, i] - m.tendon_slack_length_m, 0.0)
+        fiber = np.sqrt(along**2 + m.fiber_width_m**2) / m.optimal_fiber_length_m
+        k = int(np.argmin(fiber))
+        if fiber[k] < lower - 1e-3:
+            notes.append(
+                f"muscle {m.name!r}: at {trial.time_s[k]:g} s its fiber would be at "
+                f"{fiber[k]:.3f} optimal lengths even with a slack tendon, below its lower bound "
+                f"{lower:.3f}; the problem is probably infeasible there. Lower "
+                "settings.fiber_length_bounds.lower (the authors' v2.1 solver uses 0.2), or "
+                "check the muscle's tendon slack length"
+            )
+    return notes
+
+
 def _check_output(folder: Path, overwrite: bool) -> None:
     if folder.exists() and not overwrite:
         raise TrialInputError(
@@ -318,6 +345,9 @@ def solve_config(config, output=None, overwrite: bool = False, report: bool = Fa
     folder = Path(output) if output is not None else config.output_folder()
     _check_output(folder, overwrite)
     trial = load_trial(config)
+    for note in fiber_length_warnings(trial, config.settings):
+        warnings.warn(note, stacklevel=2)
+        trial.metadata.setdefault("notes", []).append(note)
     solution = solve(trial, config.settings, raise_on_failure=False)
     solution.info.update({
         "selected_muscles": trial.metadata.get("selected_muscles"),

@@ -190,7 +190,7 @@ class TrialConfig(BaseModel):
             ) from None
         except UnicodeDecodeError as error:
             raise TrialInputError(f"configuration file {str(path)!r}: {error}") from None
-        return cls.from_dict(data, base_dir=path.resolve().parent, source=path)
+        return cls.from_dict(data, base_dir=Path(os.path.abspath(path)).parent, source=path)
 
     @classmethod
     def from_json(cls, path: str | os.PathLike) -> TrialConfig:
@@ -200,7 +200,7 @@ class TrialConfig(BaseModel):
             data = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError) as error:
             raise TrialInputError(f"configuration file {str(path)!r}: {error}") from None
-        return cls.from_dict(data, base_dir=path.resolve().parent, source=path)
+        return cls.from_dict(data, base_dir=Path(os.path.abspath(path)).parent, source=path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> TrialConfig:
@@ -219,7 +219,7 @@ class TrialConfig(BaseModel):
                 value = data.get(key)
                 if isinstance(value, str) and value.strip():
                     p = Path(value).expanduser()
-                    data[key] = str(p if p.is_absolute() else (base / p).resolve())
+                    data[key] = str(p if p.is_absolute() else Path(os.path.normpath(base / p)))
         if source is not None and not data.get("name"):
             data["name"] = Path(source).stem
         try:

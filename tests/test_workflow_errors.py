@@ -1,0 +1,402 @@
+"""Real-trial workflow: bad inputs give clear TrialInputErrors naming the file, column or muscle;
+`mrs solve` exit codes (0 converged, 1 not converged, 2 bad input); an existing output folder
+is refused and left untouched. Also the preprocessing pieces (filter, selection, overrides).
+
+Bad files are modified copies of the shared gait2392 data written into pytest's tmp_path.
+"""
+
+from __future__ import annotations
+
+import shutil
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from muscle_redundancy.cli import app
+from muscle_redundancy.io.config import TrialConfig
+from muscle_redundancy.io.preprocessing import (
+    apply_overrides,
+    lowpass,
+    select_spanning_muscles,
+)
+from muscle_redundancy.io.storage import read_storage, write_storage
+from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
+from muscle_redundancy.problem.muscles import Muscle
+from muscle_redundancy.workflow import TrialInputError, load_trial, solve_config
+
+COORDS = ["hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_angle_r", "ankle_angle_r"]
+SMALL_MUSCLES = ["med_gas_r", "lat_gas_r", "soleus_r", "tib_ant_r", "vas_int_r", "rect_fem_r",
+                 "bifemsh_r"]
+
+
+@pytest.fixture()
+def g2392(shared_dir: Path) -> Path:
+    return shared_dir / "data" / "gait2392_walking"
+
+
+def toml_text(d: Path, **fields) -> str:
+    base = {
+        "name": "'gait2392'",
+        "model": f"'{d / 'subject1.osim'}'",
+        "motion": f"'{d / 'Walking_IK.mot'}'",
+        "moments": f"'{d / 'Walking_ID.sto'}'",
+        "muscle_analysis": f"'{d / 'muscle_analysis'}'",
+        "coordinates": str(COORDS),
+        "window_s": "[0.6, 1.9]",
+    }
+    sections = {k: v for k, v in fields.items() if isinstance(v, dict)}
+    base.update({k: v for k, v in fields.items() if not isinstance(v, dict)})
+    lines = [f"{k} = {v}" for k, v in base.items() if v is not None]
+    for section, values in sections.items():
+        lines.append(f"[{section}]")
+        lines += [f"{k} = {v}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"
+
+
+def write_toml(folder: Path, d: Path, **fields) -> Path:
+    path = folder / "trial.toml"
+    path.write_text(toml_text(d, **fields))
+    return path
+
+
+def config(tmp_path: Path, d: Path, **fields) -> TrialConfig:
+    return TrialConfig.from_toml(write_toml(tmp_path, d, **fields))
+
+
+def modified_copy(src: Path, dst: Path, drop: str | None = None, nan_at: tuple | None = None,
+                  duplicate_row: int | None = None, swap_rows: int | None = None) -> Path:
+    table = read_storage(src)
+    labels, values, time = list(table.labels), table.values.copy(), table.time_s.copy()
+    if drop is not None:
+        keep = [i for i, lab in enumerate(labels) if lab != drop]
+        labels, values = [labels[i] for i in keep], values[:, keep]
+    if nan_at is not None:
+        values[nan_at[0], labels.index(nan_at[1])] = np.nan
+    lines = None
+    if duplicate_row is not None or swap_rows is not None:
+        write_storage(dst, time, (labels, values), in_degrees=table.in_degrees, overwrite=True)
+        lines = dst.read_text().splitlines()
+        start = next(i for i, ln in enumerate(lines) if ln.startswith("time")) + 1
+        k = start + (duplicate_row if duplicate_row is not None else swap_rows)
+        if duplicate_row is not None:
+            lines.insert(k, lines[k])
+        else:
+            lines[k], lines[k + 1] = lines[k + 1], lines[k]
+        dst.write_text("\n".join(lines) + "\n")
+        return dst
+    if nan_at is not None:  # write_storage refuses NaN: write by hand
+        text = ["nan-test", "version=1", f"nRows={len(time)}", f"nColumns={len(labels) + 1}",
+                "inDegrees=no", "endheader", "\t".join(["time", *labels])]
+        text += ["\t".join(repr(float(x)) for x in (t, *row)) for t, row in zip(time, values,
+                                                                               strict=True)]
+        dst.write_text("\n".join(text) + "\n")
+        return dst
+    write_storage(dst, time, (labels, values), in_degrees=table.in_degrees, overwrite=True)
+    return dst
+
+
+# ----------------------------------------------------------------------------- good input
+def test_gait2392_loads_43_muscles_and_clips_the_window(tmp_path, g2392):
+    cfg = config(tmp_path, g2392, window_s="[0.516, 1.95]")
+    with pytest.warns(UserWarning, match="clipped"):
+        trial = load_trial(cfg)
+    assert len(trial.muscles) == 43
+    assert trial.window_s[0] == pytest.approx(0.51666667)
+    assert trial.window_s[1] == pytest.approx(1.95)
+    assert trial.coordinate_names == tuple(COORDS)
+    assert "clipped" in trial.metadata["notes"][0]
+
+
+def test_relative_paths_resolve_against_the_toml_folder(tmp_path, g2392):
+    folder = tmp_path / "cfg"
+    folder.mkdir()
+    for name in ("subject1.osim", "Walking_IK.mot", "Walking_ID.sto"):
+        (folder / name).symlink_to(g2392 / name)
+    (folder / "ma").symlink_to(g2392 / "muscle_analysis")
+    path = folder / "trial.toml"
+    path.write_text(
+        "model = 'subject1.osim'\nmotion = 'Walking_IK.mot'\nmoments = 'Walking_ID.sto'\n"
+        "muscle_analysis = 'ma'\ncoordinates = ['ankle_angle_r']\noutput = 'out'\n"
+    )
+    cfg = TrialConfig.from_toml(path)
+    assert cfg.model == folder / "subject1.osim"
+    assert cfg.output == folder / "out"
+    assert cfg.name == "trial"
+    trial = load_trial(cfg)
+    assert set(trial.muscle_names) >= {"soleus_r", "med_gas_r", "tib_ant_r"}
+
+
+def test_overrides_by_pattern(tmp_path, g2392):
+    cfg = config(tmp_path, g2392, overrides={'"soleus_r|*gas_r"': "{tendon_stiffness = 20}"})
+    trial = load_trial(cfg)
+    kt = {m.name: m.tendon_stiffness for m in trial.muscles}
+    assert kt["soleus_r"] == kt["med_gas_r"] == kt["lat_gas_r"] == 20
+    assert kt["tib_ant_r"] is None
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_unknown_coordinate(tmp_path, g2392):
+    cfg = config(tmp_path, g2392, coordinates="['hip_flexon_r']")
+    with pytest.raises(TrialInputError, match="hip_flexon_r") as error:
+        load_trial(cfg)
+    assert "subject1.osim" in str(error.value) and "hip_flexion_r" in str(error.value)
+
+
+def test_missing_moment_column_lists_the_moment_columns(tmp_path, g2392):
+    bad = modified_copy(g2392 / "Walking_ID.sto", tmp_path / "ID.sto", drop="knee_angle_r_moment")
+    cfg = config(tmp_path, g2392, moments=f"'{bad}'")
+    with pytest.raises(TrialInputError) as error:
+        load_trial(cfg)
+    text = str(error.value)
+    assert "knee_angle_r_moment" in text and str(bad) in text
+    assert "hip_flexion_r_moment" in text  # lists what exists
+
+
+def test_missing_coordinate_column_in_the_motion(tmp_path, g2392):
+    bad = modified_copy(g2392 / "Walking_IK.mot", tmp_path / "IK.mot", drop="ankle_angle_r")
+    cfg = config(tmp_path, g2392, motion=f"'{bad}'")
+    with pytest.raises(TrialInputError, match="ankle_angle_r") as error:
+        load_trial(cfg)
+    assert str(bad) in str(error.value) and "knee_angle_r" in str(error.value)
+
+
+@pytest.mark.parametrize("kind", ["duplicate", "decreasing"])
+def test_bad_time_stamps_surface_the_reader_message(tmp_path, g2392, kind):
+    dst = tmp_path / "ID.sto"
+    if kind == "duplicate":
+        bad = modified_copy(g2392 / "Walking_ID.sto", dst, duplicate_row=10)
+        pattern = "repeats"
+    else:
+        bad = modified_copy(g2392 / "Walking_ID.sto", dst, swap_rows=10)
+        pattern = "must increase"
+    cfg = config(tmp_path, g2392, moments=f"'{bad}'")
+    with pytest.raises(TrialInputError, match=pattern) as error:
+        load_trial(cfg)
+    assert str(bad) in str(error.value) and "line" in str(error.value)
+
+
+def test_nan_values_name_the_column(tmp_path, g2392):
+    bad = modified_copy(g2392 / "Walking_ID.sto", tmp_path / "ID.sto",
+                        nan_at=(30, "ankle_angle_r_moment"))
+    cfg = config(tmp_path, g2392, moments=f"'{bad}'")
+    with pytest.raises(TrialInputError, match="NaN") as error:
+        load_trial(cfg)
+    assert "ankle_angle_r_moment" in str(error.value) and str(bad) in str(error.value)
+
+
+def test_window_outside_the_data_states_both_ranges(tmp_path, g2392):
+    cfg = config(tmp_path, g2392, window_s="[0.3, 2.2]")
+    with pytest.raises(TrialInputError) as error:
+        load_trial(cfg)
+    text = str(error.value)
+    assert "0.3-2.2 s" in text and "0.516667-1.95 s" in text
+    assert "muscle_analysis" in text and "Walking_ID.sto" in text
+
+
+def test_unknown_muscle_lists_the_muscles(tmp_path, g2392):
+    cfg = config(tmp_path, g2392, muscles="['soleus_r', 'solues_r']")
+    with pytest.raises(TrialInputError, match="solues_r") as error:
+        load_trial(cfg)
+    assert "tib_ant_r" in str(error.value) and "close: soleus_r" in str(error.value)
+
+
+def test_muscle_spanning_none_of_the_coordinates(tmp_path, g2392):
+    cfg = config(tmp_path, g2392, coordinates="['ankle_angle_r']",
+                 muscles="['soleus_r', 'glut_max1_r']")
+    with pytest.raises(TrialInputError, match="glut_max1_r") as error:
+        load_trial(cfg)
+    assert "span none" in str(error.value) and "soleus_r" not in str(error.value)
+
+
+def test_unknown_override_muscle_lists_the_muscles(tmp_path, g2392):
+    cfg = config(tmp_path, g2392, overrides={'"solues_r"': "{tendon_stiffness = 20}"})
+    with pytest.raises(TrialInputError, match="solues_r") as error:
+        load_trial(cfg)
+    assert "soleus_r" in str(error.value)
+
+
+def test_unknown_override_parameter(tmp_path, g2392):
+    cfg = config(tmp_path, g2392, overrides={'"soleus_r"': "{stiffness = 20}"})
+    with pytest.raises(TrialInputError, match="stiffness.*tendon_stiffness"):
+        load_trial(cfg)
+
+
+def test_malformed_xml_names_the_model(tmp_path, g2392):
+    bad = tmp_path / "broken.osim"
+    text = (g2392 / "subject1.osim").read_text()
+    bad.write_text(text[: len(text) // 2])
+    cfg = config(tmp_path, g2392, model=f"'{bad}'")
+    with pytest.raises(TrialInputError, match="not well-formed XML") as error:
+        load_trial(cfg)
+    assert str(bad) in str(error.value)
+
+
+@pytest.mark.parametrize("field", ["moments", "motion"])
+def test_empty_file(tmp_path, g2392, field):
+    bad = tmp_path / "empty.sto"
+    bad.write_text("")
+    cfg = config(tmp_path, g2392, **{field: f"'{bad}'"})
+    with pytest.raises(TrialInputError, match="empty") as error:
+        load_trial(cfg)
+    assert str(bad) in str(error.value)
+
+
+def test_missing_file_names_the_field(tmp_path, g2392):
+    cfg = config(tmp_path, g2392, moments=f"'{tmp_path / 'nope.sto'}'")
+    with pytest.raises(TrialInputError, match="nope.sto.*'moments'"):
+        load_trial(cfg)
+
+
+def test_config_errors_name_the_field_and_the_file(tmp_path, g2392):
+    path = write_toml(tmp_path, g2392, windw_s="[0.6, 1.9]", settings={"formulation": "'F7'"})
+    with pytest.raises(TrialInputError) as error:
+        TrialConfig.from_toml(path)
+    text = str(error.value)
+    assert str(path) in text and "windw_s" in text and "settings.formulation" in text
+    path.write_text("model = 'a.osim\n")
+    with pytest.raises(TrialInputError, match="not valid TOML"):
+        TrialConfig.from_toml(path)
+    with pytest.raises(TrialInputError, match="does not exist"):
+        TrialConfig.from_toml(tmp_path / "absent.toml")
+
+
+def test_existing_output_folder_is_refused_and_untouched(tmp_path, g2392):
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "keep.txt").write_text("old results")
+    cfg = config(tmp_path, g2392, output=f"'{out}'")
+    with pytest.raises(TrialInputError, match="already exists"):
+        solve_config(cfg)
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+    assert (out / "keep.txt").read_text() == "old results"
+
+
+# ----------------------------------------------------------------------------- CLI
+runner = CliRunner()
+
+
+def flat(result) -> str:
+    return " ".join(result.output.split())
+
+
+def small_toml(tmp_path, g2392, **fields) -> Path:
+    settings = {"formulation": "'rigid'", "mesh_intervals": 20}
+    settings.update(fields.pop("settings", {}))
+    base = {"coordinates": "['knee_angle_r', 'ankle_angle_r']", "muscles": str(SMALL_MUSCLES),
+            "window_s": "[0.8, 1.4]", "settings": settings}
+    base.update(fields)
+    return write_toml(tmp_path, g2392, **base)
+
+
+def test_cli_exit_0_on_converged(tmp_path, g2392):
+    path = small_toml(tmp_path, g2392)
+    out = tmp_path / "ok"
+    result = runner.invoke(app, ["solve", str(path), "--output", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "converged" in result.output
+    assert (out / "activations.sto").is_file() and (out / "config.json").is_file()
+    assert not (out / "NOT_CONVERGED.txt").exists()
+    again = TrialConfig.load(out / "config.json")  # the effective config reloads
+    assert again.muscles == SMALL_MUSCLES and again.settings.mesh_intervals == 20
+
+
+def test_cli_exit_1_on_not_converged(tmp_path, g2392):
+    path = small_toml(tmp_path, g2392)
+    out = tmp_path / "fail"
+    result = runner.invoke(app, ["solve", str(path), "--output", str(out), "--formulation", "F3",
+                                 "--max-iterations", "2"])
+    assert result.exit_code == 1, result.output
+    assert "NOT CONVERGED" in flat(result) and "not a solution" in flat(result)
+    assert (out / "NOT_CONVERGED.txt").is_file()
+    assert '"converged": false' in (out / "summary.json").read_text()
+
+
+def test_cli_exit_2_on_bad_input_without_traceback(tmp_path, g2392):
+    path = small_toml(tmp_path, g2392, muscles="['solues_r']")
+    result = runner.invoke(app, ["solve", str(path), "--output", str(tmp_path / "x")])
+    assert result.exit_code == 2
+    assert "solues_r" in flat(result) and "Traceback" not in result.output
+    assert not (tmp_path / "x").exists()
+    result = runner.invoke(app, ["solve", str(path), "--formulation", "F9"])
+    assert result.exit_code == 2 and "settings.formulation" in flat(result)
+
+
+def test_cli_exit_2_on_existing_output_folder(tmp_path, g2392):
+    path = small_toml(tmp_path, g2392)
+    out = tmp_path / "old"
+    out.mkdir()
+    (out / "a.sto").write_text("old")
+    result = runner.invoke(app, ["solve", str(path), "--output", str(out)])
+    assert result.exit_code == 2 and "already exists" in flat(result)
+    assert [p.name for p in out.iterdir()] == ["a.sto"] and (out / "a.sto").read_text() == "old"
+
+
+def test_cli_set_option_reaches_nested_fields(tmp_path, g2392):
+    path = small_toml(tmp_path, g2392)
+    result = runner.invoke(app, ["solve", str(path), "--set", "filter.order=0"])
+    assert result.exit_code == 2 and "filter.order" in flat(result)
+
+
+def test_cli_inspect(g2392):
+    result = runner.invoke(app, ["inspect", str(g2392 / "subject1.osim"), "--all"])
+    assert result.exit_code == 0, result.output
+    assert "92 enabled muscles" in flat(result) and "knee_angle_r" in result.output
+    result = runner.invoke(app, ["inspect", str(g2392 / "Walking_IK.mot")])
+    assert result.exit_code == 0, result.output
+    assert "121 rows" in flat(result) and "degrees" in flat(result)
+    assert "0.5 to 2.5 s" in flat(result)
+
+
+# ----------------------------------------------------------------------------- preprocessing
+def test_lowpass_is_zero_phase_and_removes_high_frequencies():
+    t = np.arange(0, 2, 1 / 100)
+    slow, fast = np.sin(2 * np.pi * 1.0 * t), 0.5 * np.sin(2 * np.pi * 25 * t)
+    out = lowpass(t, np.column_stack([slow + fast, slow]), 6.0, 4)
+    inner = slice(20, -20)
+    assert np.abs(out[inner, 0] - slow[inner]).max() < 0.02
+    assert np.abs(out[inner, 1] - slow[inner]).max() < 0.01  # no phase lag
+    assert np.array_equal(lowpass(t, slow, None), slow)
+    with pytest.raises(TrialInputError, match="Nyquist"):
+        lowpass(t, slow, 60.0)
+
+
+def test_automatic_selection_threshold():
+    t = np.linspace(0, 1, 5)
+    arms = np.zeros((5, 3, 1))
+    arms[2, 0, 0] = 2e-4
+    arms[:, 1, 0] = 5e-5
+    arms[:, 2, 0] = -0.03
+    g = MuscleGeometry(t, ("a", "b", "c"), ("q",), np.ones((5, 3)), arms)
+    assert select_spanning_muscles(g) == ("a", "c")
+
+
+def test_apply_overrides_exact_and_fnmatch():
+    muscles = [Muscle(n, 1000.0, 0.1, 0.2) for n in ("soleus_r", "gasmed_r", "gaslat_r", "ta_r")]
+    out = apply_overrides(muscles, {"soleus_r|gas*": {"tendon_stiffness": 20},
+                                    "ta_r": {"max_isometric_force": 500}})
+    assert [m.tendon_stiffness for m in out] == [20, 20, 20, None]
+    assert out[3].max_isometric_force_N == 500
+    with pytest.raises(TrialInputError, match="matches no muscle.*soleus_r, gasmed_r"):
+        apply_overrides(muscles, {"glut*": {"tendon_stiffness": 20}})
+
+
+def test_no_warning_leak_for_clean_window(tmp_path, g2392):
+    cfg = config(tmp_path, g2392)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        trial = load_trial(cfg)
+    assert trial.window_s == (0.6, 1.9)
+
+
+def test_solution_folder_copy_is_complete(tmp_path, g2392):
+    """shutil is used to check nothing half-written is left beside the output."""
+    path = small_toml(tmp_path, g2392)
+    out = tmp_path / "r"
+    solve_config(TrialConfig.from_toml(path), output=out, report=True)
+    assert (out / "report.png").is_file()
+    leftovers = [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    assert leftovers == []
+    shutil.rmtree(out)
