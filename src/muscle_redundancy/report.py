@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import textwrap
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,7 +49,7 @@ __all__ = [
 #: rows x columns of muscle panels on a page
 GRID = (4, 4)
 #: rows x columns of coordinate panels (reserves, joint moments) on a page
-COORDINATE_GRID = (3, 3)
+COORDINATE_GRID = (4, 3)
 #: muscles per fiber-length page
 FIBER_ROWS_PER_PAGE = 20
 #: A4 landscape, inches
@@ -211,7 +212,8 @@ def _chunks(items: Sequence, size: int) -> list[Sequence]:
 
 
 def _grid_shape(n: int, grid: tuple[int, int]) -> tuple[int, int]:
-    cols = min(n, grid[1])
+    """Rows x columns for n panels on a page of at most ``grid``: as few columns as fit."""
+    cols = max(1, min(grid[1], math.ceil(n / grid[0])))
     return math.ceil(n / cols), cols
 
 
@@ -223,17 +225,19 @@ def _new_figure(title: str):
     return fig
 
 
-def _panel_axes(fig, n: int, grid: tuple[int, int], sharex: bool = True):
+def _panel_axes(fig, n: int, grid: tuple[int, int], sharex: bool = True,
+                fixed_columns: bool = False):
     rows, cols = _grid_shape(n, grid)
+    if fixed_columns:  # panels of the same width on every page
+        cols = min(n, grid[1])
+        rows = math.ceil(n / cols)
     axes = np.atleast_1d(fig.subplots(rows, cols, sharex=sharex, squeeze=False)).ravel()
     for ax in axes[n:]:
         ax.remove()
     axes = list(axes[:n])
     # a panel shows its x tick labels when no panel is below it
     for i, ax in enumerate(axes):
-        below = i + cols
-        if below < n:
-            ax.tick_params(labelbottom=False)
+        ax.tick_params(labelbottom=i + cols >= n)
     return axes, rows, cols
 
 
@@ -266,7 +270,7 @@ def _legend(fig, results: Sequence[LoadedResults], extra: Sequence = (), sides: 
         handles += [Line2D([], [], color="0.3", ls="-", label="right (_r)"),
                     Line2D([], [], color="0.3", ls="--", label="left (_l)")]
     handles += list(extra)
-    fig.legend(handles=handles, loc="outside upper center", ncols=min(len(handles), 6),
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 6),
                frameon=False)
 
 
@@ -320,8 +324,11 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
     ]
     cells = [[_fmt(getter(r)) for r in results] for _, getter in rows]
     labels = [_result_label(r) for r in results]
+    failed = [r for r in results if r.converged is False]
+    table_top = 0.98 - (0.05 + 0.03 * len(failed) if failed else 0.0)
     table = ax.table(cellText=cells, rowLabels=[name for name, _ in rows], colLabels=labels,
-                     loc="upper center", cellLoc="center", bbox=[0.22, 0.36, 0.78, 0.62])
+                     loc="upper center", cellLoc="center",
+                     bbox=[0.22, 0.36, 0.78, table_top - 0.36])
     table.auto_set_font_size(False)
     table.set_fontsize(9 if len(results) < 4 else 7.5)
     for (row, col), cell in table.get_celld().items():
@@ -334,7 +341,6 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
             if name in ("converged", "solver status") and results[col].converged is False:
                 cell.set_text_props(color="red", fontweight="bold")
                 cell.set_facecolor("#ffe5e5")
-    failed = [r for r in results if r.converged is False]
     y = 0.31
     if failed:
         text = "NOT CONVERGED — these numbers are not a solution:\n" + "\n".join(
@@ -354,7 +360,7 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
                     value = f"[{value['lower']:g}, {value['upper']:g}]"
                 else:
                     value = ", ".join(f"{k}={v}" for k, v in value.items() if v not in ({}, None))
-            items.append(f"{key} = {value}")
+            items.extend(textwrap.wrap(f"{key} = {value}", 52, subsequent_indent="    "))
         ax.text(0.0, y, f"Settings of {results[0].label}:", transform=ax.transAxes,
                 fontweight="bold", va="top")
         n_cols = 3
@@ -378,7 +384,7 @@ def _muscle_grid_pages(kind, primary, results, table_name, ylabel, trial, grid, 
     for p, chunk in enumerate(pages, start=1):
         title = page_title(kind, trial, p, len(pages))
         fig = _new_figure(title)
-        axes, rows, cols = _panel_axes(fig, len(chunk), grid)
+        axes, rows, cols = _panel_axes(fig, len(chunk), grid, fixed_columns=True)
         for k, (ax, (base, names)) in enumerate(zip(axes, chunk, strict=True)):
             top = 0.0
             for i, result in enumerate(results):
@@ -402,7 +408,10 @@ def _muscle_grid_pages(kind, primary, results, table_name, ylabel, trial, grid, 
                 ax.set_ylabel(ylabel)
             if k + cols >= len(chunk):
                 ax.set_xlabel(_x_label(percent))
-        _legend(fig, results, sides=any_left)
+        shown = [r for r in results
+                 if (table_name(r) if callable(table_name) else r.tables.get(table_name))
+                 is not None]
+        _legend(fig, shown, sides=any_left)
         figures.append((fig, title))
     return figures
 
@@ -446,8 +455,8 @@ def _reserve_pages(primary, results, trial, percent):
             peaks.append(float(np.abs(values).max()))
         ax.set_title(coordinate, loc="left")
         if peaks:
-            ax.text(0.98, 0.95, f"max |T$_R$| = {peaks[0]:.3g} N m", transform=ax.transAxes,
-                    ha="right", va="top", fontsize=8, color="0.25")
+            ax.set_title(f"max |T$_R$| = {peaks[0]:.3g} N m ({having[0][1].label})",
+                         loc="right", fontsize=8, color="0.3")
         ax.set_ylabel("reserve torque (N m)")
         if bottom:
             ax.set_xlabel(_x_label(percent))
@@ -467,6 +476,7 @@ def _moment_pages(primary, results, trial, percent):
     def draw(ax, coordinate, first_col, bottom):
         ax.axhline(0.0, color="0.5", lw=0.8)
         drawn_id = False
+        errors = []
         for i, result in having:
             id_table = result.tables["moments_id_Nm"]
             if coordinate not in id_table.columns:
@@ -485,6 +495,10 @@ def _moment_pages(primary, results, trial, percent):
             ax.plot(x, muscles + reserve, color=_color(i), ls=":", lw=1.6, zorder=3)
             ax.plot(x, muscles, color=_color(i), lw=1.2, zorder=2)
             ax.plot(x, reserve, color=_color(i), ls="--", lw=1.0, zorder=2)
+            errors.append(float(np.abs(id_table[coordinate].to_numpy() - muscles - reserve).max()))
+        if errors:
+            ax.set_title(f"max |ID − muscles − reserve| = {errors[0]:.2g} N m "
+                         f"({having[0][1].label})", loc="right", fontsize=8, color="0.3")
         ax.set_title(coordinate, loc="left")
         ax.set_ylabel("moment (N m)")
         if bottom:
@@ -516,8 +530,6 @@ def _curves_for(primary: LoadedResults):
 
 
 def _fiber_pages(primary, results, trial):
-    from matplotlib.lines import Line2D
-
     having = [(i, r) for i, r in enumerate(results) if "fiber_lengths_normalized" in r]
     muscles = [name for _, names in muscle_panels(primary.muscles) for name in names]
     pages = _chunks(muscles, FIBER_ROWS_PER_PAGE)
@@ -551,23 +563,22 @@ def _fiber_pages(primary, results, trial):
                 lo, hi = float(values.min()), float(values.max())
                 bottom.plot([lo, hi], [y, y], color=_color(i), lw=5 if n_sets < 3 else 3,
                             solid_capstyle="butt")
-                bottom.plot([float(np.median(values))], [y], "o", color="white", ms=3.5,
-                            mec=_color(i), mew=1)
+                bottom.plot([float(np.median(values))], [y], "o", color="white", ms=5,
+                            mec=_color(i), mew=1.2)
                 span_lo.append(lo)
                 span_hi.append(hi)
-                if j == 0 and i == 0:
-                    top.axvspan(lo, hi, color=_color(0), alpha=0.04, lw=0)
         bottom.set_yticks(range(len(chunk)))
         bottom.set_yticklabels(chunk)
         bottom.set_ylim(len(chunk) - 0.5, -0.5)
         bottom.grid(axis="y", alpha=0.15)
         bottom.set_xlabel("normalized fiber length l$^M$/l$^M_0$ (–)")
-        bottom.set_ylabel("muscle (bar: min–max over the trial, dot: median)")
+        bottom.set_ylabel("muscle")
+        bottom.set_title("Range of each muscle's fiber length over the trial "
+                         "(bar: min–max, dot: median)", loc="left")
         lo = min([0.4, *span_lo]) - 0.05
         hi = max([1.6, *span_hi]) + 0.05
         bottom.set_xlim(lo, hi)
-        extra = [Line2D([], [], color="k", lw=2, label="active force-length")]
-        _legend(fig, [r for _, r in having], extra=extra[:0])
+        _legend(fig, [r for _, r in having])
         figures.append((fig, title))
     return figures
 

@@ -256,7 +256,7 @@ def load_reference(
         table = read_storage(path)
     except StorageError as error:
         raise ResultsError(f"cannot read the reference {str(path)!r}: {error}") from None
-    label = label or path.stem
+    label = label or path.stem.removesuffix("_solution")
     shorts = table.short_labels
     activation_columns = [
         (full, short[: -len("/activation")])
