@@ -1,0 +1,74 @@
+"""`.sto` files written by Solution.write are read back by OpenSim's own TimeSeriesTable
+(in a subprocess: opensim and casadi cannot share a process) and by our read_storage, with equal
+values."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import textwrap
+
+import numpy as np
+import pytest
+
+from muscle_redundancy.examples.synthetic import make_example
+from muscle_redundancy.io.muscle_analysis import opensim_available, opensim_python
+from muscle_redundancy.io.solution_files import MOCO_SOLUTION, TABLES
+from muscle_redundancy.io.storage import read_storage
+from muscle_redundancy.problem.settings import Settings
+from muscle_redundancy.solving.solve import solve
+
+pytestmark = pytest.mark.opensim
+
+READER = textwrap.dedent(
+    """
+    import json, sys
+    import opensim as osim
+    out = {}
+    for path in sys.argv[1:]:
+        table = osim.TimeSeriesTable(path)
+        labels = list(table.getColumnLabels())
+        times = list(table.getIndependentColumn())
+        columns = []
+        for j in range(table.getNumColumns()):
+            column = table.getDependentColumnAtIndex(j)
+            columns.append([column[i] for i in range(column.size())])
+        values = [list(row) for row in zip(*columns)]
+        out[path] = {"labels": labels, "time": times, "values": values}
+    json.dump(out, sys.stdout)
+    """
+)
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    if not opensim_available():
+        reason = f"opensim cannot be imported by {opensim_python()}"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(reason)
+        pytest.skip(reason)
+    trial = make_example().trial
+    solution = solve(trial, Settings(formulation="F3", mesh_intervals=30))
+    folder = tmp_path_factory.mktemp("roundtrip") / "results"
+    solution.write(folder)
+    return folder
+
+
+def test_opensim_reads_our_sto_files(written):
+    files = [written / name for name in (*TABLES, "moments_Nm.sto", MOCO_SOLUTION)]
+    proc = subprocess.run([opensim_python(), "-c", READER, *map(str, files)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    tables = json.loads(proc.stdout)
+    for path in files:
+        theirs = tables[str(path)]
+        ours = read_storage(path)
+        assert tuple(theirs["labels"]) == ours.labels, path.name
+        assert np.array_equal(np.array(theirs["time"]), ours.time_s), path.name
+        values = np.array(theirs["values"], dtype=float)
+        assert values.shape == ours.values.shape, path.name
+        assert np.array_equal(values, ours.values), path.name  # shortest round-trip floats
+        assert np.isfinite(values).all()
+    moco = tables[str(written / MOCO_SOLUTION)]
+    assert any(label.endswith("/activation") for label in moco["labels"])
