@@ -1,0 +1,329 @@
+"""Report figures: the results loaders and the pages of ``make_report``."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from muscle_redundancy.io.results import (
+    LoadedResults,
+    ResultsError,
+    load_any,
+    load_reference,
+    load_results,
+)
+from muscle_redundancy.report import (
+    COORDINATE_GRID,
+    FIBER_ROWS_PER_PAGE,
+    GRID,
+    PAGE_SIZE_IN,
+    PNG_DPI,
+    make_report,
+    muscle_panels,
+    page_title,
+    report_command,
+)
+
+TRIAL = "synthetic_gait"
+MOCO = "mocoinverse/walk3d_rigid_fbp_mesh0.02_solution.sto"
+SO = "opensim_static_optimization/walk3d_SO_dgf_step1_StaticOptimization_activation.sto"
+
+
+@pytest.fixture(scope="session")
+def solved_folders(tmp_path_factory) -> dict[str, Path]:
+    """The built-in example solved once (trapezoidal, 40 intervals) with F3 and rigid tendons,
+    written as results folders."""
+    from muscle_redundancy.examples.synthetic import make_example
+    from muscle_redundancy.problem.settings import Settings
+    from muscle_redundancy.solving.solve import solve
+
+    example = make_example()
+    root = tmp_path_factory.mktemp("report_results")
+    folders = {}
+    for name, formulation in (("compliant", "F3"), ("rigid", "rigid")):
+        settings = Settings(formulation=formulation, transcription="trapezoidal",
+                            mesh_intervals=40)
+        solution = solve(example.trial, settings)
+        assert solution.converged
+        folders[name] = solution.write(root / name)
+    return folders
+
+
+@pytest.fixture(scope="session")
+def report(solved_folders, tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    primary = load_results(solved_folders["compliant"])
+    rigid = load_results(solved_folders["rigid"])
+    pages = make_report(primary, [rigid], output_pdf=out / "report.pdf", png_dir=out / "png")
+    return pages, primary, rigid
+
+
+def pdf_page_count(path: Path) -> int:
+    return len(re.findall(rb"/Type\s*/Page(?![s\w])", path.read_bytes()))
+
+
+def expected_pages(n_muscles: int, n_panels: int, n_coordinates: int, grid=GRID) -> dict:
+    per_page = grid[0] * grid[1]
+    per_coordinate_page = COORDINATE_GRID[0] * COORDINATE_GRID[1]
+    return {
+        "summary": 1,
+        "activations": math.ceil(n_panels / per_page),
+        "tendon_forces": math.ceil(n_panels / per_page),
+        "reserves": math.ceil(n_coordinates / per_coordinate_page),
+        "moments": math.ceil(n_coordinates / per_coordinate_page),
+        "fiber_lengths": math.ceil(n_muscles / FIBER_ROWS_PER_PAGE),
+    }
+
+
+# ---------------------------------------------------------------------------------- loaders
+
+
+def test_load_results_reads_every_table(solved_folders):
+    results = load_results(solved_folders["compliant"])
+    assert results.kind == "results"
+    assert results.label == "compliant (F3)"
+    assert results.converged is True
+    assert results.summary["trial"] == TRIAL
+    assert len(results.muscles) == 9
+    assert results.coordinates == ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+    for name in ("excitations", "activations", "tendon_forces_normalized", "tendon_forces_N",
+                 "fiber_lengths_normalized", "fiber_velocities_normalized",
+                 "reserve_torques_Nm", "moments_id_Nm", "muscle_moments_Nm"):
+        table = results.table(name)
+        assert isinstance(table, pd.DataFrame), name
+        assert table.index.name == "time"
+    assert list(results.table("tendon_forces_N").columns) == results.muscles
+    # the moment balance holds in what was read back
+    balance = (results.table("moments_id_Nm") - results.table("muscle_moments_Nm")
+               - results.table("reserve_torques_Nm"))
+    assert np.abs(balance.to_numpy()).max() < 1e-6
+    assert results.table("activations").to_numpy().min() >= 0.0
+
+
+def test_load_results_errors_name_the_folder(tmp_path, solved_folders):
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        load_results(tmp_path / "nowhere")
+    empty = tmp_path / "not_results"
+    empty.mkdir()
+    (empty / "notes.txt").write_text("x")
+    with pytest.raises(ResultsError, match="not_results.*activations.sto") as info:
+        load_results(empty)
+    assert "notes.txt" in str(info.value)
+    with pytest.raises(ResultsError, match="load_reference"):
+        load_results(solved_folders["compliant"] / "activations.sto")
+    with pytest.raises(ResultsError, match="load_results"):
+        load_reference(solved_folders["compliant"] / "reserve_torques_Nm.sto")
+    with pytest.raises(ResultsError, match="is a folder"):
+        load_reference(solved_folders["compliant"])
+    broken = tmp_path / "broken"
+    shutil.copytree(solved_folders["compliant"], broken)
+    (broken / "summary.json").write_text("{not json")
+    with pytest.raises(ResultsError, match="summary.json"):
+        load_results(broken)
+
+
+def test_load_any_label_syntax(solved_folders):
+    results = load_any(f"mine={solved_folders['rigid']}")
+    assert results.label == "mine"
+    assert results.summary["formulation"] == "rigid"
+
+
+def test_load_reference_moco_solution(shared_dir):
+    moco = load_reference(shared_dir / "reference" / MOCO, label="MocoInverse")
+    assert moco.kind == "moco"
+    assert moco.label == "MocoInverse"
+    assert len(moco.muscles) == 80
+    assert sum(m.endswith("_r") for m in moco.muscles) == 40
+    activations = moco.table("activations").to_numpy()
+    assert activations.min() >= 0.0 and activations.max() <= 1.0
+    assert list(moco.table("excitations").columns) == moco.muscles
+    assert moco.table("tendon_forces_N") is None  # rigid tendons: no tendon-force state
+    assert moco.converged is True
+    assert moco.summary["iterations"] > 0
+
+
+def test_load_reference_static_optimization(shared_dir):
+    so = load_reference(shared_dir / "reference" / SO, label="SO")
+    moco = load_reference(shared_dir / "reference" / MOCO)
+    assert so.kind == "static_optimization"
+    assert sorted(so.muscles) == sorted(moco.muscles)  # residuals, reserves, arms dropped
+    assert so.table("activations").to_numpy().max() <= 1.0
+
+
+# ---------------------------------------------------------------------------------- ordering
+
+
+def test_muscle_panels_anatomical_order_and_sides():
+    names = ["tibant_l", "soleus_r", "vasmed_r", "glmax1_r", "tibant_r", "zzz_r", "psoas_r",
+             "soleus_l", "bflh_r"]
+    panels = muscle_panels(names)
+    assert [base for base, _ in panels] == [
+        "glmax1", "psoas", "bflh", "vasmed", "soleus", "tibant", "zzz",
+    ]
+    assert dict(panels)["soleus"] == ["soleus_r", "soleus_l"]
+    assert dict(panels)["tibant"] == ["tibant_r", "tibant_l"]
+    # the order does not depend on the input order
+    assert muscle_panels(reversed(names)) == panels
+
+
+def _two_sided(label: str, scale: float) -> LoadedResults:
+    time = pd.Index(np.linspace(0.5, 1.5, 21), name="time")
+    data = {name: scale * (0.2 + 0.1 * np.sin(np.linspace(0, 6, 21) + k))
+            for k, name in enumerate(["soleus_r", "soleus_l", "gasmed_r", "gasmed_l"])}
+    return LoadedResults(label=label, tables={"activations": pd.DataFrame(data, index=time)},
+                         summary={"trial": "two_sides", "kind": "moco"}, kind="moco")
+
+
+def test_left_and_right_share_a_panel(tmp_path):
+    pages = make_report(_two_sided("A", 1.0), [_two_sided("B", 0.5)])
+    assert pages.titles == [page_title("summary", "two_sides"),
+                            page_title("activations", "two_sides")]
+    (activation_page,) = pages.of_kind("activations")
+    axes = activation_page.figure.axes
+    assert [ax.get_title(loc="left").split()[0] for ax in axes] == ["gasmed", "soleus"]
+    for ax in axes:
+        lines = ax.get_lines()
+        assert len(lines) == 4  # 2 results x 2 sides
+        assert [line.get_linestyle() for line in lines] == ["-", "--", "-", "--"]
+
+
+# ---------------------------------------------------------------------------------- report
+
+
+def test_page_count_and_suptitles(report):
+    pages, primary, _ = report
+    n_panels = len(muscle_panels(primary.muscles))
+    counts = expected_pages(len(primary.muscles), n_panels, len(primary.coordinates))
+    assert pdf_page_count(pages.pdf) == sum(counts.values()) == len(pages)
+    expected_titles = []
+    for kind, n in counts.items():
+        expected_titles += [page_title(kind, TRIAL, i, n) for i in range(1, n + 1)]
+    assert pages.titles == expected_titles
+    assert pages.titles[:2] == ["Summary: synthetic_gait", "Muscle activations: synthetic_gait"]
+    for page in pages:
+        assert page.figure.get_suptitle() == page.title
+
+
+def test_each_activation_panel_has_one_line_per_result(report):
+    pages, primary, rigid = report
+    activation_pages = pages.of_kind("activations")
+    axes = [ax for page in activation_pages for ax in page.figure.axes]
+    assert len(axes) == len(muscle_panels(primary.muscles))
+    for ax in axes:
+        assert len(ax.get_lines()) == 2, ax.get_title(loc="left")
+        assert ax.get_ylabel() in ("activation (–)", "")
+    # the legend names both results
+    legend_texts = [t.get_text() for t in activation_pages[0].figure.legends[0].get_texts()]
+    assert legend_texts == [primary.label, rigid.label]
+    # the lines are the activations as read
+    first = axes[0]
+    base = first.get_title(loc="left").split()[0]
+    name = next(m for m in primary.muscles if m.startswith(base))
+    np.testing.assert_allclose(first.get_lines()[0].get_ydata(),
+                               primary.table("activations")[name].to_numpy())
+
+
+def test_other_pages_have_units_and_lines(report):
+    pages, primary, _ = report
+    (tendon,) = pages.of_kind("tendon_forces")
+    assert all(ax.get_ylabel() in ("tendon force (N)", "") for ax in tendon.figure.axes)
+    assert all(len(ax.get_lines()) == 2 for ax in tendon.figure.axes)
+    (reserves,) = pages.of_kind("reserves")
+    assert [ax.get_title(loc="left") for ax in reserves.figure.axes] == primary.coordinates
+    assert all(ax.get_ylabel() == "reserve torque (N m)" for ax in reserves.figure.axes)
+    (moments,) = pages.of_kind("moments")
+    for ax in moments.figure.axes:
+        assert ax.get_ylabel() == "moment (N m)"
+        # zero line + inverse dynamics + (muscles + reserve, muscles, reserve) per result
+        assert len(ax.get_lines()) == 2 + 3 * 2
+    (fibers,) = pages.of_kind("fiber_lengths")
+    curve_axes, range_axes = fibers.figure.axes
+    assert "fiber length" in range_axes.get_xlabel()
+    assert [t.get_text() for t in range_axes.get_yticklabels()] == [
+        name for _, names in muscle_panels(primary.muscles) for name in names
+    ]
+
+
+def test_png_files_are_images(report):
+    from PIL import Image
+
+    pages, _, _ = report
+    assert len(pages.pngs) == len(pages)
+    for path in pages.pngs:
+        assert path.is_file() and path.stat().st_size > 10_000
+        with Image.open(path) as image:
+            assert image.format == "PNG"
+            width, height = (round(size * PNG_DPI) for size in PAGE_SIZE_IN)
+            assert image.size == (width, height)
+    assert pages.pngs[0].name == "page01_summary.png"
+
+
+def test_smaller_grid_gives_more_pages(report, tmp_path):
+    _, primary, rigid = report
+    grid = (2, 2)
+    pages = make_report(primary, [rigid], output_pdf=tmp_path / "r.pdf", grid=grid)
+    n_panels = len(muscle_panels(primary.muscles))
+    counts = expected_pages(len(primary.muscles), n_panels, len(primary.coordinates), grid)
+    assert counts["activations"] == 3
+    assert pdf_page_count(tmp_path / "r.pdf") == sum(counts.values())
+    titles = [p.title for p in pages.of_kind("activations")]
+    assert titles == [f"Muscle activations: {TRIAL} (page {i} of 3)" for i in (1, 2, 3)]
+    assert sum(len(p.figure.axes) for p in pages.of_kind("activations")) == n_panels
+
+
+def test_percent_of_trial(report):
+    _, primary, rigid = report
+    pages = make_report(primary, [rigid], percent_of_trial=True)
+    ax = pages.of_kind("activations")[0].figure.axes[0]
+    x = ax.get_lines()[0].get_xdata()
+    assert x[0] == pytest.approx(0.0) and x[-1] == pytest.approx(100.0)
+    assert "%" in pages.of_kind("activations")[0].figure.axes[-1].get_xlabel()
+
+
+def test_not_converged_is_loud(solved_folders, tmp_path):
+    folder = tmp_path / "failed"
+    shutil.copytree(solved_folders["rigid"], folder)
+    summary = json.loads((folder / "summary.json").read_text())
+    summary.update(converged=False, status="Maximum_Iterations_Exceeded", iterations=3)
+    (folder / "summary.json").write_text(json.dumps(summary))
+    pages = make_report(load_results(solved_folders["compliant"]), [folder])
+    summary_figure = pages[0].figure
+    texts = [t.get_text() for ax in summary_figure.axes for t in ax.texts]
+    assert any("NOT CONVERGED" in t and "Maximum_Iterations_Exceeded" in t for t in texts)
+    legend = [t.get_text() for t in pages.of_kind("activations")[0].figure.legends[0].get_texts()]
+    assert "failed (rigid) (NOT CONVERGED)" in legend
+
+
+def test_report_command_defaults(solved_folders, tmp_path):
+    folder = tmp_path / "copy"
+    shutil.copytree(solved_folders["compliant"], folder)
+    pages = report_command(folder, [f"rigid={solved_folders['rigid']}"], None)
+    assert pages.pdf == folder / "report.pdf" and pages.pdf.stat().st_size > 0
+    assert pages.png_dir == folder / "report_png"
+    assert len(list(pages.png_dir.glob("*.png"))) == len(pages)
+    # a results folder with a report in it still reads as results
+    assert load_results(folder).muscles == load_results(solved_folders["compliant"]).muscles
+    with pytest.raises(FileNotFoundError, match="missing_folder"):
+        report_command(tmp_path / "missing_folder", [], None)
+
+
+def test_moco_overlay_on_its_own_muscles(shared_dir, tmp_path):
+    moco = load_reference(shared_dir / "reference" / MOCO, label="MocoInverse")
+    so = load_reference(shared_dir / "reference" / SO, label="Static optimization")
+    pages = make_report(moco, [so], png_dir=tmp_path)
+    n_panels = len(muscle_panels(moco.muscles))
+    assert n_panels == 40
+    activation_pages = pages.of_kind("activations")
+    assert len(activation_pages) == math.ceil(n_panels / (GRID[0] * GRID[1]))
+    for page in activation_pages:
+        for ax in page.figure.axes:
+            assert len(ax.get_lines()) == 4  # 2 results x right/left
+    # a reference has no reserves, moments or fiber lengths: only these pages
+    assert {p.kind for p in pages} == {"summary", "activations"}
