@@ -124,3 +124,28 @@ def test_solution_files(solutions, tmp_path):
     with pytest.raises(FileExistsError, match="already exists"):
         solution.write(folder)
     assert read_storage(folder / "activations.sto").values.shape == table.values.shape
+
+
+@pytest.mark.parametrize("formulation", ["F1", "F2", "F3", "F4", "rigid"])
+@pytest.mark.parametrize("transcription", ["radau", "trapezoidal"])
+def test_node_hessian_equals_casadis_own(example, formulation, transcription):
+    """The block-wise Hessian of the Lagrangian given to IPOPT equals the one CasADi derives
+    from the whole NLP, at a random point with random multipliers."""
+    import casadi as ca
+
+    from muscle_redundancy.transcription.nlp import build_nlp, hessian_of_lagrangian
+
+    settings = Settings(formulation=formulation, transcription=transcription, mesh_intervals=8)
+    problem = build_nlp(example.trial, settings)
+    ours = hessian_of_lagrangian(problem)
+    solver = ca.nlpsol("reference", "ipopt", problem.nlp, {"print_time": False})
+    theirs = solver.get_function("nlp_hess_l")
+    rng = np.random.default_rng(1)
+    lower = np.maximum(problem.lbw, -1)
+    upper = np.minimum(problem.ubw, 1.5)
+    w = lower + (upper - lower) * rng.uniform(0.3, 0.7, len(lower))
+    lam_g = rng.normal(size=problem.nlp["g"].shape[0])
+    a = np.array(ca.DM(ours(w, [], 0.7, lam_g)).full())
+    b = np.array(ca.DM(theirs(w, [], 0.7, lam_g)).full())
+    assert a.shape == b.shape
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())

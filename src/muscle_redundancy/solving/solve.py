@@ -14,7 +14,7 @@ import pandas as pd
 from ..problem.formulation import Formulation
 from ..problem.settings import Settings
 from ..problem.trial import Trial
-from ..transcription.nlp import MuscleRedundancyNLP, build_nlp
+from ..transcription.nlp import MuscleRedundancyNLP, build_nlp, hessian_of_lagrangian
 from .initial_guess import arbitrary_guess, static_optimization_guess
 from .solution import Solution
 
@@ -34,7 +34,7 @@ def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
         ipopt["file_print_level"] = 5
         ipopt["print_level"] = s.print_level
     ipopt.update(s.options)
-    return {"ipopt": ipopt, "print_time": False, "error_on_fail": False, "expand": True}
+    return {"ipopt": ipopt, "print_time": False, "error_on_fail": False}
 
 
 @dataclass
@@ -80,9 +80,10 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     build_started = _time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         log_path = os.path.join(tmp, "ipopt.log")
-        solver = ca.nlpsol(
-            "muscle_redundancy", "ipopt", problem.nlp, ipopt_options(settings, log_path)
-        )
+        options = ipopt_options(settings, log_path)
+        if settings.solver.hessian == "exact":
+            options["hess_lag"] = hessian_of_lagrangian(problem)
+        solver = ca.nlpsol("muscle_redundancy", "ipopt", problem.nlp, options)
         build_s = _time.perf_counter() - build_started
         wall0, cpu0 = _time.perf_counter(), _time.process_time()
         result = solver(

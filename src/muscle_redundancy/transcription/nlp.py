@@ -323,3 +323,106 @@ def _control_bounds(formulation, settings, M, K):
     lower.append(-np.ones(K))
     upper.append(np.ones(K))
     return np.concatenate(lower), np.concatenate(upper)
+
+
+def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
+    """The Hessian of the Lagrangian, built from one collocated node and mapped over all.
+
+    Only the point model is nonlinear, and each collocated node j owns its variables
+    z_j = (states at that node, controls u_j) alone (the defects are linear, and the first
+    Radau node carries no nonlinear term). So the Hessian is block diagonal in the z_j: it is
+    the mapped Hessian of one node's Lagrangian
+
+        L_j = sigma w_j integrand_j - mu_j . xdot_j + lam_eq_j . eq_j + lam_mom_j . mom_j
+              + lam_other_j . other_j,   with mu = Lambda_defects @ derivative_matrix,
+
+    its nonzeros reordered into the NLP's upper-triangular pattern. This avoids expanding the
+    whole NLP into scalar expressions (seconds for a few muscles, minutes for many) and keeps
+    each evaluation a tight loop over the nodes. Signature as IPOPT's ``nlp_hess_l``:
+    (x, p, lam_f, lam_g) -> upper triangle of the Hessian.
+    """
+    model, grid = problem.model, problem.grid
+    nx, nu, nc = model.n_states, model.n_controls, grid.n_collocated
+    n_eq = model.n_extra
+    K = model.n_coordinates
+    n_other = int(problem.nlp["g"].shape[0]) - nx * grid.state_matrix.shape[0] - (n_eq + K) * nc
+    n_other //= nc
+    n_data = problem.node_data.shape[0]
+
+    z = ca.SX.sym("z", nx + nu)
+    data = ca.SX.sym("data", n_data)
+    sigma_w = ca.SX.sym("sigma_w")
+    mu = ca.SX.sym("mu", nx)
+    lam_eq = ca.SX.sym("lam_eq", n_eq)
+    lam_mom = ca.SX.sym("lam_mom", K)
+    lam_other = ca.SX.sym("lam_other", n_other)
+    xdot, eq, mom, integrand, other = model.dynamics(z[:nx], z[nx:], data)
+    lagrangian = sigma_w * integrand - ca.dot(mu, xdot) + ca.dot(lam_mom, mom)
+    if n_eq:
+        lagrangian += ca.dot(lam_eq, eq)
+    if n_other:
+        lagrangian += ca.dot(lam_other, other)
+    block = ca.triu(ca.hessian(lagrangian, z)[0])
+    node_hessian = ca.Function(
+        "node_hessian", [z, data, sigma_w, mu, lam_eq, lam_mom, lam_other], [block]
+    )
+    pattern = block.sparsity()
+    rows_local, cols_local = (np.array(v) for v in pattern.get_triplet())
+
+    # global indices of z_j: its states (node collocated[j]) then its controls
+    n_state_values = nx * grid.n_nodes
+    n_w = n_state_values + nu * nc
+    index = np.hstack(
+        [
+            (grid.collocated[:, None] * nx + np.arange(nx)[None, :]),
+            n_state_values + np.arange(nc)[:, None] * nu + np.arange(nu)[None, :],
+        ]
+    )  # (nc, nx + nu)
+    rows = index[:, rows_local].ravel()
+    cols = index[:, cols_local].ravel()
+    order = np.lexsort((rows, cols))  # CSC order: by column, then row
+    global_pattern = ca.Sparsity.triplet(n_w, n_w, rows[order].tolist(), cols[order].tolist())
+
+    w = ca.MX.sym("x", n_w)
+    p = ca.MX.sym("p", 0)
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", problem.nlp["g"].shape[0])
+    n_defects = grid.state_matrix.shape[0]
+    X = ca.reshape(w[:n_state_values], nx, grid.n_nodes)
+    U = ca.reshape(w[n_state_values:], nu, nc)
+    offset = nx * n_defects
+    lam_defects = ca.reshape(lam_g[:offset], nx, n_defects)
+    mu_all = ca.mtimes(lam_defects, ca.DM(_dm_sparse(grid.derivative_matrix)))
+    lam_eq_all = ca.reshape(lam_g[offset : offset + n_eq * nc], n_eq, nc)
+    offset += n_eq * nc
+    lam_mom_all = ca.reshape(lam_g[offset : offset + K * nc], K, nc)
+    offset += K * nc
+    lam_other_all = ca.reshape(lam_g[offset : offset + n_other * nc], n_other, nc)
+    Z = ca.vertcat(X[:, grid.collocated], U)
+    sigma_w_all = lam_f * ca.DM(grid.quadrature_weights_s).T
+    blocks = node_hessian.map(nc)(
+        Z,
+        ca.DM(problem.node_data[:, grid.collocated]),
+        sigma_w_all,
+        mu_all,
+        lam_eq_all,
+        lam_mom_all,
+        lam_other_all,
+    )
+    nonzeros = blocks.nz[:]  # block after block, each in its own CSC order
+    hessian = ca.MX(global_pattern, nonzeros[order.tolist()])
+    return ca.Function(
+        "nlp_hess_l",
+        [w, p, lam_f, lam_g],
+        [hessian],
+        ["x", "p", "lam_f", "lam_g"],
+        ["triu_hess_gamma_x_x"],
+    )
+
+
+def _dm_sparse(matrix):
+    from scipy import sparse
+
+    csc = sparse.csc_matrix(matrix)
+    sp = ca.Sparsity(csc.shape[0], csc.shape[1], csc.indptr.tolist(), csc.indices.tolist())
+    return ca.DM(sp, csc.data.tolist())
