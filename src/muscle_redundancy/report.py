@@ -322,8 +322,13 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
         ("coordinates", lambda r: len(r.coordinates) or None),
         ("time window (s)", lambda r: "{:.3f} – {:.3f}".format(*r.time_range_s)),
     ]
-    cells = [[_fmt(getter(r)) for r in results] for _, getter in rows]
-    labels = [_result_label(r) for r in results]
+    width = max(14, int(96 / len(results)))
+
+    def clip(text: str) -> str:
+        return text if len(text) <= width else text[: width - 1] + "…"
+
+    cells = [[clip(_fmt(getter(r))) for r in results] for _, getter in rows]
+    labels = [clip(_result_label(r)) for r in results]
     failed = [r for r in results if r.converged is False]
     table_top = 0.98 - (0.05 + 0.03 * len(failed) if failed else 0.0)
     table = ax.table(cellText=cells, rowLabels=[name for name, _ in rows], colLabels=labels,

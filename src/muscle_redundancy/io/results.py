@@ -323,7 +323,8 @@ def load_reference(
                 f"values outside [0, 1]; pass muscles=[...] to choose them.{inside}"
             )
         tables["activations"] = frame[names]
-        summary = {"kind": "static_optimization", "trial": path.stem,
+        trial = path.stem.removesuffix("_activation").removesuffix("_StaticOptimization")
+        summary = {"kind": "static_optimization", "trial": trial,
                    "formulation": "static optimization", "transcription": "per frame"}
         kind = "static_optimization"
     else:
