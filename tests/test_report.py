@@ -327,3 +327,15 @@ def test_moco_overlay_on_its_own_muscles(shared_dir, tmp_path):
             assert len(ax.get_lines()) == 4  # 2 results x right/left
     # a reference has no reserves, moments or fiber lengths: only these pages
     assert {p.kind for p in pages} == {"summary", "activations"}
+
+
+def test_different_input_data_is_noted(report):
+    _, primary, rigid = report
+    shifted = LoadedResults(
+        label="other data",
+        tables={**rigid.tables, "moments_id_Nm": rigid.table("moments_id_Nm") + 5.0},
+        summary=dict(rigid.summary),
+    )
+    assert make_report(primary, [rigid]).notes == []
+    notes = make_report(primary, [shifted]).notes
+    assert any("other data" in n and "not solved from the same data" in n for n in notes)

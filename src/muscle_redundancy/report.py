@@ -588,6 +588,32 @@ def _fiber_pages(primary, results, trial):
     return figures
 
 
+def _input_mismatch(primary: LoadedResults, other: LoadedResults,
+                    tolerance_Nm: float = 0.5) -> str | None:
+    """A note if the two sets' inverse-dynamics moments differ (not the same input data)."""
+    a, b = primary.tables.get("moments_id_Nm"), other.tables.get("moments_id_Nm")
+    if a is None or b is None:
+        return None
+    common = [c for c in a.columns if c in b.columns]
+    start = max(a.index[0], b.index[0])
+    end = min(a.index[-1], b.index[-1])
+    if not common or end <= start:
+        return None
+    times = np.linspace(start, end, 200)
+    worst, where = 0.0, ""
+    for coordinate in common:
+        difference = np.abs(
+            np.interp(times, a.index.to_numpy(), a[coordinate].to_numpy())
+            - np.interp(times, b.index.to_numpy(), b[coordinate].to_numpy())
+        ).max()
+        if difference > worst:
+            worst, where = float(difference), coordinate
+    if worst <= tolerance_Nm:
+        return None
+    return (f"the inverse-dynamics moments of {other.label} and {primary.label} differ by up "
+            f"to {worst:.3g} N m ({where}): they were not solved from the same data")
+
+
 # --------------------------------------------------------------------------------------------
 
 
@@ -630,6 +656,9 @@ def make_report(
         elif len(common) < len(primary_muscles):
             notes.append(f"{other.label} has {len(common)} of the {len(primary_muscles)} "
                          f"muscles of {primary.label}")
+        mismatch = _input_mismatch(primary, other)
+        if mismatch is not None:
+            notes.append(mismatch)
     for result in all_results:
         notes.extend(f"{result.label}: {note}" for note in result.notes
                      if not note.startswith("not muscles"))
