@@ -375,7 +375,10 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
             ax.text(c / n_cols, y - 0.035, "\n".join(chunk), transform=ax.transAxes, va="top",
                     fontsize=7.5, family="monospace", linespacing=1.35)
     if notes:
-        ax.text(0.0, -0.02, "Notes:\n" + "\n".join(f"• {n}" for n in notes),
+        wrapped = [textwrap.fill(f"• {n}", 150, subsequent_indent="   ") for n in notes[:6]]
+        if len(notes) > 6:
+            wrapped.append(f"• ... and {len(notes) - 6} more")
+        ax.text(0.0, 0.05, "Notes:\n" + "\n".join(wrapped),
                 transform=ax.transAxes, va="top", fontsize=8, color="#8a4b00")
     return fig
 
