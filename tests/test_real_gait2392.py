@@ -1,0 +1,118 @@
+"""gait2392 walking, right leg, 5 DOFs, end to end from the shared OpenSim files (model, IK, ID,
+precomputed MuscleAnalysis folder), as in De Groote et al. (2016).
+
+* 43 muscles are selected automatically for hip_flexion_r, hip_adduction_r, hip_rotation_r,
+  knee_angle_r and ankle_angle_r.
+* Window 0.516-1.95 s as in the authors' example: the MuscleAnalysis starts at 0.51667 s (a
+  60 Hz sample), so the start is clipped to it (within half a sample; a note says so). Padding
+  is cut short at both ends, where the data end.
+* Fiber-length bounds [0.2, 1.8] (the authors' v2.1 solver) instead of the paper's [0.4, 1.6]:
+  with a slack tendon semimem_r's fiber reaches 0.37 optimal lengths in this MuscleAnalysis,
+  so the paper's bound makes F3 infeasible (IPOPT: Infeasible_Problem_Detected).
+* F3 and F4 from both initial guesses (static optimization and arbitrary) with the
+  TRAPEZOIDAL transcription (100 intervals): measured 13-33 s each on 2 cores. The paper's
+  Radau (degree 3) takes 43-110 s each here (about 20 s of it building the NLP), and F4 from the
+  arbitrary guess took 300 iterations / 268 s, too slow for a test; one Radau solve (F3,
+  static-optimization guess) checks the transcriptions agree.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from muscle_redundancy.io.config import TrialConfig
+from muscle_redundancy.problem.settings import Settings
+from muscle_redundancy.solving.solve import solve
+from muscle_redundancy.workflow import fiber_length_warnings, load_trial
+
+pytestmark = pytest.mark.slow
+
+COORDS = ["hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_angle_r", "ankle_angle_r"]
+CASES = [(f, g) for f in ("F3", "F4") for g in ("static-optimization", "arbitrary")]
+BOUNDS = {"lower": 0.2, "upper": 1.8}
+
+
+@pytest.fixture(scope="module")
+def trial(shared_dir: Path, tmp_path_factory):
+    d = shared_dir / "data" / "gait2392_walking"
+    path = tmp_path_factory.mktemp("gait2392") / "gait2392.toml"
+    path.write_text(
+        f"name = 'gait2392_walking'\nmodel = '{d / 'subject1.osim'}'\n"
+        f"motion = '{d / 'Walking_IK.mot'}'\nmoments = '{d / 'Walking_ID.sto'}'\n"
+        f"muscle_analysis = '{d / 'muscle_analysis'}'\ncoordinates = {COORDS}\n"
+        "window_s = [0.516, 1.95]\n"
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_trial(TrialConfig.from_toml(path))
+
+
+_solutions: dict = {}
+
+
+def solved(trial, formulation, guess, transcription="trapezoidal"):
+    key = (formulation, guess, transcription)
+    if key not in _solutions:
+        settings = Settings(formulation=formulation, initial_guess=guess,
+                            transcription=transcription, fiber_length_bounds=BOUNDS)
+        started = time.perf_counter()
+        solution = solve(trial, settings, raise_on_failure=False)
+        total = time.perf_counter() - started
+        print(f"\ngait2392 {formulation} {transcription} from {guess}: {solution.status}, "
+              f"{solution.iterations} iterations, IPOPT {solution.wall_time_s:.1f} s, total "
+              f"{total:.1f} s, objective {solution.objective:.6g}, largest reserve torque "
+              f"{solution.max_reserve_torque_Nm:.3f} N m")
+        _solutions[key] = solution
+    return _solutions[key]
+
+
+def test_43_muscles_selected_and_window_clipped(trial):
+    assert len(trial.muscles) == 43
+    assert all(name.endswith("_r") for name in trial.muscle_names)
+    assert trial.window_s == pytest.approx((0.51666667, 1.95))
+    assert any("clipped" in note for note in trial.metadata["notes"])
+    assert trial.padded_window_s(5)[0] == pytest.approx((0.51666667, 1.95))
+
+
+def test_paper_fiber_bounds_are_flagged_as_infeasible(trial):
+    notes = fiber_length_warnings(trial, Settings())
+    assert any("semimem_r" in note for note in notes)
+    assert not fiber_length_warnings(trial, Settings(fiber_length_bounds=BOUNDS))
+
+
+@pytest.mark.parametrize("formulation,guess", CASES)
+def test_converges(trial, formulation, guess):
+    solution = solved(trial, formulation, guess)
+    assert solution.converged, solution.status
+    assert solution.max_moment_error_Nm < 1e-3
+    assert len(solution.activations.columns) == 43
+
+
+def test_formulations_and_guesses_agree(trial):
+    solutions = {case: solved(trial, *case) for case in CASES}
+    objectives = np.array([s.objective for s in solutions.values()])
+    spread = (objectives.max() - objectives.min()) / objectives.min()
+    reference = solutions[("F3", "static-optimization")]
+    rms = {case: float(np.sqrt(np.mean((s.excitations.to_numpy()
+                                         - reference.excitations.to_numpy()) ** 2)))
+           for case, s in solutions.items()}
+    largest = max(s.max_reserve_torque_Nm for s in solutions.values())
+    worst = reference.reserve_torques_Nm.abs().max().idxmax()
+    print(f"\nobjectives {dict(zip(CASES, objectives.round(6), strict=True))}; relative spread "
+          f"{spread:.2e}; excitation RMS vs F3/SO {rms}; largest reserve torque {largest:.3f} N m"
+          f" ({worst})")
+    assert all(s.converged for s in solutions.values())
+    assert spread < 0.01
+    assert max(rms.values()) < 0.02
+
+
+def test_radau_agrees_with_trapezoidal(trial):
+    radau = solved(trial, "F3", "static-optimization", "radau")
+    trapezoidal = solved(trial, "F3", "static-optimization")
+    assert radau.converged, radau.status
+    assert abs(radau.objective - trapezoidal.objective) / trapezoidal.objective < 0.01
