@@ -1,0 +1,116 @@
+"""Rajagopal 3D walking (80 muscles, both legs, function-based paths) against MocoInverse.
+
+Settings chosen to match the MocoInverse reference runs (see shared docs/peers.md): OpenSim's
+DeGrooteFregly2016 curves, passive fiber force ignored, active force-length width x1.5, mesh
+interval 0.02 s, no padding, cost sum(e^2) + sum(eT^2) on 1 N m reserves (reserve_scale_Nm=1,
+reserve_weight=1), inputs unfiltered (Moco uses the kinematics as given). Differences that
+remain: Moco enforces the full multibody dynamics (our ID moments come from id_walk.sto),
+Hermite-Simpson vs our trapezoidal transcription, and its limited-memory Hessian with tolerance
+1e-3, and the initial state: MocoInverse constrains a(t0) = e(t0), while here (as in the paper)
+the initial state is free, so with no padding the rigid-tendon solution starts with activations
+up to 1 at t0 that decay within ~50 ms (activation there costs nothing). The comparison is
+therefore printed over the whole window and over the window without its first 50 ms
+(the paper's "initial states affect about 50 ms"), and asserted on the latter.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from muscle_redundancy.io.config import TrialConfig
+from muscle_redundancy.io.muscle_analysis import opensim_available, opensim_python
+from muscle_redundancy.io.storage import read_storage
+from muscle_redundancy.problem.settings import Settings
+from muscle_redundancy.solving.solve import solve
+from muscle_redundancy.workflow import load_trial
+
+pytestmark = [pytest.mark.slow, pytest.mark.opensim]
+
+SIDES = ("r", "l")
+COORDS = [f"{c}_{s}" for s in SIDES for c in ("hip_flexion", "hip_adduction", "hip_rotation",
+                                                "knee_angle", "ankle_angle")]
+MAIN = [f"{m}_{s}" for s in SIDES for m in ("soleus", "gasmed", "gaslat", "tibant", "vaslat",
+                                              "vasmed", "vasint", "recfem", "bflh", "semimem",
+                                              "glmax1", "glmax2", "glmed1", "glmed2", "iliacus",
+                                              "psoas")]
+MOCO = {"rigid": "walk3d_rigid_fbp_mesh0.02_solution.sto",
+        "F3": "walk3d_compliant_all_fbp_mesh0.02_solution.sto"}
+SETTINGS = dict(curve_set="opensim", ignore_passive_fiber_force=True,
+                active_force_width_scale=1.5, mesh_interval_s=0.02, padding_samples=0,
+                reserve_scale_Nm=1.0, reserve_weight=1.0, transcription="trapezoidal")
+
+
+@pytest.fixture(scope="module")
+def trial(shared_dir: Path, tmp_path_factory):
+    if not opensim_available():
+        import os
+
+        reason = f"opensim cannot be imported by {opensim_python()} (needed for muscle analysis)"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(reason)
+        pytest.skip(reason)
+    d = shared_dir / "data" / "rajagopal_walking_3d"
+    path = tmp_path_factory.mktemp("rajagopal") / "walk3d.toml"
+    path.write_text(
+        f"name = 'rajagopal_walk3d'\nmodel = '{d / 'subject_walk_scaled.osim'}'\n"
+        f"motion = '{d / 'coordinates_assembled.sto'}'\nmoments = '{d / 'id_walk.sto'}'\n"
+        f"function_based_paths = '{d / 'subject_walk_scaled_FunctionBasedPathSet.xml'}'\n"
+        f"coordinates = {COORDS}\nwindow_s = [0.48, 1.61]\n[filter]\nenabled = false\n"
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_trial(TrialConfig.from_toml(path))
+
+
+def test_all_80_muscles_span_the_leg_coordinates(trial):
+    assert len(trial.muscles) == 80
+
+
+EDGE_S = 0.05
+
+
+def compare(solution, reference_path: Path, skip_s: float = 0.0) -> dict:
+    ref = read_storage(reference_path)
+    keep = ref.time_s >= ref.time_s[0] + skip_s - 1e-9
+    t = ref.time_s[keep]
+    ours_t = solution.activations.index.to_numpy()
+    out = {}
+    for muscle in MAIN:
+        theirs = ref.column(f"/forceset/{muscle}/activation")[keep]
+        ours = np.interp(t, ours_t, solution.activations[muscle].to_numpy())
+        out[muscle] = (float(np.sqrt(np.mean((ours - theirs) ** 2))),
+                       float(ours.max() - theirs.max()), float(theirs.max()))
+    return out
+
+
+@pytest.mark.parametrize("formulation", ["rigid", "F3"])
+def test_agrees_with_mocoinverse(trial, shared_dir, formulation):
+    extra = {"extra_control_weight": 1.0} if formulation != "rigid" else {}
+    settings = Settings(formulation=formulation, **SETTINGS, **extra)
+    started = time.perf_counter()
+    solution = solve(trial, settings, raise_on_failure=False)
+    total = time.perf_counter() - started
+    assert solution.converged, solution.status
+    reference = shared_dir / "reference" / "mocoinverse" / MOCO[formulation]
+    print(f"\nRajagopal {formulation} trapezoidal: {solution.iterations} iterations, IPOPT "
+          f"{solution.wall_time_s:.1f} s, total {total:.1f} s, objective "
+          f"{solution.objective:.4f}, largest reserve {solution.max_reserve_torque_Nm:.2f} N m")
+    for skip in (0.0, EDGE_S):
+        result = compare(solution, reference, skip)
+        rms = np.array([v[0] for v in result.values()])
+        peak = np.array([v[1] for v in result.values()])
+        print(f"activation vs MocoInverse ({MOCO[formulation]}), {len(MAIN)} main muscles, "
+              f"first {skip * 1000:.0f} ms left out: RMS median {np.median(rms):.3f}, max "
+              f"{rms.max():.3f}; |peak difference| median {np.median(np.abs(peak)):.3f}, max "
+              f"{np.abs(peak).max():.3f}")
+    for muscle, (r, p, ref_peak) in result.items():
+        print(f"  {muscle:10s} RMS {r:.3f}  peak ours-Moco {p:+.3f} (Moco {ref_peak:.3f})")
+    # asserted without the first 50 ms (free initial state here, a(t0) = e(t0) in Moco)
+    assert np.median(rms) < 0.03
+    assert rms.max() < 0.06
+    assert np.abs(peak).max() < 0.15
