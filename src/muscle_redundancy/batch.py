@@ -1,0 +1,927 @@
+"""Many trials at once: a manifest of trials solved on Dask (one machine or a cluster), resumable.
+
+Manifest
+--------
+A TOML file, either listing full trial configuration files::
+
+    output_root = "results"                  # optional (relative to the manifest's folder)
+    trials = ["stride1.toml", "stride2.toml"]
+
+or giving a shared base configuration (a path, or an inline ``[base]`` table in the
+:class:`~muscle_redundancy.io.config.TrialConfig` format) plus per-trial fields::
+
+    base = "base.toml"                       # or a [base] table
+
+    [[trials]]
+    name = "stride1"                         # the results folder name; default: motion file stem
+    motion = "trial_1_IK.mot"
+    moments = "trial_1_ID.mot"
+    window_s = [2.99, 3.39]
+    settings.mesh_intervals = 50             # any override: a field, or a dotted key
+
+    [[trials]]
+    config = "special.toml"                  # a full configuration file, with overrides
+    name = "special"
+
+A CSV manifest has one row per trial; its header names the fields: ``name``, ``config`` (a full
+configuration file) or ``base`` (a base configuration file), ``motion``, ``moments``,
+``window_s`` (``"2.99 3.39"``) or ``window_start_s``/``window_end_s``, ``output``, and any other
+configuration field, dotted for nested ones (``settings.mesh_intervals``). Cells are read as TOML
+values (``50``, ``true``, ``[1, 2]``) if they parse, else as text; an empty cell is "not given".
+
+Paths in the manifest are relative to the manifest's folder; paths inside a base or full
+configuration file are relative to that file's folder. Per-trial fields replace the base's
+(nested tables such as ``settings``, ``filter`` and ``overrides`` are merged key by key).
+
+Results
+-------
+Each trial's results folder is ``<output_root>/<name>`` unless the manifest entry gives its own
+``output`` (an ``output`` inside a base or full configuration file is ignored, so that a batch
+keeps its results together). ``output_root`` is the argument, else the manifest's
+``output_root``, else ``<manifest folder>/<manifest stem>_results``. ``batch_summary.csv`` and
+``batch_summary.json`` are written in ``output_root``.
+
+Resume
+------
+A trial is skipped when its results folder is complete: it holds ``batch_trial.json`` (written
+last, by the batch), a parsable ``summary.json`` saying ``converged``, no ``NOT_CONVERGED.txt``,
+a ``config.json`` equal to the trial's configuration (every field but ``output`` and
+``cache_dir``, which do not change the results) and ``batch_trial.json``'s SHA-256 digests of the
+input files (model, motion, moments, function-based paths, MuscleAnalysis folder) equal to the
+files' current contents. Anything else is solved again and replaces the folder; ``force=True``
+solves every trial again.
+
+A worker solves into a hidden staging folder ``<output_root>/.<name>.<random>.partial`` (holding
+``worker.json``: pid, host, start time) and renames the finished folder into place, so a trial
+killed at any moment leaves either its previous folder or none, plus a hidden staging folder
+that never looks finished and is removed by the next run. Running two batches on the same
+output folder at the same time is not supported.
+
+Crashes
+-------
+Futures are submitted with ``retries=0`` and collected with ``as_completed``; an exception in a
+trial, or the death of the worker process running it (``KilledWorker``), is recorded for that
+trial and the others go on. The local cluster is started with ``allowed_failures=0`` and a
+worker saturation of 1 (one trial per worker at a time), so a crash is charged to the trial that
+was running and is not retried elsewhere. On an existing cluster these are the scheduler's
+settings (``distributed.scheduler.allowed-failures``, default 3 retries on other workers, and
+``distributed.scheduler.worker-saturation``).
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import datetime as _dt
+import difflib
+import hashlib
+import json
+import os
+import shutil
+import socket
+import tempfile
+import time
+import traceback
+import warnings
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10 with the tomli backport
+    import tomli as tomllib
+
+__all__ = [
+    "BATCH_MARKER",
+    "BatchSummary",
+    "BatchTrial",
+    "Manifest",
+    "ManifestError",
+    "batch_command",
+    "check_results",
+    "load_manifest",
+    "solve_many",
+]
+
+#: Written last into a trial's results folder by the batch: marks it complete.
+BATCH_MARKER = "batch_trial.json"
+SUMMARY_CSV = "batch_summary.csv"
+SUMMARY_JSON = "batch_summary.json"
+#: Fields of a configuration that do not change a trial's results (ignored by resume).
+_IGNORED_FOR_RESUME = ("output", "cache_dir")
+_MANIFEST_KEYS = ("base", "output_root", "trials")
+_ENTRY_KEYS = ("config", "base", "window_start_s", "window_end_s")
+#: CSV cells of these fields may be plain names separated by spaces, commas or semicolons.
+_LIST_FIELDS = ("coordinates", "muscles")
+#: Statuses of a trial in the summary; "converged" and "skipped" are successes.
+SUCCESS = ("converged", "skipped")
+COLUMNS = ("trial", "status", "converged", "iterations", "objective", "max_reserve_Nm",
+           "wall_time_s", "output", "worker", "note", "error")
+
+
+class ManifestError(TrialInputError):
+    """The manifest is invalid; the message names the manifest file and the trial."""
+
+
+@dataclass
+class BatchTrial:
+    """One trial of a batch: its name, configuration and results folder."""
+
+    name: str
+    config: TrialConfig
+    output: Path
+    entry: int | None = None  # 1-based position in the manifest
+
+    def payload(self) -> dict:
+        """What is shipped to a worker: plain JSON data, no objects."""
+        config = self.config.with_changes({"output": str(self.output)})
+        return {"name": self.name, "output": str(self.output),
+                "config": config.model_dump(mode="json")}
+
+
+@dataclass
+class Manifest:
+    path: Path | None
+    trials: list[BatchTrial]
+    output_root: Path
+
+
+# ----------------------------------------------------------------------------- manifests
+def _where(path, entry: int | None = None, name: str | None = None) -> str:
+    where = f"manifest {str(path)!r}" if path is not None else "batch"
+    if entry is not None:
+        where += f", trial {entry}" + (f" ({name!r})" if name else "")
+    elif name:
+        where += f", trial {name!r}"
+    return where
+
+
+def _nest(flat: Mapping[str, Any]) -> dict:
+    """Dotted keys ``settings.solver.tolerance`` -> nested dicts."""
+    out: dict = {}
+    for key, value in flat.items():
+        parts = str(key).split(".")
+        target = out
+        for part in parts[:-1]:
+            target = target.setdefault(part, {})
+            if not isinstance(target, dict):
+                raise ValueError(f"{key!r}: {part!r} is not a table")
+        if isinstance(value, Mapping) and isinstance(target.get(parts[-1]), dict):
+            target[parts[-1]] = _merge(target[parts[-1]], value)
+        else:
+            target[parts[-1]] = value
+    return out
+
+
+def _merge(base: Mapping, changes: Mapping) -> dict:
+    """Deep merge: nested tables key by key, everything else replaced."""
+    out = copy.deepcopy(dict(base))
+    for key, value in changes.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _resolve_paths(data: dict, folder: Path) -> dict:
+    data = dict(data)
+    for key in PATH_FIELDS:
+        value = data.get(key)
+        if isinstance(value, str | os.PathLike) and str(value).strip():
+            p = Path(value).expanduser()
+            data[key] = str(p if p.is_absolute() else Path(os.path.normpath(folder / p)))
+    return data
+
+
+def _read_config_file(path: Path, where: str, what: str) -> dict:
+    """A .toml/.json configuration as a dict, its paths made absolute; name defaults to stem."""
+    if not path.is_file():
+        raise ManifestError(f"{where}: {what} file {str(path)!r} does not exist; check the path "
+                            "(relative paths are relative to the manifest's folder)")
+    try:
+        if path.suffix.lower() == ".json":
+            data = json.loads(path.read_text(encoding="utf-8"))
+        else:
+            with open(path, "rb") as handle:
+                data = tomllib.load(handle)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ManifestError(f"{where}: {what} file {str(path)!r} cannot be read: {error}") from None
+    if not isinstance(data, dict):
+        raise ManifestError(f"{where}: {what} file {str(path)!r} does not hold a table")
+    data = _resolve_paths(data, Path(os.path.abspath(path)).parent)
+    data.setdefault("name", path.stem)
+    return data
+
+
+def _check_keys(keys: Iterable[str], allowed: Iterable[str], where: str, what: str) -> None:
+    allowed = list(allowed)
+    for key in keys:
+        head = str(key).split(".")[0]
+        if head not in allowed:
+            close = difflib.get_close_matches(head, allowed, n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise ManifestError(f"{where}: unknown {what} {key!r}{hint}. Known: "
+                                f"{', '.join(allowed)}.")
+
+
+def _trial_fields() -> list[str]:
+    return list(TrialConfig.model_fields)
+
+
+def _parse_cell(text: str):
+    text = text.strip()
+    if text == "":
+        return None
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _window_from(entry: dict, where: str) -> None:
+    start, end = entry.pop("window_start_s", None), entry.pop("window_end_s", None)
+    if start is not None or end is not None:
+        if start is None or end is None:
+            raise ManifestError(f"{where}: give both window_start_s and window_end_s")
+        if "window_s" in entry:
+            raise ManifestError(f"{where}: give window_s or window_start_s/window_end_s, "
+                                "not both")
+        entry["window_s"] = [start, end]
+    window = entry.get("window_s")
+    if isinstance(window, str):
+        parts = window.replace(",", " ").replace(";", " ").split()
+        try:
+            entry["window_s"] = [float(p) for p in parts]
+        except ValueError:
+            raise ManifestError(f"{where}: window_s {window!r}: expected two times in s, e.g. "
+                                "'2.99 3.39'") from None
+
+
+def _safe_name(name: str, where: str) -> str:
+    name = str(name).strip()
+    if not name or name.startswith(".") or any(c in name for c in "/\\:*?\"<>|"):
+        raise ManifestError(f"{where}: trial name {name!r} cannot be a folder name; use letters, "
+                            "digits, '_', '-' (not starting with '.')")
+    return name
+
+
+def _build_trial(entry: dict, index: int, manifest_path: Path | None, base_dir: Path,
+                 base: dict | None, output_root: Path) -> BatchTrial:
+    name_hint = entry.get("name") if isinstance(entry.get("name"), str) else None
+    where = _where(manifest_path, index, name_hint)
+    allowed = [*_ENTRY_KEYS, *_trial_fields()]
+    _check_keys(entry, allowed, where, "key")
+    entry = _nest(entry)
+    _window_from(entry, where)
+    if "config" in entry and "base" in entry:
+        raise ManifestError(f"{where}: give 'config' (a full configuration) or 'base', not both")
+    own_output = entry.get("output")
+    if "config" in entry:
+        start = _read_config_file(Path(base_dir / Path(entry.pop("config")).expanduser()), where,
+                                  "configuration")
+    elif "base" in entry:
+        start = _read_config_file(Path(base_dir / Path(entry.pop("base")).expanduser()), where,
+                                  "base configuration")
+        start.pop("name", None)
+    elif base is not None:
+        start = base
+    else:
+        start = {}
+    start = {k: v for k, v in start.items() if k != "output"}
+    data = _merge(start, _resolve_paths(entry, base_dir))
+    if not data.get("name"):
+        motion = data.get("motion")
+        data["name"] = Path(motion).stem if motion else f"trial_{index}"
+    name = _safe_name(data["name"], where)
+    where = _where(manifest_path, index, name)
+    missing = [k for k in ("model", "motion", "moments", "coordinates") if not data.get(k)]
+    if missing:
+        raise ManifestError(
+            f"{where}: missing {', '.join(repr(m) for m in missing)}. Give a 'base' "
+            "configuration for the manifest (a path or a [base] table), a 'config' file for the "
+            "trial, or these fields in the trial itself."
+        )
+    output = Path(own_output).expanduser() if own_output else output_root / name
+    if not output.is_absolute():
+        output = Path(os.path.normpath(base_dir / output))
+    data["output"] = str(output)
+    try:
+        config = TrialConfig.model_validate(data)
+    except Exception as error:  # pydantic ValidationError
+        from pydantic import ValidationError
+
+        if isinstance(error, ValidationError):
+            raise ManifestError(format_validation_error(error, where)) from None
+        raise
+    return BatchTrial(name=name, config=config, output=Path(os.path.abspath(output)),
+                      entry=index)
+
+
+def _check_unique(trials: list[BatchTrial], path) -> None:
+    seen: dict = {}
+    for t in trials:
+        for key, what in ((t.name, "name"), (str(t.output), "results folder")):
+            if (what, key) in seen:
+                raise ManifestError(
+                    f"{_where(path, t.entry, t.name)}: the same {what} {key!r} as trial "
+                    f"{seen[(what, key)]}; give each trial its own 'name' (or 'output')")
+            seen[(what, key)] = t.entry
+
+
+def _load_toml_manifest(path: Path) -> tuple[list[dict], Any, Any]:
+    try:
+        with open(path, "rb") as handle:
+            data = tomllib.load(handle)
+    except tomllib.TOMLDecodeError as error:
+        raise ManifestError(f"manifest {str(path)!r} is not valid TOML: {error}") from None
+    _check_keys(data, _MANIFEST_KEYS, _where(path), "top-level key")
+    trials = data.get("trials")
+    if not isinstance(trials, list) or not trials:
+        raise ManifestError(f"manifest {str(path)!r} lists no trials: add [[trials]] tables "
+                            "(or trials = [\"a.toml\", ...])")
+    entries = []
+    for i, item in enumerate(trials, start=1):
+        if isinstance(item, str):
+            entries.append({"config": item})
+        elif isinstance(item, dict):
+            entries.append(dict(item))
+        else:
+            raise ManifestError(f"{_where(path, i)}: expected a configuration file path or a "
+                                f"table, got {item!r}")
+    return entries, data.get("base"), data.get("output_root")
+
+
+def _load_csv_manifest(path: Path) -> list[dict]:
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as error:
+        raise ManifestError(f"manifest {str(path)!r}: {error}") from None
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    reader = csv.reader(lines)
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise ManifestError(f"manifest {str(path)!r} is empty; the first line must name the "
+                            "columns (name, base or config, motion, moments, ...)") from None
+    allowed = [*_ENTRY_KEYS, *_trial_fields()]
+    for column in header:
+        head = column.split(".")[0]
+        if not column or head not in allowed:
+            close = difflib.get_close_matches(head, allowed, n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise ManifestError(
+                f"manifest {str(path)!r}: bad CSV header: unknown column {column!r}{hint}. "
+                f"Columns can be: {', '.join(allowed)}, or dotted fields "
+                "(settings.mesh_intervals)")
+    repeated = sorted({h for h in header if header.count(h) > 1})
+    if repeated:
+        raise ManifestError(f"manifest {str(path)!r}: bad CSV header: repeated column(s) "
+                            f"{repeated}")
+    entries = []
+    for i, row in enumerate(reader, start=1):
+        if len(row) > len(header):
+            raise ManifestError(f"{_where(path, i)}: {len(row)} cells but the header has "
+                                f"{len(header)} columns")
+        entry = {}
+        for column, cell in zip(header, row, strict=False):
+            value = _parse_cell(cell)
+            if value is not None:
+                if column in PATH_FIELDS or column in ("config", "base", "name"):
+                    value = cell.strip()
+                elif column in _LIST_FIELDS and isinstance(value, str):
+                    value = value.replace(",", " ").replace(";", " ").split()
+                entry[column] = value
+        entries.append(entry)
+    if not entries:
+        raise ManifestError(f"manifest {str(path)!r} lists no trials (only a header)")
+    return entries
+
+
+def load_manifest(path: str | os.PathLike, output_root: str | os.PathLike | None = None
+                  ) -> Manifest:
+    """Read and validate a TOML or CSV manifest (every trial's configuration is validated).
+
+    Raises :class:`ManifestError` naming the manifest file and the trial.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ManifestError(f"manifest {str(path)!r} does not exist; check the path")
+    folder = Path(os.path.abspath(path)).parent
+    base = root = None
+    if path.suffix.lower() == ".csv":
+        entries = _load_csv_manifest(path)
+    elif path.suffix.lower() == ".toml":
+        entries, base, root = _load_toml_manifest(path)
+    else:
+        raise ManifestError(f"manifest {str(path)!r}: expected a .toml or .csv file")
+    if output_root is not None:
+        out_root = Path(output_root).expanduser()
+    elif root:
+        out_root = Path(str(root)).expanduser()
+        out_root = out_root if out_root.is_absolute() else folder / out_root
+    else:
+        out_root = folder / f"{path.stem}_results"
+    out_root = Path(os.path.abspath(out_root))
+    if isinstance(base, str):
+        base = _read_config_file(folder / Path(base).expanduser(), _where(path),
+                                 "base configuration")
+        base.pop("name", None)
+    elif isinstance(base, dict):
+        _check_keys(_nest(base), _trial_fields(), f"{_where(path)}, [base]", "field")
+        base = _resolve_paths(_nest(base), folder)
+    elif base is not None:
+        raise ManifestError(f"{_where(path)}: 'base' must be a configuration file path or a "
+                            "table")
+    trials = [_build_trial(e, i, path, folder, base, out_root)
+              for i, e in enumerate(entries, start=1)]
+    _check_unique(trials, path)
+    return Manifest(path=path, trials=trials, output_root=out_root)
+
+
+def _as_manifest(manifest_or_configs, output_root) -> Manifest:
+    if isinstance(manifest_or_configs, Manifest):
+        if output_root is None:
+            return manifest_or_configs
+        if manifest_or_configs.path is not None:
+            return load_manifest(manifest_or_configs.path, output_root)
+        manifest_or_configs = [t.config for t in manifest_or_configs.trials]
+    if isinstance(manifest_or_configs, str | os.PathLike):
+        return load_manifest(manifest_or_configs, output_root)
+    root = Path(os.path.abspath(output_root if output_root is not None else "batch_results"))
+    trials = []
+    for i, item in enumerate(manifest_or_configs, start=1):
+        if isinstance(item, BatchTrial):
+            trials.append(item)
+            continue
+        if isinstance(item, TrialConfig):
+            config = item
+        elif isinstance(item, Mapping):
+            try:
+                config = TrialConfig.from_dict(dict(item))
+            except TrialInputError as error:
+                raise ManifestError(f"{_where(None, i)}: {error}") from None
+        elif isinstance(item, str | os.PathLike):
+            config = TrialConfig.load(item)
+        else:
+            raise ManifestError(f"{_where(None, i)}: expected a TrialConfig, a dict or a "
+                                f"configuration file, got {type(item).__name__}")
+        name = _safe_name(config.trial_name, _where(None, i))
+        trials.append(BatchTrial(name=name, config=config, output=root / name, entry=i))
+    if not trials:
+        raise ManifestError("no trials given")
+    _check_unique(trials, None)
+    return Manifest(path=None, trials=trials, output_root=root)
+
+
+# ----------------------------------------------------------------------------- resume
+def _digest_path(path: Path) -> str:
+    h = hashlib.sha256()
+    if path.is_file():
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        return h.hexdigest()
+    if path.is_dir():
+        for p in sorted(q for q in path.rglob("*") if q.is_file()):
+            h.update(str(p.relative_to(path)).encode())
+            h.update(_digest_path(p).encode())
+        return h.hexdigest()
+    return "missing"
+
+
+def input_digests(config: TrialConfig) -> dict[str, str]:
+    """SHA-256 of each input file (a folder: of its files) of a configuration."""
+    out = {}
+    for key in ("model", "motion", "moments", "function_based_paths", "muscle_analysis"):
+        value = getattr(config, key)
+        if value is not None:
+            out[key] = _digest_path(Path(value))
+    return out
+
+
+def _comparable(config: TrialConfig) -> dict:
+    data = config.model_dump(mode="json")
+    for key in _IGNORED_FOR_RESUME:
+        data.pop(key, None)
+    return data
+
+
+def check_results(folder: str | os.PathLike, config: TrialConfig) -> tuple[bool, str]:
+    """Whether ``folder`` holds complete, converged results of ``config`` (and why not)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return False, "no results yet"
+    marker = folder / BATCH_MARKER
+    if not marker.is_file():
+        return False, f"results incomplete or not written by a batch (no {BATCH_MARKER})"
+    try:
+        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return False, "summary.json missing or unreadable"
+    if summary.get("converged") is not True or (folder / "NOT_CONVERGED.txt").exists():
+        return False, "the earlier solve did not converge"
+    try:
+        found = TrialConfig.from_json(folder / "config.json")
+    except (TrialInputError, OSError):
+        return False, "config.json missing or unreadable"
+    if _comparable(found) != _comparable(config):
+        a, b = _comparable(found), _comparable(config)
+        changed = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        return False, f"configuration changed ({', '.join(changed)})"
+    try:
+        recorded = json.loads(marker.read_text(encoding="utf-8")).get("input_digests")
+    except (OSError, json.JSONDecodeError):
+        return False, f"{BATCH_MARKER} unreadable"
+    current = input_digests(config)
+    if recorded != current:
+        changed = sorted(k for k in set(current) | set(recorded or {})
+                         if (recorded or {}).get(k) != current.get(k))
+        return False, f"input file(s) changed: {', '.join(changed)}"
+    return True, "complete results found"
+
+
+def _stale(folder: Path) -> list[Path]:
+    parent = folder.parent
+    if not parent.is_dir():
+        return []
+    pattern = f".{folder.name}."
+    return [p for p in parent.iterdir()
+            if p.name.startswith(pattern) and (p.name.endswith(".partial") or ".old-" in p.name)]
+
+
+def _clean_stale(folder: Path) -> int:
+    removed = 0
+    for p in _stale(folder):
+        shutil.rmtree(p, ignore_errors=True)
+        removed += 1
+    return removed
+
+
+# ----------------------------------------------------------------------------- the worker
+def _row(name: str, status: str, output=None, **values) -> dict:
+    row = {c: None for c in COLUMNS}
+    row.update(trial=name, status=status, output=str(output) if output else None)
+    row.update(values)
+    return row
+
+
+def run_trial(payload: dict) -> dict:
+    """Solve one trial on a worker: build it from the JSON configuration, solve, write the
+    results folder atomically; returns a small JSON-ready dict (never raises for a bad trial)."""
+    from .workflow import CONFIG_FILE, solve_config
+
+    started = time.perf_counter()
+    name, final = payload["name"], Path(payload["output"])
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    notes: list[str] = []
+    staging = None
+    try:
+        config = TrialConfig.model_validate(payload["config"])
+        final.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial",
+                                        dir=final.parent))
+        (staging / "worker.json").write_text(json.dumps({
+            "trial": name, "pid": os.getpid(), "host": socket.gethostname(),
+            "started": _dt.datetime.now().isoformat(timespec="seconds")}), encoding="utf-8")
+        result = staging / "result"
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            solution = solve_config(config, output=result)
+        notes = list(dict.fromkeys(str(w.message) for w in caught))
+        effective = config.with_changes({"output": str(final)})
+        (result / CONFIG_FILE).write_text(effective.to_json() + "\n", encoding="utf-8")
+        wall = time.perf_counter() - started
+        (result / BATCH_MARKER).write_text(json.dumps({
+            "trial": name, "worker": worker, "wall_time_s": wall,
+            "finished": _dt.datetime.now().isoformat(timespec="seconds"),
+            "input_digests": input_digests(config)}, indent=2), encoding="utf-8")
+        if final.exists():
+            aside = final.with_name(f".{final.name}.old-{os.getpid()}-{time.time_ns()}")
+            os.replace(final, aside)
+            os.replace(result, final)
+            shutil.rmtree(aside, ignore_errors=True)
+        else:
+            os.replace(result, final)
+        status = "converged" if solution.converged else "not converged"
+        return _row(name, status, final, converged=bool(solution.converged),
+                    iterations=int(solution.iterations), objective=float(solution.objective),
+                    max_reserve_Nm=float(solution.max_reserve_torque_Nm), wall_time_s=wall,
+                    worker=worker, note="; ".join(notes)[:2000] or None,
+                    error=None if solution.converged else
+                    f"IPOPT: {solution.status} after {solution.iterations} iterations")
+    except TrialInputError as error:
+        return _row(name, "input error", final, converged=False, worker=worker,
+                    wall_time_s=time.perf_counter() - started, error=str(error))
+    except Exception as error:  # any failure of this trial is recorded, not raised
+        return _row(name, "error", final, converged=False, worker=worker,
+                    wall_time_s=time.perf_counter() - started,
+                    error=f"{type(error).__name__}: {error}",
+                    traceback=traceback.format_exc(limit=8))
+    finally:
+        if staging is not None:
+            shutil.rmtree(staging, ignore_errors=True)
+
+
+# ----------------------------------------------------------------------------- the batch
+@dataclass
+class BatchSummary:
+    """The outcome of :func:`solve_many`: one row per trial (manifest order)."""
+
+    rows: list[dict]
+    output_root: Path
+    wall_time_s: float
+    workers: int | None = None
+    scheduler: str | None = None
+    manifest: str | None = None
+    csv_path: Path | None = None
+    json_path: Path | None = None
+    extra: dict = field(default_factory=dict)
+
+    def _count(self, *statuses) -> int:
+        return sum(r["status"] in statuses for r in self.rows)
+
+    @property
+    def n_solved(self) -> int:
+        """Trials solved in this run (converged or not)."""
+        return self._count("converged", "not converged")
+
+    @property
+    def n_converged(self) -> int:
+        return self._count("converged")
+
+    @property
+    def n_skipped(self) -> int:
+        return self._count("skipped")
+
+    @property
+    def n_failed(self) -> int:
+        return len(self.rows) - self._count(*SUCCESS)
+
+    @property
+    def all_succeeded(self) -> bool:
+        return self.n_failed == 0
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.all_succeeded else 1
+
+    def row(self, trial: str) -> dict:
+        for r in self.rows:
+            if r["trial"] == trial:
+                return r
+        raise KeyError(trial)
+
+    def counts(self) -> dict:
+        statuses = [r["status"] for r in self.rows]
+        return {s: statuses.count(s) for s in dict.fromkeys(statuses)}
+
+    def to_frame(self):
+        import pandas as pd
+
+        return pd.DataFrame([{c: r.get(c) for c in COLUMNS} for r in self.rows])
+
+    def to_dict(self) -> dict:
+        return {
+            "manifest": self.manifest, "output_root": str(self.output_root),
+            "wall_time_s": self.wall_time_s, "workers": self.workers,
+            "scheduler": self.scheduler, "counts": self.counts(),
+            "all_succeeded": self.all_succeeded, **self.extra, "trials": self.rows,
+        }
+
+    def write(self, folder: str | os.PathLike | None = None) -> tuple[Path, Path]:
+        """``batch_summary.csv`` and ``batch_summary.json`` (written atomically)."""
+        folder = Path(folder) if folder is not None else self.output_root
+        folder.mkdir(parents=True, exist_ok=True)
+        csv_path, json_path = folder / SUMMARY_CSV, folder / SUMMARY_JSON
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".batch_summary.", suffix=".csv")
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(COLUMNS), extrasaction="ignore")
+            writer.writeheader()
+            for r in self.rows:
+                writer.writerow({c: ("" if r.get(c) is None else r.get(c)) for c in COLUMNS})
+        os.replace(tmp, csv_path)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".batch_summary.", suffix=".json")
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            json.dump(self.to_dict(), handle, indent=2, default=str)
+        os.replace(tmp, json_path)
+        for path in (csv_path, json_path):
+            os.chmod(path, 0o644)
+        self.csv_path, self.json_path = csv_path, json_path
+        return csv_path, json_path
+
+    def table(self):
+        """The summary as a Rich table."""
+        from rich.table import Table
+
+        colors = {"converged": "green", "skipped": "cyan", "not converged": "yellow"}
+        table = Table(title=f"batch: {len(self.rows)} trials, {self.n_converged} solved now, "
+                      f"{self.n_skipped} skipped (done), {self.n_failed} failed, "
+                      f"{self.wall_time_s:.1f} s")
+        for column, justify in (("trial", "left"), ("status", "left"), ("iterations", "right"),
+                                ("objective", "right"), ("max reserve N m", "right"),
+                                ("wall s", "right")):
+            table.add_column(column, justify=justify)
+
+        def fmt(value, spec):
+            return "" if value is None else format(value, spec)
+
+        for r in self.rows:
+            color = colors.get(r["status"], "red")
+            table.add_row(r["trial"], f"[{color}]{r['status']}[/{color}]",
+                          fmt(r.get("iterations"), "d"), fmt(r.get("objective"), ".6g"),
+                          fmt(r.get("max_reserve_Nm"), ".3f"), fmt(r.get("wall_time_s"), ".1f"))
+        return table
+
+    def print(self, console=None) -> None:
+        from rich.console import Console
+        from rich.markup import escape
+
+        console = console or Console()
+        console.print(self.table())
+        for r in self.rows:
+            if r["status"] not in SUCCESS and r.get("error"):
+                console.print(f"[red]{escape(r['trial'])}[/red] ({escape(r['status'])}): "
+                              f"{escape(str(r['error']))}", soft_wrap=True)
+        if self.csv_path:
+            console.print(f"summary written to {escape(str(self.csv_path))} and "
+                          f"{escape(self.json_path.name)}")
+
+
+def _skipped_row(trial: BatchTrial, note: str) -> dict:
+    summary = json.loads((trial.output / "summary.json").read_text(encoding="utf-8"))
+    try:
+        marker = json.loads((trial.output / BATCH_MARKER).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        marker = {}
+    return _row(trial.name, "skipped", trial.output, converged=True,
+                iterations=summary.get("iterations"), objective=summary.get("objective"),
+                max_reserve_Nm=summary.get("max_reserve_torque_Nm"),
+                wall_time_s=marker.get("wall_time_s"), worker=marker.get("worker"), note=note)
+
+
+def _client_for(scheduler, workers: int):
+    """(client, things to close): a new LocalCluster, an address, a Client or a Cluster."""
+    import logging
+
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler is None:
+        with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR,
+                                   scheduler_kwargs={"allowed_failures": 0})
+        client = Client(cluster)
+        return client, [client, cluster], f"LocalCluster({int(workers)} workers)"
+    if isinstance(scheduler, Client):
+        return scheduler, [], str(getattr(scheduler.scheduler, "address", scheduler))
+    if isinstance(scheduler, str | os.PathLike):
+        client = Client(str(scheduler), timeout="30s")
+        return client, [client], str(scheduler)
+    if hasattr(scheduler, "scheduler_address"):  # a dask Cluster (e.g. dask_jobqueue)
+        client = Client(scheduler)
+        return client, [client], str(scheduler.scheduler_address)
+    raise TypeError("scheduler must be None, an address 'tcp://host:port', a distributed "
+                    f"Client or a Cluster, not {type(scheduler).__name__}")
+
+
+def _crash_row(trial: BatchTrial, error: BaseException, started: float | None) -> dict:
+    from distributed import KilledWorker
+
+    if isinstance(error, KilledWorker):
+        status, text = "crashed", (
+            "the worker process running this trial died (crashed, killed or out of memory); "
+            f"{type(error).__name__}: {error}")
+    else:
+        status, text = "error", f"{type(error).__name__}: {error}"
+    return _row(trial.name, status, trial.output, converged=False, error=text,
+                wall_time_s=None if started is None else time.perf_counter() - started)
+
+
+def solve_many(manifest_or_configs, output_root=None, workers: int = 2, scheduler=None,
+               force: bool = False, progress: bool = True, console=None) -> BatchSummary:
+    """Solve every trial of a manifest (or a list of TrialConfig / dicts / config files) on Dask.
+
+    scheduler: None (start ``LocalCluster(n_workers=workers, threads_per_worker=1,
+    processes=True)``), an address ``"tcp://host:8786"``, or a distributed ``Client`` or Cluster
+    (e.g. ``dask_jobqueue.SLURMCluster``). Trials whose results folder is complete are skipped
+    unless ``force``. Returns the :class:`BatchSummary` (also written as ``batch_summary.csv``
+    and ``.json`` in the output root); ``progress`` shows a progress bar and the summary table.
+    """
+    from rich.console import Console
+
+    started = time.perf_counter()
+    manifest = _as_manifest(manifest_or_configs, output_root)
+    console = console or Console()
+    rows: dict[str, dict] = {}
+    todo: list[BatchTrial] = []
+    reasons: dict[str, str] = {}
+    for trial in manifest.trials:
+        _clean_stale(trial.output)
+        done, reason = check_results(trial.output, trial.config)
+        if done and not force:
+            rows[trial.name] = _skipped_row(trial, reason)
+        else:
+            todo.append(trial)
+            if trial.output.exists():
+                reasons[trial.name] = "solved again: " + ("force" if force else reason)
+    label = None
+    if todo:
+        solved, label = _run(todo, scheduler, workers, progress, console,
+                             len(manifest.trials), len(manifest.trials) - len(todo))
+        rows.update(solved)
+        for name, reason in reasons.items():
+            note = rows[name].get("note")
+            rows[name]["note"] = reason + (f"; {note}" if note else "")
+    summary = BatchSummary(
+        rows=[rows[t.name] for t in manifest.trials], output_root=manifest.output_root,
+        wall_time_s=time.perf_counter() - started,
+        workers=int(workers) if scheduler is None else None, scheduler=label,
+        manifest=str(manifest.path) if manifest.path else None,
+        extra={"finished": _dt.datetime.now().isoformat(timespec="seconds"), "force": force},
+    )
+    summary.write()
+    if progress:
+        summary.print(console)
+    return summary
+
+
+def _run(todo: list[BatchTrial], scheduler, workers, progress, console, total, done_before):
+    from distributed import as_completed
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
+
+    rows: dict[str, dict] = {}
+    client, to_close, label = _client_for(scheduler, workers)
+    bar = Progress(TextColumn("[bold]solving trials"), BarColumn(), MofNCompleteColumn(),
+                   TimeElapsedColumn(), TextColumn("{task.fields[last]}"), console=console,
+                   disable=not progress)
+    futures = {}
+    submitted = time.perf_counter()
+    try:
+        with bar:
+            task = bar.add_task("trials", total=total, completed=done_before, last="")
+            for trial in todo:
+                future = client.submit(run_trial, trial.payload(), retries=0, pure=False,
+                                       key=f"mrs-trial-{trial.name}-{time.time_ns()}")
+                futures[future] = trial
+            try:
+                for future in as_completed(list(futures)):
+                    trial = futures[future]
+                    try:
+                        row = future.result()
+                    except BaseException as error:  # KilledWorker, CancelledError, ...
+                        if isinstance(error, KeyboardInterrupt):
+                            raise
+                        row = _crash_row(trial, error, submitted)
+                    rows[trial.name] = row
+                    color = "green" if row["status"] in SUCCESS else "red"
+                    bar.update(task, advance=1,
+                               last=f"[{color}]{trial.name}: {row['status']}[/{color}]")
+            except KeyboardInterrupt:
+                for future, trial in futures.items():
+                    if trial.name not in rows:
+                        future.cancel()
+                        rows[trial.name] = _row(trial.name, "cancelled", trial.output,
+                                                converged=False, error="interrupted")
+                raise
+    finally:
+        for thing in to_close:
+            try:
+                thing.close()
+            except Exception:  # closing a broken cluster is best effort
+                pass
+    return rows, label
+
+
+def batch_command(manifest, workers: int = 2, scheduler: str | None = None,
+                  force: bool = False, output_root=None, *, console=None) -> int:
+    """``mrs batch MANIFEST``: solve, print the progress and summary; returns the exit code:
+    0 if every trial converged (now or earlier), 1 if any failed, 2 if the manifest is invalid
+    or the scheduler cannot be reached (nothing solved)."""
+    from rich.console import Console
+    from rich.markup import escape
+
+    console = console or Console()
+    try:
+        summary = solve_many(manifest, output_root=output_root, workers=workers,
+                             scheduler=scheduler, force=force, progress=True, console=console)
+    except TrialInputError as error:
+        console.print(f"[bold red]error:[/bold red] {escape(str(error))}", soft_wrap=True)
+        return 2
+    except OSError as error:  # e.g. the scheduler address cannot be reached
+        console.print(f"[bold red]error:[/bold red] {escape(str(error))}", soft_wrap=True)
+        return 2
+    if not summary.all_succeeded:
+        console.print(f"[bold red]{summary.n_failed} of {len(summary.rows)} trial(s) failed[/]")
+    return summary.exit_code
