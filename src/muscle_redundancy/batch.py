@@ -866,32 +866,48 @@ def _run(todo: list[BatchTrial], scheduler, workers, progress, console, total, d
     bar = Progress(TextColumn("[bold]solving trials"), BarColumn(), MofNCompleteColumn(),
                    TimeElapsedColumn(), TextColumn("{task.fields[last]}"), console=console,
                    disable=not progress)
-    futures = {}
-    submitted = time.perf_counter()
+    futures: dict = {}
+    started: dict = {}
+    pending = list(todo)
+    # On our own cluster, at most one trial per worker is handed to the scheduler at a time:
+    # otherwise it may assign a second trial to a busy worker (queuing only applies to large
+    # task groups), and with allowed_failures=0 a crash of that worker would fail both.
+    window = len(pending) if scheduler is not None else max(1, int(workers))
+    completed = as_completed()
+
+    def submit_next() -> None:
+        trial = pending.pop(0)
+        future = client.submit(run_trial, trial.payload(), retries=0, pure=False,
+                               key=f"mrs-trial-{trial.name}-{time.time_ns()}")
+        futures[future] = trial
+        started[trial.name] = time.perf_counter()
+        completed.add(future)
+
     try:
         with bar:
             task = bar.add_task("trials", total=total, completed=done_before, last="")
-            for trial in todo:
-                future = client.submit(run_trial, trial.payload(), retries=0, pure=False,
-                                       key=f"mrs-trial-{trial.name}-{time.time_ns()}")
-                futures[future] = trial
+            for _ in range(min(window, len(pending))):
+                submit_next()
             try:
-                for future in as_completed(list(futures)):
+                for future in completed:
                     trial = futures[future]
                     try:
                         row = future.result()
                     except BaseException as error:  # KilledWorker, CancelledError, ...
                         if isinstance(error, KeyboardInterrupt):
                             raise
-                        row = _crash_row(trial, error, submitted)
+                        row = _crash_row(trial, error, started[trial.name])
                     rows[trial.name] = row
                     color = "green" if row["status"] in SUCCESS else "red"
                     bar.update(task, advance=1,
                                last=f"[{color}]{trial.name}: {row['status']}[/{color}]")
+                    if pending:
+                        submit_next()
             except KeyboardInterrupt:
-                for future, trial in futures.items():
+                for future in futures:
+                    future.cancel()
+                for trial in todo:
                     if trial.name not in rows:
-                        future.cancel()
                         rows[trial.name] = _row(trial.name, "cancelled", trial.output,
                                                 converged=False, error="interrupted")
                 raise

@@ -1,0 +1,452 @@
+"""Batch solving on Dask (muscle_redundancy.batch): manifests, resume, failures, crashed workers.
+
+The slow tests solve the five treadmill strides of ``gait2392_ultrasound`` (ankle and knee, 7
+muscles, trapezoidal, 40 intervals, 0.4 s of stance each) on a local cluster of 2 workers, with
+the muscle geometry computed by OpenSim in a subprocess. The strides' IK files have no
+``inDegrees`` header line although their angles are in degrees (and read as radians they give
+nonsense geometry), so the fixture writes copies with ``inDegrees=yes`` to a temporary folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from muscle_redundancy.batch import (
+    BATCH_MARKER,
+    ManifestError,
+    batch_command,
+    check_results,
+    load_manifest,
+    solve_many,
+)
+from muscle_redundancy.io.config import TrialConfig
+
+MUSCLES = ["med_gas_r", "lat_gas_r", "soleus_r", "tib_ant_r", "vas_lat_r", "bifemsh_r",
+           "per_long_r"]
+STRIDES = (1, 2, 3, 4, 5)
+
+
+# ----------------------------------------------------------------------------- fixtures
+def _need_opensim():
+    from muscle_redundancy.io.muscle_analysis import opensim_available, opensim_python
+
+    if not opensim_available():
+        reason = f"opensim cannot be imported by {opensim_python()} (needed for muscle analysis)"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(reason)
+        pytest.skip(reason)
+
+
+def _with_degrees_header(source: Path, target: Path) -> float:
+    """Copy an IK file adding ``inDegrees=yes`` before ``endheader``; returns its first time."""
+    lines = source.read_text(encoding="utf-8").splitlines()
+    out, first = [], None
+    for i, line in enumerate(lines):
+        if line.strip().lower() == "endheader":
+            out.append("inDegrees=yes")
+            first = float(lines[i + 2].split()[0])
+        out.append(line)
+    target.write_text("\n".join(out) + "\n", encoding="utf-8")
+    return first
+
+
+@pytest.fixture(scope="module")
+def strides(shared_dir: Path, tmp_path_factory) -> dict:
+    """Degree-labelled IK copies, the shared files, a geometry cache shared by the tests."""
+    _need_opensim()
+    data = shared_dir / "data" / "gait2392_ultrasound"
+    folder = tmp_path_factory.mktemp("ultrasound")
+    trials = {}
+    for n in STRIDES:
+        start = _with_degrees_header(data / f"trial_{n}_IK.mot", folder / f"trial_{n}_IK.mot")
+        trials[n] = {"motion": str(folder / f"trial_{n}_IK.mot"),
+                     "moments": str(data / f"trial_{n}_ID.mot"),
+                     "window_s": [round(start + 0.6, 3), round(start + 1.0, 3)]}
+    return {"model": str(data / "model.osim"), "data": data, "folder": folder,
+            "cache": str(folder / "cache"), "trials": trials}
+
+
+def _base_toml(strides: dict, mesh_intervals: int = 40) -> str:
+    return (
+        "[base]\n"
+        f"model = '{strides['model']}'\n"
+        f"cache_dir = '{strides['cache']}'\n"
+        "coordinates = ['ankle_angle_r', 'knee_angle_r']\n"
+        f"muscles = {MUSCLES!r}\n"
+        "settings.transcription = 'trapezoidal'\n"
+        f"settings.mesh_intervals = {mesh_intervals}\n"
+        "settings.fiber_length_bounds = { lower = 0.2, upper = 1.8 }\n"
+    )
+
+
+def _trial_toml(name: str, trial: dict, **extra) -> str:
+    text = (f"\n[[trials]]\nname = '{name}'\nmotion = '{trial['motion']}'\n"
+            f"moments = '{trial['moments']}'\nwindow_s = {trial['window_s']!r}\n")
+    for key, value in extra.items():
+        text += f"{key} = {json.dumps(value)}\n"
+    return text
+
+
+def _stamp(folder: Path) -> tuple:
+    """What changes if a results folder is written again."""
+    marker = json.loads((folder / BATCH_MARKER).read_text())
+    return (folder.stat().st_mtime_ns, (folder / "summary.json").stat().st_mtime_ns,
+            marker["finished"], marker["worker"])
+
+
+# ----------------------------------------------------------------------------- slow: real strides
+@pytest.mark.slow
+@pytest.mark.opensim
+def test_five_strides_and_a_broken_trial_then_resume(strides, tmp_path, capsys):
+    root = tmp_path / "results"
+    text = f"output_root = '{root}'\n" + _base_toml(strides)
+    for n in STRIDES:
+        text += _trial_toml(f"stride_{n}", strides["trials"][n])
+    broken = dict(strides["trials"][2], moments=str(strides["folder"] / "missing_ID.mot"))
+    text += _trial_toml("broken", broken)
+    manifest = tmp_path / "strides.toml"
+    manifest.write_text(text)
+
+    assert batch_command(manifest, workers=2) == 1  # the broken trial fails the batch
+    printed = capsys.readouterr().out
+    assert "stride_5" in printed and "missing_ID.mot" in printed
+
+    data = json.loads((root / "batch_summary.json").read_text())
+    rows = {r["trial"]: r for r in data["trials"]}
+    assert list(rows) == [f"stride_{n}" for n in STRIDES] + ["broken"]
+    for n in STRIDES:
+        row = rows[f"stride_{n}"]
+        assert row["status"] == "converged", row
+        assert row["iterations"] > 0 and row["objective"] > 0
+        assert row["max_reserve_Nm"] < 5
+        done, why = check_results(root / f"stride_{n}",
+                                  load_manifest(manifest).trials[n - 1].config)
+        assert done, why
+    assert rows["broken"]["status"] == "input error"
+    assert "missing_ID.mot" in rows["broken"]["error"]
+    assert not (root / "broken").exists()
+    assert len({rows[f"stride_{n}"]["worker"] for n in STRIDES}) == 2  # both workers used
+    header = (root / "batch_summary.csv").read_text().splitlines()[0]
+    assert header.startswith("trial,status,converged,iterations,objective,max_reserve_Nm,"
+                             "wall_time_s")
+    # Nothing half-written is left beside the results.
+    assert sorted(p.name for p in root.iterdir()) == sorted(
+        [f"stride_{n}" for n in STRIDES] + ["batch_summary.csv", "batch_summary.json"])
+
+    before = {n: _stamp(root / f"stride_{n}") for n in STRIDES}
+    again = solve_many(manifest, workers=2, progress=False)
+    assert again.n_skipped == 5 and again.n_solved == 0 and again.n_failed == 1
+    assert again.row("broken")["status"] == "input error"  # redone, fails again
+    assert again.exit_code == 1
+    for n in STRIDES:
+        assert again.row(f"stride_{n}")["status"] == "skipped"
+        assert _stamp(root / f"stride_{n}") == before[n], "a finished trial was solved again"
+
+    # A changed setting for one trial: only that one is solved again.
+    manifest.write_text(text.replace(
+        f"name = 'stride_3'\nmotion = '{strides['trials'][3]['motion']}'",
+        f"name = 'stride_3'\nsettings.mesh_intervals = 30\n"
+        f"motion = '{strides['trials'][3]['motion']}'"))
+    third = solve_many(manifest, workers=2, progress=False)
+    assert third.row("stride_3")["status"] == "converged"
+    assert "configuration changed (settings)" in third.row("stride_3")["note"]
+    assert third.n_skipped == 4
+    assert _stamp(root / "stride_3") != before[3]
+    assert json.loads((root / "stride_3" / "config.json").read_text())["settings"][
+        "mesh_intervals"] == 30
+
+
+@pytest.mark.slow
+@pytest.mark.opensim
+def test_worker_killed_mid_trial_is_reported_and_resumed(strides, tmp_path):
+    root = tmp_path / "results"
+    # The victim is solved on a finer Radau mesh (a few seconds) so it is surely still running.
+    text = f"output_root = '{root}'\n" + _base_toml(strides)
+    text += _trial_toml("victim", strides["trials"][1], **{
+        "settings.transcription": "radau", "settings.mesh_intervals": 120})
+    text += _trial_toml("stride_2", strides["trials"][2])
+    text += _trial_toml("stride_4", strides["trials"][4])
+    manifest = tmp_path / "crash.toml"
+    manifest.write_text(text)
+
+    killed: dict = {}
+
+    def kill_the_victim():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not killed:
+            for staging in root.glob(".victim.*.partial"):
+                info = staging / "worker.json"
+                if info.is_file():
+                    try:
+                        pid = json.loads(info.read_text())["pid"]
+                    except (ValueError, KeyError):
+                        continue  # being written
+                    time.sleep(0.3)  # well inside the trial (OpenSim geometry, NLP, IPOPT)
+                    os.kill(pid, signal.SIGKILL)
+                    killed.update(pid=pid, staging=staging)
+                    return
+            time.sleep(0.01)
+
+    killer = threading.Thread(target=kill_the_victim, daemon=True)
+    killer.start()
+    summary = solve_many(manifest, workers=2, progress=False)
+    killer.join(5)
+    assert killed, "the victim's worker was never seen running"
+
+    victim = summary.row("victim")
+    assert victim["status"] == "crashed", victim
+    assert "worker process running this trial died" in victim["error"]
+    assert summary.row("stride_2")["status"] == "converged"
+    assert summary.row("stride_4")["status"] == "converged"
+    assert summary.exit_code == 1
+    # The killed trial left no folder that looks finished: only its hidden staging folder.
+    assert not (root / "victim").exists()
+    assert killed["staging"].exists() and killed["staging"].name.startswith(".")
+    trials = load_manifest(manifest).trials
+    assert not check_results(root / "victim", trials[0].config)[0]
+
+    before = _stamp(root / "stride_2")
+    rerun = solve_many(manifest, workers=2, progress=False)
+    assert rerun.row("victim")["status"] == "converged"
+    assert rerun.row("stride_2")["status"] == "skipped"
+    assert rerun.row("stride_4")["status"] == "skipped"
+    assert rerun.exit_code == 0
+    assert _stamp(root / "stride_2") == before
+    assert check_results(root / "victim", trials[0].config)[0]
+    assert not killed["staging"].exists()  # the stale staging folder was cleaned
+    assert not [p for p in root.iterdir() if p.name.startswith(".")]
+
+
+# ----------------------------------------------------------------------------- fast: manifests
+BASE = """
+model = "model.osim"
+motion = "default_IK.mot"
+moments = "default_ID.mot"
+coordinates = ["ankle_angle_r", "knee_angle_r"]
+output = "ignored_by_a_batch"
+[settings]
+transcription = "trapezoidal"
+mesh_intervals = 40
+"""
+
+
+def test_toml_manifest_base_file_overrides_and_outputs(tmp_path):
+    (tmp_path / "cfg").mkdir()
+    (tmp_path / "cfg" / "base.toml").write_text(BASE)
+    (tmp_path / "cfg" / "full.toml").write_text(BASE.replace('motion = "default_IK.mot"',
+                                                             'motion = "full_IK.mot"'))
+    manifest = tmp_path / "m.toml"
+    manifest.write_text("""
+base = "cfg/base.toml"
+[[trials]]
+name = "a"
+motion = "a_IK.mot"
+moments = "a_ID.mot"
+window_s = [1.0, 1.5]
+settings.mesh_intervals = 50
+settings.solver.tolerance = 1e-4
+[[trials]]
+motion = "b_IK.mot"
+[[trials]]
+config = "cfg/full.toml"
+output = "elsewhere/full"
+[[trials]]
+name = "d"
+"filter.cutoff_hz" = 8
+overrides."soleus_r".tendon_stiffness = 20
+""")
+    m = load_manifest(manifest)
+    assert m.output_root == tmp_path / "m_results"
+    a, b, full, d = m.trials
+    assert (a.name, b.name, full.name, d.name) == ("a", "b_IK", "full", "d")
+    assert a.config.model == tmp_path / "cfg" / "model.osim"  # relative to the base file
+    assert a.config.motion == tmp_path / "a_IK.mot"  # relative to the manifest
+    assert a.config.window_s == (1.0, 1.5)
+    assert a.config.settings.mesh_intervals == 50
+    assert a.config.settings.solver.tolerance == 1e-4
+    assert a.config.settings.transcription == "trapezoidal"  # merged, not replaced
+    assert b.config.settings.mesh_intervals == 40
+    assert b.config.moments == tmp_path / "cfg" / "default_ID.mot"
+    assert full.config.motion == tmp_path / "cfg" / "full_IK.mot"
+    assert a.output == tmp_path / "m_results" / "a"
+    assert full.output == tmp_path / "elsewhere" / "full"
+    assert d.config.filter.cutoff_hz == 8
+    assert d.config.overrides == {"soleus_r": {"tendon_stiffness": 20}}
+    assert load_manifest(manifest, output_root=tmp_path / "x").trials[0].output == (
+        tmp_path / "x" / "a")
+    # The payload shipped to a worker is plain JSON and rebuilds the same configuration.
+    payload = json.loads(json.dumps(a.payload()))
+    assert TrialConfig.model_validate(payload["config"]).settings.mesh_intervals == 50
+
+
+def test_toml_manifest_of_config_files_and_inline_base(tmp_path):
+    (tmp_path / "one.toml").write_text(BASE.replace("default", "one"))
+    (tmp_path / "two.toml").write_text(BASE.replace("default", "two"))
+    manifest = tmp_path / "list.toml"
+    manifest.write_text('output_root = "out"\ntrials = ["one.toml", "two.toml"]\n')
+    m = load_manifest(manifest)
+    assert [t.name for t in m.trials] == ["one", "two"]
+    assert m.trials[1].config.motion == tmp_path / "two_IK.mot"
+    assert m.trials[0].output == tmp_path / "out" / "one"
+
+    inline = tmp_path / "inline.toml"
+    inline.write_text("[base]\n" + BASE.split("[settings]")[0]
+                      + "settings.formulation = 'F2'\n[[trials]]\nname = 'x'\n")
+    (trial,) = load_manifest(inline).trials
+    assert trial.config.settings.formulation.value == "F2"
+    assert trial.config.model == tmp_path / "model.osim"
+
+
+def test_csv_manifest(tmp_path):
+    (tmp_path / "base.toml").write_text(BASE)
+    manifest = tmp_path / "trials.csv"
+    manifest.write_text(
+        "# a comment line\n"
+        "name,base,motion,moments,window_s,settings.mesh_intervals,muscles\n"
+        "s1,base.toml,s1_IK.mot,s1_ID.mot,2.9 3.3,30,soleus_r med_gas_r\n"
+        "s2,base.toml,s2_IK.mot,s2_ID.mot,,,\n")
+    s1, s2 = load_manifest(manifest).trials
+    assert s1.config.window_s == (2.9, 3.3) and s1.config.settings.mesh_intervals == 30
+    assert s1.config.muscles == ["soleus_r", "med_gas_r"]
+    assert s2.config.window_s is None and s2.config.settings.mesh_intervals == 40
+    assert s2.config.motion == tmp_path / "s2_IK.mot"
+    assert s2.output == tmp_path / "trials_results" / "s2"
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("trails = []\n", "unknown top-level key 'trails' (did you mean trials?)"),
+    ("[[trials]]\nname = 'x'\nwindw_s = [1, 2]\n", "trial 1 ('x'): unknown key 'windw_s'"),
+    ("[[trials]]\nname = 'x'\nmotion = 'a.mot'\n",
+     "trial 1 ('x'): missing 'model', 'moments', 'coordinates'. Give a 'base'"),
+    ("base = 'no_such_base.toml'\n[[trials]]\nname = 'x'\n",
+     "base configuration file"),
+    ("[[trials]]\nname = 'x'\nbase = 'base.toml'\nsettings.formulation = 'F9'\n",
+     "trial 1 ('x') is invalid:\n  field 'settings.formulation'"),
+    ("base = 'base.toml'\n[[trials]]\nname = 'x'\n[[trials]]\nname = 'x'\n",
+     "trial 2 ('x'): the same name 'x' as trial 1"),
+    ("base = 'base.toml'\n[[trials]]\nname = '../up'\n", "cannot be a folder name"),
+    ("[[trials]\n", "is not valid TOML"),
+    ("output_root = 'r'\n", "lists no trials"),
+])
+def test_manifest_errors_name_the_file_and_trial(tmp_path, text, expected):
+    (tmp_path / "base.toml").write_text(BASE)
+    manifest = tmp_path / "bad_manifest.toml"
+    manifest.write_text(text)
+    with pytest.raises(ManifestError) as info:
+        load_manifest(manifest)
+    message = str(info.value)
+    assert f"manifest {str(manifest)!r}" in message
+    assert expected in message
+
+
+@pytest.mark.parametrize("header, expected", [
+    ("name,base,motoin", "bad CSV header: unknown column 'motoin' (did you mean motion?)"),
+    ("name,base,settings.x,name", "bad CSV header: repeated column(s) ['name']"),
+])
+def test_csv_header_errors_name_the_file(tmp_path, header, expected):
+    manifest = tmp_path / "bad.csv"
+    manifest.write_text(header + "\na,base.toml,a.mot,a\n")
+    with pytest.raises(ManifestError) as info:
+        load_manifest(manifest)
+    assert f"manifest {str(manifest)!r}" in str(info.value)
+    assert expected in str(info.value)
+
+
+def test_csv_row_without_base_names_the_trial(tmp_path):
+    manifest = tmp_path / "rows.csv"
+    manifest.write_text("name,motion\nfirst,a.mot\n")
+    with pytest.raises(ManifestError, match=r"rows.csv', trial 1 \('first'\): missing 'model'"):
+        load_manifest(manifest)
+
+
+def test_batch_command_bad_manifest_exit_code_2(tmp_path, capsys):
+    manifest = tmp_path / "m.toml"
+    manifest.write_text("[[trials]]\nname = 'x'\n")
+    assert batch_command(manifest, workers=1) == 2
+    assert "m.toml" in capsys.readouterr().out
+    assert batch_command(tmp_path / "absent.toml") == 2
+
+
+# ----------------------------------------------------------------------------- fast: resume
+def _fake_results(folder: Path, config: TrialConfig, converged=True, marker=True) -> None:
+    """A results folder as a batch worker leaves it (without solving)."""
+    from muscle_redundancy.batch import input_digests
+
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(json.dumps(
+        {"converged": converged, "iterations": 7, "objective": 0.5,
+         "max_reserve_torque_Nm": 0.1}))
+    (folder / "config.json").write_text(config.with_changes({"output": str(folder)}).to_json())
+    if marker:
+        (folder / BATCH_MARKER).write_text(json.dumps(
+            {"input_digests": input_digests(config), "wall_time_s": 1.0, "worker": "w"}))
+
+
+@pytest.fixture()
+def fake_trial(tmp_path):
+    for name in ("model.osim", "a_IK.mot", "a_ID.mot"):
+        (tmp_path / name).write_text(name)
+    manifest = tmp_path / "m.toml"
+    manifest.write_text("[base]\nmodel = 'model.osim'\ncoordinates = ['knee_angle_r']\n"
+                        "[[trials]]\nname = 'a'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n")
+    return manifest, load_manifest(manifest).trials[0]
+
+
+def test_check_results(fake_trial, tmp_path):
+    _, trial = fake_trial
+    folder = tmp_path / "r"
+    assert check_results(folder, trial.config) == (False, "no results yet")
+    _fake_results(folder, trial.config)
+    assert check_results(folder, trial.config) == (True, "complete results found")
+    # The output folder and the geometry cache do not matter.
+    moved = trial.config.with_changes({"output": "/elsewhere", "cache_dir": "/tmp/c"})
+    assert check_results(folder, moved)[0]
+    changed = trial.config.with_changes({"settings.mesh_intervals": 33})
+    assert check_results(folder, changed) == (False, "configuration changed (settings)")
+    (tmp_path / "a_ID.mot").write_text("edited")
+    assert check_results(folder, trial.config) == (False, "input file(s) changed: moments")
+    (tmp_path / "a_ID.mot").write_text("a_ID.mot")
+    (folder / "NOT_CONVERGED.txt").write_text("x")
+    assert "did not converge" in check_results(folder, trial.config)[1]
+
+
+def test_half_written_folders_do_not_look_finished(fake_trial, tmp_path):
+    _, trial = fake_trial
+    # Killed after solve_config's rename but before the batch marker (never happens with the
+    # batch's staging, but a folder written by `mrs solve` looks like this).
+    _fake_results(tmp_path / "no_marker", trial.config, marker=False)
+    assert "no batch_trial.json" in check_results(tmp_path / "no_marker", trial.config)[1]
+    _fake_results(tmp_path / "no_config", trial.config)
+    (tmp_path / "no_config" / "config.json").unlink()
+    assert "config.json" in check_results(tmp_path / "no_config", trial.config)[1]
+    _fake_results(tmp_path / "bad_summary", trial.config)
+    (tmp_path / "bad_summary" / "summary.json").write_text('{"converged": tr')
+    assert "summary.json" in check_results(tmp_path / "bad_summary", trial.config)[1]
+
+
+def test_finished_batch_skips_without_a_cluster_and_cleans_stale_staging(fake_trial):
+    manifest, trial = fake_trial
+    _fake_results(trial.output, trial.config)
+    stale = trial.output.parent / f".{trial.name}.abc123.partial"
+    (stale / "result").mkdir(parents=True)
+    (stale / "result" / "summary.json").write_text('{"converged": true}')
+    old = trial.output.parent / f".{trial.name}.old-1-2"
+    old.mkdir()
+    other = trial.output.parent / ".someone_else.partial"
+    other.mkdir()
+    # Nothing to solve: the (unreachable) scheduler is never contacted.
+    summary = solve_many(manifest, scheduler="tcp://127.0.0.1:9", progress=False)
+    assert summary.row("a")["status"] == "skipped"
+    assert summary.row("a")["iterations"] == 7
+    assert summary.exit_code == 0 and summary.n_skipped == 1
+    assert not stale.exists() and not old.exists()
+    assert other.exists()  # not this batch's
+    written = json.loads((summary.output_root / "batch_summary.json").read_text())
+    assert written["counts"] == {"skipped": 1} and written["all_succeeded"] is True
