@@ -400,3 +400,21 @@ def test_solution_folder_copy_is_complete(tmp_path, g2392):
     leftovers = [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert leftovers == []
     shutil.rmtree(out)
+
+
+def test_cli_options_override_the_config(tmp_path, g2392):
+    path = small_toml(tmp_path, g2392)
+    out = tmp_path / "opts"
+    result = runner.invoke(app, [
+        "solve", str(path), "--output", str(out), "--window", "0.9", "1.3",
+        "--mesh-intervals", "12", "--transcription", "trapezoidal", "--filter-hz", "8",
+        "--set", "overrides.soleus_r.tendon_stiffness=20", "--set", "filter.moments_hz=false",
+    ])
+    assert result.exit_code == 0, result.output
+    cfg = TrialConfig.load(out / "config.json")
+    assert cfg.window_s == (0.9, 1.3) and cfg.settings.mesh_intervals == 12
+    assert cfg.settings.transcription == "trapezoidal"
+    assert cfg.filter.cutoff("lengths") == 8 and cfg.filter.cutoff("moments") is None
+    assert cfg.overrides == {"soleus_r": {"tendon_stiffness": 20.0}}
+    summary = (out / "summary.json").read_text()
+    assert '"window_s": [\n    0.9,\n    1.3\n  ]' in summary
