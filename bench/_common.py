@@ -1,0 +1,239 @@
+"""Shared helpers of the benchmark scripts (not a package module; imported by bench/*.py).
+
+Nothing here imports opensim (or casadi): the scripts that solve with our package may import
+casadi, and every OpenSim run goes through :func:`run_json_subprocess` on a worker script.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+BENCH = Path(__file__).resolve().parent
+ROOT = BENCH.parent
+RESULTS = BENCH / "results"
+SHARED = Path(os.environ.get("MRS_SHARED", str(ROOT.parent / "shared"))).resolve()
+DATA = SHARED / "data"
+REFERENCE = SHARED / "reference"
+
+# --------------------------------------------------------------------------- trial configurations
+SIMPLE_COORDS = ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+COMPLEX_COORDS = ["hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_angle_r",
+                  "ankle_angle_r"]
+RAJAGOPAL_COORDS = [f"{c}_{s}" for s in ("r", "l") for c in
+                    ("hip_flexion", "hip_adduction", "hip_rotation", "knee_angle", "ankle_angle")]
+GAIT10_COORDS_BOTH = [f"{c}_{s}" for s in ("r", "l") for c in
+                      ("hip_flexion", "knee_angle", "ankle_angle")]
+#: gait2392's semimem_r reaches 0.37 optimal lengths with a slack tendon (README): the authors'
+#: v2.1 bounds, without which F1-F4 are infeasible on this MuscleAnalysis.
+COMPLEX_FIBER_BOUNDS = {"lower": 0.2, "upper": 1.8}
+
+
+def simple_config(cache_dir: str | None = None, **extra) -> dict:
+    """gait10dof18musc, right leg (3 DOFs, 9 muscles), geometry computed by OpenSim."""
+    d = DATA / "gait10dof18musc_walking"
+    cfg = {
+        "name": "gait10dof18musc_walking",
+        "model": str(d / "subject01.osim"),
+        "motion": str(d / "subject01_walk_IK.mot"),
+        "moments": str(d / "subject01_walk_ID.sto"),
+        "coordinates": list(SIMPLE_COORDS),
+        "window_s": [0.6, 1.9],
+    }
+    if cache_dir:
+        cfg["cache_dir"] = str(cache_dir)
+    cfg.update(extra)
+    return cfg
+
+
+def complex_config(**extra) -> dict:
+    """gait2392, right leg (5 DOFs, 43 muscles), precomputed MuscleAnalysis folder."""
+    d = DATA / "gait2392_walking"
+    cfg = {
+        "name": "gait2392_walking",
+        "model": str(d / "subject1.osim"),
+        "motion": str(d / "Walking_IK.mot"),
+        "moments": str(d / "Walking_ID.sto"),
+        "muscle_analysis": str(d / "muscle_analysis"),
+        "coordinates": list(COMPLEX_COORDS),
+        "window_s": [0.516, 1.95],
+    }
+    cfg.update(extra)
+    return cfg
+
+
+def rajagopal_config(cache_dir: str | None = None, **extra) -> dict:
+    """Rajagopal 3D walking, both legs (10 DOFs, 80 muscles), function-based paths, unfiltered."""
+    d = DATA / "rajagopal_walking_3d"
+    cfg = {
+        "name": "rajagopal_walking_3d",
+        "model": str(d / "subject_walk_scaled.osim"),
+        "motion": str(d / "coordinates_assembled.sto"),
+        "moments": str(d / "id_walk.sto"),
+        "function_based_paths": str(d / "subject_walk_scaled_FunctionBasedPathSet.xml"),
+        "coordinates": list(RAJAGOPAL_COORDS),
+        "window_s": [0.48, 1.61],
+        "filter": {"enabled": False},
+    }
+    if cache_dir:
+        cfg["cache_dir"] = str(cache_dir)
+    cfg.update(extra)
+    return cfg
+
+
+# --------------------------------------------------------------------------- measuring
+def machine_info() -> dict:
+    try:
+        load = os.getloadavg()
+    except OSError:
+        load = None
+    return {
+        "date": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "host": platform.node(),
+        "cpus": os.cpu_count(),
+        "python": sys.version.split()[0],
+        "loadavg_at_start": load,
+    }
+
+
+def loadavg() -> float | None:
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return None
+
+
+def python_for_opensim() -> str:
+    return os.environ.get("MRS_OPENSIM_PYTHON") or sys.executable
+
+
+def run_json_subprocess(script: str | Path, job: dict, env: dict | None = None,
+                        python: str | None = None, timeout: float | None = None) -> dict:
+    """Run ``python script job.json out.json`` in a fresh temporary working folder.
+
+    Returns the worker's JSON plus ``process_wall_s`` (parent-measured, includes interpreter
+    start and imports) and ``stderr_tail`` on failure. OpenSim writes ``opensim.log`` into its
+    working folder, which is why the folder is temporary.
+    """
+    with tempfile.TemporaryDirectory(prefix="mrs-bench-") as tmp:
+        job_path = Path(tmp) / "job.json"
+        out_path = Path(tmp) / "out.json"
+        job_path.write_text(json.dumps(job), encoding="utf-8")
+        full_env = dict(os.environ)
+        full_env.update(env or {})
+        started = time.perf_counter()
+        proc = subprocess.run([python or sys.executable, str(script), str(job_path),
+                               str(out_path)], cwd=tmp, env=full_env, capture_output=True,
+                              text=True, timeout=timeout)
+        wall = time.perf_counter() - started
+        if out_path.is_file():
+            result = json.loads(out_path.read_text(encoding="utf-8"))
+        else:
+            result = {"ok": False}
+        result["process_wall_s"] = wall
+        result["returncode"] = proc.returncode
+        if proc.returncode != 0 or not result.get("ok", False):
+            result["stderr_tail"] = (proc.stderr or "")[-3000:]
+        return result
+
+
+def rms_between(t_a, x_a, t_b, x_b, start=None, end=None) -> float:
+    """RMS difference of two (n, M) trajectories, both interpolated onto common times (the union
+    of their times inside the overlap, or inside [start, end])."""
+    t_a, t_b = np.asarray(t_a, float), np.asarray(t_b, float)
+    lo = max(t_a[0], t_b[0]) if start is None else start
+    hi = min(t_a[-1], t_b[-1]) if end is None else end
+    times = np.union1d(t_a, t_b)
+    times = times[(times >= lo - 1e-9) & (times <= hi + 1e-9)]
+    xa = np.column_stack([np.interp(times, t_a, np.asarray(x_a)[:, j])
+                          for j in range(np.shape(x_a)[1])])
+    xb = np.column_stack([np.interp(times, t_b, np.asarray(x_b)[:, j])
+                          for j in range(np.shape(x_b)[1])])
+    return float(np.sqrt(np.mean((xa - xb) ** 2)))
+
+
+def slope_loglog(x, y) -> float:
+    x, y = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    return float(np.polyfit(x, y, 1)[0])
+
+
+# --------------------------------------------------------------------------- writing results
+def fmt(value, digits=3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if not np.isfinite(v):
+            return str(v)
+        if v == 0:
+            return "0"
+        if abs(v) >= 100:
+            return f"{v:.0f}"
+        if abs(v) >= 1:
+            return f"{v:.2f}"
+        if abs(v) < 1e-3:
+            return f"{v:.2e}"
+        return f"{v:.{digits}g}"
+    return str(value)
+
+
+def md_table(header: list[str], rows: list[list]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for row in rows:
+        lines.append("| " + " | ".join(fmt(c) for c in row) + " |")
+    return "\n".join(lines)
+
+
+def target_line(name: str, value: float | None, op: str, threshold: float, unit: str = "") -> dict:
+    met = None
+    if value is not None and np.isfinite(value):
+        met = bool(value >= threshold) if op == ">=" else bool(value <= threshold)
+    return {"target": name, "value": value, "op": op, "threshold": threshold, "unit": unit,
+            "met": met}
+
+
+def targets_md(targets: list[dict]) -> str:
+    rows = [[t["target"], fmt(t["value"]) + t["unit"], f"{t['op']} {t['threshold']}{t['unit']}",
+             {True: "**met**", False: "**NOT met**", None: "not measured"}[t["met"]]]
+            for t in targets]
+    return md_table(["target", "measured", "required", "status"], rows)
+
+
+def print_targets(targets: list[dict]) -> None:
+    for t in targets:
+        status = {True: "MET", False: "NOT MET", None: "not measured"}[t["met"]]
+        print(f"  target {t['target']}: {fmt(t['value'])}{t['unit']} "
+              f"(required {t['op']} {t['threshold']}{t['unit']}): {status}")
+
+
+def write_results(stem: str, markdown: str, data: dict) -> tuple[Path, Path]:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    md_path, json_path = RESULTS / f"{stem}.md", RESULTS / f"{stem}.json"
+    md_path.write_text(markdown.rstrip() + "\n", encoding="utf-8")
+    json_path.write_text(json.dumps(data, indent=1, default=_json_default) + "\n",
+                         encoding="utf-8")
+    print(f"wrote {md_path} and {json_path}")
+    return md_path, json_path
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return str(obj)

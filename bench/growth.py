@@ -1,0 +1,284 @@
+"""How our solve time grows with the number of muscles and of mesh intervals, and the paper's
+complex case against its time targets.
+
+    python bench/growth.py                      # everything (trapezoidal and Radau)
+    python bench/growth.py --quick              # trapezoidal only, fewer sizes
+    python bench/growth.py --only target        # just the complex-case time targets
+
+Case: gait2392 walking, right leg, 5 DOFs, 43 muscles, precomputed MuscleAnalysis, window
+0.516-1.95 s, fiber-length bounds [0.2, 1.8] (see README), formulation F3, arbitrary initial
+guess (the paper's case with the hardest start). Every figure is the wall time of
+``solve(trial, settings)``: NLP build, initial guess, IPOPT, collecting the solution (the trial is
+loaded once before; its load time is reported separately).
+
+* Muscles: the 43-muscle leg duplicated into 86 and 172 muscles. Every muscle is copied with a
+  renamed copy (``<name>_copy<j>``) with the same geometry and parameters except the peak
+  isometric force, split equally between the copies (so the same moments need the same
+  activations and the problem stays equally feasible). 100 mesh intervals.
+* Mesh: 50, 100, 200, 400 intervals with the 43 muscles.
+* Slopes: least-squares slope of log(time) against log(size), for total time and for time per
+  IPOPT iteration (iteration counts change with size, which the per-iteration slope removes).
+  Target: total-time slope <= 1.2.
+* Complex-case targets: 100 intervals, F3, arbitrary guess, wall time including the build:
+  <= 2 s trapezoidal, <= 6 s Radau (degree 3). The best of ``--repeats`` runs is compared.
+  One extra run per transcription is profiled (CasADi's per-callback timings of the same NLP
+  and IPOPT options) to show where the time goes.
+
+This process never imports opensim.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+from _common import (  # noqa: E402
+    COMPLEX_FIBER_BOUNDS,
+    complex_config,
+    fmt,
+    loadavg,
+    machine_info,
+    md_table,
+    print_targets,
+    slope_loglog,
+    target_line,
+    targets_md,
+    write_results,
+)
+
+
+def load_complex_trial():
+    from muscle_redundancy.io.config import TrialConfig
+    from muscle_redundancy.workflow import load_trial
+
+    started = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        trial = load_trial(TrialConfig.from_dict(complex_config()))
+    return trial, time.perf_counter() - started
+
+
+def duplicated(trial, copies: int):
+    """The trial with every muscle present ``copies`` times, peak force split between copies."""
+    from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
+    from muscle_redundancy.problem.trial import Trial
+
+    if copies == 1:
+        return trial
+    muscles, names = [], []
+    for j in range(copies):
+        for m in trial.muscles:
+            name = m.name if j == 0 else f"{m.name}_copy{j}"
+            muscles.append(m.with_changes(name=name,
+                                          max_isometric_force_N=m.max_isometric_force_N / copies))
+            names.append(name)
+    g = trial.geometry
+    geometry = MuscleGeometry(
+        time_s=g.time_s,
+        muscle_names=tuple(names),
+        coordinate_names=g.coordinate_names,
+        lengths_m=np.concatenate([g.lengths_m] * copies, axis=1),
+        moment_arms_m=np.concatenate([g.moment_arms_m] * copies, axis=1),
+    )
+    return Trial(tuple(muscles), geometry, trial.moments_Nm, trial.window_s,
+                 f"{trial.name}_x{copies}", dict(trial.metadata))
+
+
+def settings_for(transcription: str, intervals: int):
+    from muscle_redundancy.problem.settings import Settings
+
+    return Settings(formulation="F3", initial_guess="arbitrary", transcription=transcription,
+                    mesh_intervals=intervals, fiber_length_bounds=COMPLEX_FIBER_BOUNDS)
+
+
+def timed_solve(trial, transcription: str, intervals: int) -> dict:
+    from muscle_redundancy.solving.solve import solve
+
+    settings = settings_for(transcription, intervals)
+    load = loadavg()
+    started = time.perf_counter()
+    solution = solve(trial, settings, raise_on_failure=False)
+    total = time.perf_counter() - started
+    row = {
+        "muscles": len(trial.muscles),
+        "transcription": transcription,
+        "mesh_intervals": intervals,
+        "converged": solution.converged,
+        "status": solution.status,
+        "iterations": solution.iterations,
+        "objective": solution.objective,
+        "total_wall_s": total,
+        "ipopt_wall_s": solution.wall_time_s,
+        "build_s": solution.build_time_s,
+        "per_iteration_s": solution.wall_time_s / max(solution.iterations, 1),
+        "nlp_variables": solution.info.get("nlp_variables"),
+        "nlp_constraints": solution.info.get("nlp_constraints"),
+        "loadavg_1min": load,
+    }
+    print(f"  {row['muscles']:4d} muscles {transcription:11s} {intervals:4d} intervals: "
+          f"{'ok ' if row['converged'] else 'NOT converged'} {row['iterations']:4d} it, "
+          f"total {total:7.2f} s (IPOPT {row['ipopt_wall_s']:.2f} s, build+guess "
+          f"{row['build_s']:.2f} s), {row['per_iteration_s'] * 1e3:.0f} ms/it, load {load}",
+          flush=True)
+    return row
+
+
+def profiled_solve(trial, transcription: str, intervals: int) -> dict:
+    """The same NLP and IPOPT options as ``solve``, with CasADi's per-callback wall times."""
+    import casadi as ca
+
+    from muscle_redundancy.solving.solve import hessian_of_lagrangian, ipopt_options, prepare
+
+    settings = settings_for(transcription, intervals)
+    t0 = time.perf_counter()
+    prepared = prepare(trial, settings)
+    t1 = time.perf_counter()
+    problem = prepared.nlp
+    options = ipopt_options(settings, None)
+    options["hess_lag"] = hessian_of_lagrangian(problem)
+    solver = ca.nlpsol("profile", "ipopt", problem.nlp, options)
+    t2 = time.perf_counter()
+    solver(x0=prepared.initial_guess, lbx=problem.lbw, ubx=problem.ubw, lbg=problem.lbg,
+           ubg=problem.ubg)
+    t3 = time.perf_counter()
+    stats = solver.stats()
+    callbacks = {k[len("t_wall_"):]: float(v) for k, v in stats.items()
+                 if k.startswith("t_wall_") and k != "t_wall_total"}
+    ipopt_total = float(stats.get("t_wall_total", t3 - t2))
+    in_callbacks = sum(v for k, v in callbacks.items() if k.startswith("nlp_"))
+    out = {
+        "transcription": transcription,
+        "prepare_s": t1 - t0,
+        "nlpsol_construction_s": t2 - t1,
+        "ipopt_s": t3 - t2,
+        "iterations": int(stats.get("iter_count", -1)),
+        "callbacks_s": callbacks,
+        "function_evaluations_s": in_callbacks,
+        "ipopt_internal_s": ipopt_total - in_callbacks,
+        "n_call": {k[len("n_call_"):]: int(v) for k, v in stats.items()
+                   if k.startswith("n_call_")},
+    }
+    print(f"  profile {transcription}: prepare {out['prepare_s']:.2f} s, nlpsol "
+          f"{out['nlpsol_construction_s']:.2f} s, IPOPT {out['ipopt_s']:.2f} s = callbacks "
+          f"{in_callbacks:.2f} s ({', '.join(f'{k} {v:.2f}' for k, v in callbacks.items())}) + "
+          f"IPOPT internal (linear algebra etc.) {out['ipopt_internal_s']:.2f} s", flush=True)
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="trapezoidal only; muscles 43, 86; intervals 50, 100, 200")
+    parser.add_argument("--transcriptions", default=None,
+                        help="comma-separated (default trapezoidal,radau; --quick: trapezoidal)")
+    parser.add_argument("--only", choices=["all", "target", "muscles", "mesh"], default="all")
+    parser.add_argument("--repeats", type=int, default=2, help="runs of each target case")
+    args = parser.parse_args(argv)
+    transcriptions = (args.transcriptions.split(",") if args.transcriptions
+                      else ["trapezoidal"] if args.quick else ["trapezoidal", "radau"])
+    copies_list = [1, 2] if args.quick else [1, 2, 4]
+    intervals_list = [50, 100, 200] if args.quick else [50, 100, 200, 400]
+
+    info = machine_info()
+    print(f"growth.py {info['date']}, load {info['loadavg_at_start']}")
+    trial, load_s = load_complex_trial()
+    print(f"complex case loaded in {load_s:.2f} s: {len(trial.muscles)} muscles, "
+          f"{len(trial.coordinate_names)} DOFs, window {trial.window_s}")
+    data = {"machine": info, "trial_load_s": load_s, "target": {}, "muscles": [], "mesh": [],
+            "slopes": {}, "profile": []}
+    targets = []
+
+    if args.only in ("all", "target"):
+        print("complex case, F3, 100 intervals, arbitrary guess (wall incl. build):")
+        for transcription, limit in (("trapezoidal", 2.0), ("radau", 6.0)):
+            if transcription not in transcriptions and args.transcriptions:
+                continue
+            runs = [timed_solve(trial, transcription, 100) for _ in range(max(args.repeats, 1))]
+            best = min(r["total_wall_s"] for r in runs)
+            data["target"][transcription] = {"runs": runs, "best_total_wall_s": best}
+            targets.append(target_line(f"complex F3 100 intervals arbitrary guess, "
+                                       f"{transcription}, wall incl. build", best, "<=", limit,
+                                       " s"))
+            data["profile"].append(profiled_solve(trial, transcription, 100))
+
+    if args.only in ("all", "muscles"):
+        print("muscles (100 intervals):")
+        for transcription in transcriptions:
+            for copies in copies_list:
+                data["muscles"].append(timed_solve(duplicated(trial, copies), transcription, 100))
+    if args.only in ("all", "mesh"):
+        print("mesh intervals (43 muscles):")
+        for transcription in transcriptions:
+            for n in intervals_list:
+                data["mesh"].append(timed_solve(trial, transcription, n))
+
+    for kind, key in (("muscles", "muscles"), ("mesh", "mesh_intervals")):
+        for transcription in transcriptions:
+            rows = [r for r in data[kind] if r["transcription"] == transcription]
+            if len(rows) < 2:
+                continue
+            x = [r[key] for r in rows]
+            s_total = slope_loglog(x, [r["total_wall_s"] for r in rows])
+            s_iter = slope_loglog(x, [r["per_iteration_s"] for r in rows])
+            data["slopes"][f"{kind}/{transcription}"] = {"total": s_total,
+                                                         "per_iteration": s_iter}
+            targets.append(target_line(f"log-log slope of time vs {kind}, {transcription}",
+                                       s_total, "<=", 1.2))
+            print(f"  slope {kind} {transcription}: total {s_total:.2f}, per iteration "
+                  f"{s_iter:.2f}")
+
+    data["targets"] = targets
+    data["loadavg_at_end"] = loadavg()
+    md = [f"# Growth of our solve time ({info['date']})", "",
+          f"Machine: {info['cpus']} CPUs, load average at start {info['loadavg_at_start']}, "
+          f"at end {data['loadavg_at_end']} (other work may have shared the machine).",
+          "Case: gait2392 right leg, F3, arbitrary guess, fiber-length bounds [0.2, 1.8]. "
+          "Times are wall seconds of `solve()` (build + guess + IPOPT + solution); "
+          f"loading the trial took {load_s:.2f} s.", "", "## Targets", "", targets_md(targets)]
+    header = ["muscles", "transcription", "intervals", "converged", "iterations", "objective",
+              "total s", "IPOPT s", "build+guess s", "ms/iteration", "NLP vars", "load"]
+
+    def rows_of(rows):
+        return [[r["muscles"], r["transcription"], r["mesh_intervals"], r["converged"],
+                 r["iterations"], r["objective"], r["total_wall_s"], r["ipopt_wall_s"],
+                 r["build_s"], r["per_iteration_s"] * 1e3, r["nlp_variables"],
+                 r["loadavg_1min"]] for r in rows]
+
+    if data["target"]:
+        md += ["", "## Complex case, 100 intervals (every run)", "",
+               md_table(header, rows_of([r for v in data["target"].values()
+                                         for r in v["runs"]]))]
+    if data["profile"]:
+        md += ["", "## Where the time goes (one profiled run each)", "",
+               md_table(["transcription", "prepare s", "nlpsol s", "IPOPT s", "iterations",
+                         "function evaluations s", "IPOPT internal s", "callbacks"],
+                        [[p["transcription"], p["prepare_s"], p["nlpsol_construction_s"],
+                          p["ipopt_s"], p["iterations"], p["function_evaluations_s"],
+                          p["ipopt_internal_s"],
+                          ", ".join(f"{k} {fmt(v)}" for k, v in p["callbacks_s"].items())]
+                         for p in data["profile"]])]
+    if data["muscles"]:
+        md += ["", "## Time vs muscles (100 intervals)", "", md_table(header,
+                                                                      rows_of(data["muscles"]))]
+    if data["mesh"]:
+        md += ["", "## Time vs mesh intervals (43 muscles)", "", md_table(header,
+                                                                          rows_of(data["mesh"]))]
+    if data["slopes"]:
+        md += ["", "## Log-log slopes", "",
+               md_table(["sweep", "slope of total time", "slope of time per iteration"],
+                        [[k, v["total"], v["per_iteration"]]
+                         for k, v in data["slopes"].items()])]
+    write_results("growth", "\n".join(md), data)
+    print("targets:")
+    print_targets(targets)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
