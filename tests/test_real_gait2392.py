@@ -10,10 +10,14 @@ precomputed MuscleAnalysis folder), as in De Groote et al. (2016).
   with a slack tendon semimem_r's fiber reaches 0.37 optimal lengths in this MuscleAnalysis,
   so the paper's bound makes F3 infeasible (IPOPT: Infeasible_Problem_Detected).
 * F3 and F4 from both initial guesses (static optimization and arbitrary) with the
-  TRAPEZOIDAL transcription (100 intervals): measured 13-33 s each on 2 cores. The paper's
-  Radau (degree 3) takes 43-110 s each here (about 20 s of it building the NLP), and F4 from the
-  arbitrary guess took 300 iterations / 268 s, too slow for a test; one Radau solve (F3,
-  static-optimization guess) checks the transcriptions agree.
+  TRAPEZOIDAL transcription (100 intervals), because Radau is slower here. Measured on 2 shared
+  cores: F3/SO 12-33 s, F3/arbitrary 13-18 s, F4/SO 10-21 s, but F4/arbitrary needs ~390
+  IPOPT iterations, 107-182 s. With the paper's Radau (degree 3) the same four took 55, 111, 43
+  and 291 s (F4/arbitrary: 300 iterations), so only one Radau solve (F3 from static
+  optimization, 70-80 s) checks that the transcriptions agree (objective 1.5207 vs 1.5247).
+* The largest reserve torque is at hip_flexion_r at the last sample, 1.95 s, where the window
+  meets the end of the data and cannot be padded (trapezoidal 1.11 N m, Radau 3.03 N m;
+  0.79 N m with 50 ms at each end left out).
 """
 
 from __future__ import annotations
@@ -102,7 +106,9 @@ def test_formulations_and_guesses_agree(trial):
                                          - reference.excitations.to_numpy()) ** 2)))
            for case, s in solutions.items()}
     largest = max(s.max_reserve_torque_Nm for s in solutions.values())
-    worst = reference.reserve_torques_Nm.abs().max().idxmax()
+    reserves = reference.reserve_torques_Nm.abs()
+    worst = reserves.max().idxmax()
+    worst = f"{worst} at {reserves[worst].idxmax():.4g} s"
     print(f"\nobjectives {dict(zip(CASES, objectives.round(6), strict=True))}; relative spread "
           f"{spread:.2e}; excitation RMS vs F3/SO {rms}; largest reserve torque {largest:.3f} N m"
           f" ({worst})")
