@@ -137,6 +137,8 @@ def solve_command(
     Exit status: 0 converged, 1 not converged (results written for diagnosis, marked
     NOT_CONVERGED.txt), 2 bad input (nothing solved).
     """
+    import warnings
+
     from pydantic import ValidationError
 
     from .io.config import TrialConfig
@@ -174,17 +176,30 @@ def solve_command(
             raise _fail(f"--set {item!r}: expected KEY=VALUE, e.g. settings.solver.tolerance=1e-4")
         changes[key.strip().replace("'", "").replace('"', "")] = _parse_value(text.strip())
 
+    def show_note(message, *args, **kwargs) -> None:
+        console.print(f"[yellow]note:[/yellow] {escape(str(message))}", soft_wrap=True)
+
     try:
-        cfg = TrialConfig.load(config)
-        if changes:
-            cfg = cfg.with_changes(changes)
-        with console.status(f"solving {cfg.trial_name} ({cfg.settings.formulation.value})..."):
-            solution = solve_config(cfg, output=output, overwrite=overwrite, report=report)
+        with warnings.catch_warnings():
+            warnings.simplefilter("always")
+            warnings.showwarning = show_note  # restored on leaving the block
+            cfg = TrialConfig.load(config)
+            if changes:
+                cfg = cfg.with_changes(changes)
+            with console.status(f"solving {cfg.trial_name} "
+                                f"({cfg.settings.formulation.value})..."):
+                solution = solve_config(cfg, output=output, overwrite=overwrite, report=report)
     except (TrialInputError, ValidationError, FileExistsError) as error:
         raise _fail(str(error)) from None
     folder = solution.info.get("output_folder")
-    for note in solution.info.get("input_notes") or []:
-        console.print(f"[yellow]note:[/yellow] {escape(note)}")
+    padded, window = solution.info.get("padded_window_s"), solution.info.get("window_s")
+    if padded and window and cfg.settings.padding_samples > 0:
+        ends = [side for side, p, w in (("start", padded[0], window[0]),
+                                        ("end", padded[1], window[1])) if abs(p - w) < 1e-9]
+        if ends:
+            show_note(f"the window could not be padded at its {' and '.join(ends)} (the data "
+                      "end there), so results within about 50 ms of it are affected by the free "
+                      "initial/final state")
     if not solution.converged:
         console.print(
             f"[bold red]NOT CONVERGED[/bold red] [red]({escape(solution.status)} after "
