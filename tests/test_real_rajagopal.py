@@ -3,7 +3,9 @@
 Settings chosen to match the MocoInverse reference runs (see shared docs/peers.md): OpenSim's
 DeGrooteFregly2016 curves, passive fiber force ignored, active force-length width x1.5, mesh
 interval 0.02 s, no padding, cost sum(e^2) + sum(eT^2) on 1 N m reserves (reserve_scale_Nm=1,
-reserve_weight=1), inputs unfiltered (Moco uses the kinematics as given). Differences that
+reserve_weight=1), inputs unfiltered (Moco uses the kinematics as given); for the compliant
+(F3, all muscles) run extra_control_weight=1 on uF^2, i.e. 0.01 (dF~T/dt)^2 since
+dF~T/dt = 10 uF, like MocoInverse's 0.01 weight on the tendon-force derivatives. Differences that
 remain: Moco enforces the full multibody dynamics (our ID moments come from id_walk.sto),
 Hermite-Simpson vs our trapezoidal transcription, and its limited-memory Hessian with tolerance
 1e-3, and the initial state: MocoInverse constrains a(t0) = e(t0), while here (as in the paper)
