@@ -830,28 +830,37 @@ def solve_many(manifest_or_configs, output_root=None, workers: int = 2, schedule
             todo.append(trial)
             if trial.output.exists():
                 reasons[trial.name] = "solved again: " + ("force" if force else reason)
-    label = None
+    label: list = [None]
+    interrupted = False
     if todo:
-        solved, label = _run(todo, scheduler, workers, progress, console,
-                             len(manifest.trials), len(manifest.trials) - len(todo))
-        rows.update(solved)
+        try:
+            _run(todo, rows, label, scheduler, workers, progress, console,
+                 len(manifest.trials), len(manifest.trials) - len(todo))
+        except KeyboardInterrupt:
+            interrupted = True
         for name, reason in reasons.items():
-            note = rows[name].get("note")
-            rows[name]["note"] = reason + (f"; {note}" if note else "")
+            if name in rows:
+                note = rows[name].get("note")
+                rows[name]["note"] = reason + (f"; {note}" if note else "")
     summary = BatchSummary(
-        rows=[rows[t.name] for t in manifest.trials], output_root=manifest.output_root,
-        wall_time_s=time.perf_counter() - started,
-        workers=int(workers) if scheduler is None else None, scheduler=label,
+        rows=[rows[t.name] for t in manifest.trials if t.name in rows],
+        output_root=manifest.output_root, wall_time_s=time.perf_counter() - started,
+        workers=int(workers) if scheduler is None else None, scheduler=label[0],
         manifest=str(manifest.path) if manifest.path else None,
-        extra={"finished": _dt.datetime.now().isoformat(timespec="seconds"), "force": force},
+        extra={"finished": _dt.datetime.now().isoformat(timespec="seconds"), "force": force,
+               "interrupted": interrupted},
     )
     summary.write()
     if progress:
         summary.print(console)
+    if interrupted:
+        raise KeyboardInterrupt
     return summary
 
 
-def _run(todo: list[BatchTrial], scheduler, workers, progress, console, total, done_before):
+def _run(todo: list[BatchTrial], rows: dict, label: list, scheduler, workers, progress,
+         console, total, done_before) -> None:
+    """Solve ``todo``, filling ``rows`` (trial name -> row) as trials finish."""
     from distributed import as_completed
     from rich.progress import (
         BarColumn,
@@ -861,8 +870,7 @@ def _run(todo: list[BatchTrial], scheduler, workers, progress, console, total, d
         TimeElapsedColumn,
     )
 
-    rows: dict[str, dict] = {}
-    client, to_close, label = _client_for(scheduler, workers)
+    client, to_close, label[0] = _client_for(scheduler, workers)
     bar = Progress(TextColumn("[bold]solving trials"), BarColumn(), MofNCompleteColumn(),
                    TimeElapsedColumn(), TextColumn("{task.fields[last]}"), console=console,
                    disable=not progress)
@@ -917,14 +925,14 @@ def _run(todo: list[BatchTrial], scheduler, workers, progress, console, total, d
                 thing.close()
             except Exception:  # closing a broken cluster is best effort
                 pass
-    return rows, label
 
 
 def batch_command(manifest, workers: int = 2, scheduler: str | None = None,
                   force: bool = False, output_root=None, *, console=None) -> int:
     """``mrs batch MANIFEST``: solve, print the progress and summary; returns the exit code:
     0 if every trial converged (now or earlier), 1 if any failed, 2 if the manifest is invalid
-    or the scheduler cannot be reached (nothing solved)."""
+    or the scheduler cannot be reached (nothing solved), 130 if interrupted (Ctrl-C; the
+    summary of what finished is written, the rest is marked cancelled)."""
     from rich.console import Console
     from rich.markup import escape
 
@@ -938,6 +946,9 @@ def batch_command(manifest, workers: int = 2, scheduler: str | None = None,
     except OSError as error:  # e.g. the scheduler address cannot be reached
         console.print(f"[bold red]error:[/bold red] {escape(str(error))}", soft_wrap=True)
         return 2
+    except KeyboardInterrupt:
+        console.print("[bold red]interrupted[/bold red]: rerun the same command to resume")
+        return 130
     if not summary.all_succeeded:
         console.print(f"[bold red]{summary.n_failed} of {len(summary.rows)} trial(s) failed[/]")
     return summary.exit_code
