@@ -207,10 +207,18 @@ def test_rigid_tendon_matches_the_implicit_residuals_at_slack_length(curves, see
     )
     np.testing.assert_allclose(state3.normalized_tendon_length, 1.0, atol=1e-12)
     np.testing.assert_allclose(residual3 + slack_force, rigid.normalized_tendon_force, atol=1e-10)
-    residual4, _ = mt.fiber_length_implicit(
+    residual4, state4 = mt.fiber_length_implicit(
         curves, params, s["a"], rigid.normalized_fiber_length, rigid.normalized_fiber_velocity, lMT
     )
-    np.testing.assert_allclose(residual4 + slack_force, rigid.normalized_tendon_force, atol=1e-10)
+    # F4's residual is in tendon-length form: ft^-1(fiber force) - l~T, with l~T = 1 here
+    np.testing.assert_allclose(state4.normalized_tendon_length, 1.0, atol=1e-12)
+    np.testing.assert_allclose(
+        curves.tendon(1.0 + residual4, params.tendon_stiffness),
+        rigid.normalized_tendon_force,
+        atol=1e-10,
+    )
+    np.testing.assert_allclose(state4.normalized_tendon_force, rigid.normalized_tendon_force,
+                               atol=1e-10)
     # linear in a: F~T = active a + passive
     active, passive, l_m_norm, v_m_norm = mt.rigid_tendon_force_coefficients(
         curves, params, lMT, s["vMT"]
@@ -229,11 +237,13 @@ def test_f3_residual_has_no_division_by_activation():
     r3, _ = mt.tendon_force_implicit(curves, params, zero, s["force"], zero, s["lMT"], s["vMT"])
     r4, st4 = mt.fiber_length_implicit(curves, params, zero, s["l_m_norm"], zero, s["lMT"])
     assert np.all(np.isfinite(r3)) and np.all(np.isfinite(r4))
-    # at a = 0 the residual is the passive force along the tendon minus the tendon force
+    # at a = 0 the (tendon-length form) residual compares the tendon length that the passive
+    # force along the tendon would stretch to with the geometric tendon length
+    passive_along = curves.passive_force_length(s["l_m_norm"]) * st4.cos_pennation
     np.testing.assert_allclose(
         r4,
-        curves.passive_force_length(s["l_m_norm"]) * st4.cos_pennation
-        - st4.normalized_tendon_force,
+        curves.tendon.inverse(passive_along, params.tendon_stiffness)
+        - st4.normalized_tendon_length,
     )
 
 

@@ -187,19 +187,26 @@ def tendon_force_implicit(
 def fiber_length_implicit(curves, params, activation, l_m_norm, fiber_velocity_control, lMT_m):
     """Formulation 4: residual with v~M = uv, dl~M/dt = (vMmax/lM0) uv (supplement S29-S31).
 
-    residual = (a fact fv(uv) + fpas) cos(alpha) - ft(l~T). Returns (residual, state).
+    The paper's residual is (a fact fv(uv) + fpas) cos(alpha) - ft(l~T). We impose the same
+    equilibrium in tendon-length form,
+
+        residual = ft^-1((a fact fv(uv) + fpas) cos(alpha)) - l~T(l~M),
+
+    which has the same roots (ft is strictly increasing) but no exponential of the state:
+    far from the solution (e.g. the arbitrary guess l~M = 1 on a short tendon) ft(l~T) reaches
+    thousands and the force form is badly conditioned. The fiber force is at least
+    min(fpas) cos(alpha) > -c3 for a >= 0, so the logarithm stays defined. The returned
+    state's tendon force is the fiber force along the tendon, bounded too; it equals
+    ft(l~T) wherever the residual vanishes. Returns (residual, state).
     """
     l_t, cos_alpha = geometry_from_fiber_length(params, lMT_m, l_m_norm)
     l_t_norm = l_t / params.tendon_slack_length_m
-    tendon_force_norm = curves.tendon(l_t_norm, params.tendon_stiffness)
-    residual = (
-        fiber_force_along_tendon(
-            curves, params, activation, l_m_norm, fiber_velocity_control, cos_alpha
-        )
-        - tendon_force_norm
+    fiber_force = fiber_force_along_tendon(
+        curves, params, activation, l_m_norm, fiber_velocity_control, cos_alpha
     )
+    residual = curves.tendon.inverse(fiber_force, params.tendon_stiffness) - l_t_norm
     return residual, MusculotendonState(
-        tendon_force_norm, l_m_norm, fiber_velocity_control, cos_alpha, l_t_norm
+        fiber_force, l_m_norm, fiber_velocity_control, cos_alpha, l_t_norm
     )
 
 
