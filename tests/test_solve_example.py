@@ -149,3 +149,41 @@ def test_node_hessian_equals_casadis_own(example, formulation, transcription):
     b = np.array(ca.DM(theirs(w, [], 0.7, lam_g)).full())
     assert a.shape == b.shape
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
+
+
+def test_initial_activation_is_tied_to_excitation_when_the_data_leave_no_padding(example):
+    """'auto': padded windows keep the paper's free initial state; a window that starts at
+    the first data sample gets a(t0) = e(t0), so no force comes for free at t0."""
+    from dataclasses import replace
+
+    from muscle_redundancy.transcription.nlp import build_nlp
+
+    settings = Settings(transcription="trapezoidal", mesh_intervals=40)
+    assert not build_nlp(example.trial, settings).initial_activation_fixed
+    unpadded = replace(example.trial, window_s=(float(example.trial.time_s[0]), 1.0))
+    assert build_nlp(unpadded, settings).initial_activation_fixed
+    tied = solve(unpadded, settings)
+    first = tied.activations.index[0]
+    np.testing.assert_allclose(tied.activations.loc[first], tied.excitations.loc[first], atol=1e-6)
+    free = solve(unpadded, settings.with_changes(initial_activation="free"))
+    # left free, the initial activation exceeds its excitation somewhere (force for free)
+    gap = free.activations.iloc[0] - free.excitations.iloc[0]
+    assert gap.max() > 0.01
+    assert free.objective < tied.objective
+
+
+def test_node_hessian_with_tied_initial_activation(example):
+    import casadi as ca
+
+    from muscle_redundancy.transcription.nlp import build_nlp, hessian_of_lagrangian
+
+    settings = Settings(mesh_intervals=6, initial_activation="equals-excitation")
+    problem = build_nlp(example.trial, settings)
+    assert problem.initial_activation_fixed
+    solver = ca.nlpsol("reference", "ipopt", problem.nlp, {"print_time": False})
+    rng = np.random.default_rng(2)
+    w = np.clip(rng.uniform(0.2, 0.8, len(problem.lbw)), problem.lbw, problem.ubw)
+    lam_g = rng.normal(size=problem.nlp["g"].shape[0])
+    a = np.array(ca.DM(hessian_of_lagrangian(problem)(w, [], 1.3, lam_g)).full())
+    b = np.array(ca.DM(solver.get_function("nlp_hess_l")(w, [], 1.3, lam_g)).full())
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())

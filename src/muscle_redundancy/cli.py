@@ -127,7 +127,9 @@ def solve_command(
     filter_order: int | None = typer.Option(None, help="Butterworth order"),
     no_filter: bool = typer.Option(False, "--no-filter", help="do not filter the inputs"),
     name: str | None = typer.Option(None, help="trial name for the results"),
-    report: bool = typer.Option(False, "--report", help="also write report.png"),
+    report: bool = typer.Option(
+        False, "--report", help="also write report.pdf and report_png/ into the results folder"
+    ),
     set_: list[str] | None = typer.Option(
         None, "--set", help="any configuration field, dotted: settings.solver.tolerance=1e-4, "
         "filter.moments_hz=false, overrides.'soleus_r'.tendon_stiffness=20 (repeatable)"),
@@ -326,6 +328,33 @@ def _inspect_table(table, all_rows: bool) -> None:
     console.print(out)
     if len(labels) < len(table.labels):
         console.print(f"... {len(table.labels) - len(labels)} more (use --all)")
+
+
+@app.command("report")
+def report_cli(
+    results: Path = typer.Argument(..., help="a results folder (or a reference .sto)"),
+    compare: list[str] = typer.Option(
+        [], "--compare", "-c",
+        help="results folders, MocoInverse solutions or Static Optimization activation files "
+        "to overlay, each optionally 'label=path' (repeat the option)",
+    ),
+    output: Path | None = typer.Option(
+        None, "--output", "-o", help="the PDF (default RESULTS/report.pdf; PNGs beside it)"
+    ),
+    percent: bool = typer.Option(False, "--percent", help="time axis in % of the trial"),
+) -> None:
+    """Figures of a solution: activations, tendon forces, reserves, joint moments, fiber
+    lengths (multi-page PDF and one PNG per page)."""
+    from .report import report_command
+
+    try:
+        figures = report_command(results, compare, output, percent_of_trial=percent)
+    except (FileNotFoundError, ValueError) as error:
+        raise _fail(str(error)) from None
+    console.print(f"wrote {len(figures.pages)} pages to [bold]{figures.pdf}[/bold] "
+                  f"(PNGs in {figures.png_dir})")
+    for note in figures.notes:
+        console.print(f"note: {note}")
 
 
 def main() -> None:  # pragma: no cover

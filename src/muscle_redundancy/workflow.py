@@ -365,37 +365,10 @@ def solve_config(config, output=None, overwrite: bool = False, report: bool = Fa
             "iterations.\nThe files in this folder are the solver's last iterate, for diagnosis; "
             "they are not a solution.\n", encoding="utf-8")
     if report:
-        _write_report(solution, folder / "report.png")
+        from .report import report_command
+
+        report_command(folder)  # report.pdf and report_png/ in the results folder
     solution.info["output_folder"] = str(folder)
     return solution
 
 
-def _write_report(solution, path: Path) -> None:
-    """A figure: activations and joint moments (ID vs muscles + reserves)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    coords = list(solution.moments_id_Nm.columns)
-    fig, axes = plt.subplots(1 + len(coords), 1, figsize=(8, 2.2 * (1 + len(coords))),
-                             sharex=True)
-    t = solution.time_s
-    ax = axes[0]
-    peaks = solution.activations.max().sort_values(ascending=False)
-    for name in peaks.index[:10]:
-        ax.plot(t, solution.activations[name], label=name)
-    ax.set_ylabel("activation")
-    ax.legend(fontsize=6, ncol=2)
-    status = "converged" if solution.converged else "NOT CONVERGED"
-    ax.set_title(f"{solution.trial_name}: {solution.formulation}, {status}")
-    for ax, c in zip(axes[1:], coords, strict=True):
-        ax.plot(t, solution.moments_id_Nm[c], "k", label="inverse dynamics")
-        ax.plot(t, solution.muscle_moments_Nm[c], label="muscles")
-        ax.plot(t, solution.reserve_torques_Nm[c], label="reserve")
-        ax.set_ylabel(f"{c}\n(N m)", fontsize=7)
-    axes[1].legend(fontsize=6)
-    axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)

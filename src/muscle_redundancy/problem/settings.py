@@ -77,6 +77,14 @@ class Settings(BaseModel):
         5, ge=0, description="data samples added at each end of the window and discarded"
     )
 
+    initial_activation: Literal["auto", "free", "equals-excitation"] = Field(
+        "auto",
+        description="'free' (the paper: initial states free, effects absorbed by the padding); "
+        "'equals-excitation' (a(t0) = e(t0), as MocoInverse); 'auto': free when the full "
+        "padding fits in the data before the window, otherwise a(t0) = e(t0), because an "
+        "unpadded free initial activation makes force at no cost",
+    )
+
     curve_set: Literal["paper", "opensim"] = "paper"
     activation_time_constant_s: float = Field(0.015, gt=0, le=1)
     deactivation_time_constant_s: float = Field(0.060, gt=0, le=1)

@@ -197,6 +197,7 @@ class MuscleRedundancyNLP:
     lbg: np.ndarray
     ubg: np.ndarray
     padded_window_s: tuple[float, float]
+    initial_activation_fixed: bool = False
 
     @property
     def n_state_values(self) -> int:
@@ -231,7 +232,10 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     curves = curves_for(settings)
     activation = activation_for(settings)
     params = muscle_parameters_for(trial, settings, curves)
-    (start, end), _, _ = trial.padded_window_s(settings.padding_samples)
+    (start, end), padded_before, _ = trial.padded_window_s(settings.padding_samples)
+    fix_initial = settings.initial_activation == "equals-excitation" or (
+        settings.initial_activation == "auto" and padded_before < settings.padding_samples
+    )
     n_intervals = settings.number_of_intervals(end - start)
     grid = make_grid(
         settings.transcription, np.linspace(start, end, n_intervals + 1), settings.radau_degree
@@ -273,6 +277,11 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
         lo = hi = np.zeros(0)
     lbg = np.r_[lbg, np.tile(lo, grid.n_collocated)]
     ubg = np.r_[ubg, np.tile(hi, grid.n_collocated)]
+    if fix_initial:
+        # a(t0) = e at the first collocated node (MocoInverse's endpoint constraint): without
+        # padding, a free initial activation produces force at no cost in the cost function
+        g = ca.vertcat(g, X[:M, 0] - U[:M, 0])
+        lbg, ubg = np.r_[lbg, np.zeros(M)], np.r_[ubg, np.zeros(M)]
     return MuscleRedundancyNLP(
         trial=trial,
         settings=settings,
@@ -289,6 +298,7 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
         lbg=lbg,
         ubg=ubg,
         padded_window_s=(start, end),
+        initial_activation_fixed=fix_initial,
     )
 
 
@@ -345,8 +355,9 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     nx, nu, nc = model.n_states, model.n_controls, grid.n_collocated
     n_eq = model.n_extra
     K = model.n_coordinates
-    n_other = int(problem.nlp["g"].shape[0]) - nx * grid.state_matrix.shape[0] - (n_eq + K) * nc
-    n_other //= nc
+    n_fixed = model.n_muscles if problem.initial_activation_fixed else 0
+    n_g = int(problem.nlp["g"].shape[0])
+    n_other = (n_g - n_fixed - nx * grid.state_matrix.shape[0] - (n_eq + K) * nc) // nc
     n_data = problem.node_data.shape[0]
 
     z = ca.SX.sym("z", nx + nu)
