@@ -396,7 +396,8 @@ def test_solution_folder_copy_is_complete(tmp_path, g2392):
     path = small_toml(tmp_path, g2392)
     out = tmp_path / "r"
     solve_config(TrialConfig.from_toml(path), output=out, report=True)
-    assert (out / "report.png").is_file()
+    assert (out / "report.pdf").is_file()
+    assert any((out / "report_png").glob("*.png"))
     leftovers = [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert leftovers == []
     shutil.rmtree(out)
