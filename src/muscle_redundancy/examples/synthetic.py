@@ -251,3 +251,25 @@ def make_example(sample_rate_Hz: float = 100.0, padding_s: float = 0.1) -> Synth
     geometry = MuscleGeometry(time, tuple(m.name for m in muscles), COORDINATES, lengths, arms)
     trial = Trial(muscles, geometry, moments, window_s=(0.0, 1.0), name="synthetic_gait")
     return SyntheticExample(trial, joint_angles_rad(time), true_excitations(time), a, forces)
+
+
+def two_leg_trial(trial: Trial) -> Trial:
+    """The trial with a left leg added: copies of every muscle and coordinate (``_r`` ->
+    ``_l``) driven by the time-reversed data, so that no muscle links the two legs."""
+    from dataclasses import replace
+
+    g = trial.geometry
+    M, K = len(g.muscle_names), len(g.coordinate_names)
+    arms = np.zeros((len(g.time_s), 2 * M, 2 * K))
+    arms[:, :M, :K] = g.moment_arms_m
+    arms[:, M:, K:] = g.moment_arms_m[::-1]
+    left = tuple(replace(m, name=m.name.replace("_r", "_l")) for m in trial.muscles)
+    geometry = MuscleGeometry(
+        g.time_s,
+        g.muscle_names + tuple(m.name for m in left),
+        g.coordinate_names + tuple(c.replace("_r", "_l") for c in g.coordinate_names),
+        np.hstack([g.lengths_m, g.lengths_m[::-1]]),
+        arms,
+    )
+    moments = np.hstack([trial.moments_Nm, np.asarray(trial.moments_Nm)[::-1]])
+    return Trial(trial.muscles + left, geometry, moments, trial.window_s, f"{trial.name}_two_legs")

@@ -113,6 +113,14 @@ class Settings(BaseModel):
     )
 
     initial_guess: Literal["static-optimization", "arbitrary"] = "static-optimization"
+    split_independent_parts: bool = Field(
+        True,
+        description="solve groups of muscles that share no coordinate (e.g. the two legs) as "
+        "separate NLPs; the optimum is the same",
+    )
+    parallel_workers: int = Field(
+        1, ge=1, le=64, description="processes for independent parts (1: one after the other)"
+    )
     solver: SolverSettings = Field(default_factory=SolverSettings)
 
     @field_validator("formulation", mode="before")

@@ -115,6 +115,57 @@ class Trial:
     def splines(self) -> TrialSplines:
         return TrialSplines(self)
 
+    def select(self, muscle_names=None, coordinate_names=None, name: str | None = None) -> Trial:
+        """The same trial restricted to some muscles and/or coordinates (in the given order)."""
+        geometry = self.geometry.select(muscle_names, coordinate_names)
+        by_name = {m.name: m for m in self.muscles}
+        columns = [self.coordinate_names.index(c) for c in geometry.coordinate_names]
+        return Trial(
+            tuple(by_name[n] for n in geometry.muscle_names),
+            geometry,
+            np.asarray(self.moments_Nm)[:, columns],
+            self.window_s,
+            self.name if name is None else name,
+            self.metadata,
+        )
+
+    def independent_parts(self, threshold_m: float = 1e-4) -> list[Trial]:
+        """The trial split into parts that share no muscle and no coordinate.
+
+        Muscles and coordinates are linked where the moment arm exceeds ``threshold_m`` at some
+        sample; each connected group is an independent optimal control problem (the cost is a
+        sum over muscles and coordinates, and each constraint involves one group), e.g. the
+        left and right legs. Returns ``[self]`` when everything is connected, or when some
+        muscle spans no coordinate or some coordinate no muscle (nothing to gain there).
+        """
+        arms = np.abs(self.geometry.moment_arms_m).max(axis=0) > threshold_m  # (M, K)
+        M, K = arms.shape
+        parent = list(range(M + K))
+
+        def find(i):
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        for m, k in zip(*np.nonzero(arms), strict=True):
+            parent[find(m)] = find(M + k)
+        groups: dict[int, tuple[list[int], list[int]]] = {}
+        for i in range(M + K):
+            muscles, coords = groups.setdefault(find(i), ([], []))
+            (muscles if i < M else coords).append(i if i < M else i - M)
+        parts = list(groups.values())
+        if len(parts) <= 1 or not all(muscles and coords for muscles, coords in parts):
+            return [self]
+        return [
+            self.select(
+                [self.muscle_names[m] for m in muscles],
+                [self.coordinate_names[k] for k in coords],
+                name=self.name,
+            )
+            for muscles, coords in sorted(parts, key=lambda g: min(g[1]))
+        ]
+
     def select_muscles(self, names) -> Trial:
         """The same trial with a subset of muscles (in the given order)."""
         geometry = self.geometry.select(muscle_names=names)

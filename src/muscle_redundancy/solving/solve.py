@@ -68,9 +68,23 @@ def solve(
 ) -> Solution:
     """Solve the muscle redundancy problem of one trial.
 
+    A trial whose muscles fall into independent groups (no muscle links them, e.g. the two
+    legs) is solved group by group (``settings.split_independent_parts``), in
+    ``settings.parallel_workers`` processes, and the solutions merged.
+
     Raises ``SolverDidNotConverge`` (with the solution attached) when IPOPT fails, unless
     ``raise_on_failure`` is False; then check ``solution.converged``.
     """
+    settings = settings or Settings()
+    if settings.split_independent_parts:
+        parts = trial.independent_parts()
+        if len(parts) > 1:
+            from .independent_parts import solve_independent_parts
+
+            solution = solve_independent_parts(trial, parts, settings, settings.parallel_workers)
+            if raise_on_failure:
+                solution.require_converged()
+            return solution
     return prepare(trial, settings).solve(raise_on_failure=raise_on_failure)
 
 

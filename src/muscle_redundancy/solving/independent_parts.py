@@ -1,0 +1,109 @@
+"""Solving a trial as independent parts (e.g. the two legs) and merging the solutions.
+
+When no muscle links two groups of coordinates, the optimal control problem separates: the
+cost is a sum and every constraint belongs to one group. Smaller NLPs factorize faster than
+one large one, and the parts can run in parallel processes (each builds its own CasADi
+problem; only the trial and settings are shipped).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import time as _time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+
+import pandas as pd
+
+from ..problem.settings import Settings
+from ..problem.trial import Trial
+from .solution import Solution
+
+_TABLES = (
+    "excitations",
+    "activations",
+    "tendon_forces_normalized",
+    "tendon_forces_N",
+    "fiber_lengths_normalized",
+    "fiber_velocities_normalized",
+    "reserve_torques_Nm",
+    "moments_id_Nm",
+    "muscle_moments_Nm",
+)
+
+
+def _solve_part(trial: Trial, settings: Settings) -> Solution:
+    from .solve import prepare
+
+    return prepare(trial, settings).solve(raise_on_failure=False)
+
+
+def solve_parts(parts: list[Trial], settings: Settings, workers: int = 1) -> list[Solution]:
+    """Solve each part, in ``workers`` processes (1: here, one after the other)."""
+    if workers <= 1 or len(parts) == 1:
+        return [_solve_part(part, settings) for part in parts]
+    # fork where available: no re-import of the caller's script (spawn would need the
+    # 'if __name__ == "__main__"' guard); CasADi holds no threads at this point
+    methods = multiprocessing.get_all_start_methods()
+    context = get_context("fork" if "fork" in methods else "spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(parts)), mp_context=context) as pool:
+        return list(pool.map(_solve_part, parts, [settings] * len(parts)))
+
+
+def merge_solutions(trial: Trial, parts: list[Solution], wall_time_s: float) -> Solution:
+    """One solution of the whole trial from the solutions of its parts (same time grid)."""
+    first = parts[0]
+    tables = {}
+    for name in _TABLES:
+        merged = pd.concat([getattr(p, name) for p in parts], axis=1)
+        columns = (
+            trial.muscle_names
+            if name not in ("reserve_torques_Nm", "moments_id_Nm", "muscle_moments_Nm")
+            else trial.coordinate_names
+        )
+        tables[name] = merged[list(columns)]
+    failed = [p for p in parts if not p.converged]
+    info = dict(first.info)
+    info["independent_parts"] = [
+        {
+            "muscles": list(p.activations.columns),
+            "coordinates": list(p.reserve_torques_Nm.columns),
+            "converged": p.converged,
+            "status": p.status,
+            "iterations": p.iterations,
+            "objective": p.objective,
+            "wall_time_s": p.wall_time_s,
+        }
+        for p in parts
+    ]
+    info["nlp_variables"] = sum(p.info.get("nlp_variables", 0) for p in parts)
+    info["nlp_constraints"] = sum(p.info.get("nlp_constraints", 0) for p in parts)
+    log = "\n".join(
+        f"===== part {i + 1} of {len(parts)}: {', '.join(p.reserve_torques_Nm.columns)} =====\n"
+        + p.ipopt_log
+        for i, p in enumerate(parts)
+    )
+    return Solution(
+        trial_name=trial.name,
+        formulation=first.formulation,
+        transcription=first.transcription,
+        converged=not failed,
+        status=failed[0].status if failed else first.status,
+        iterations=max(p.iterations for p in parts),
+        objective=sum(p.objective for p in parts),
+        wall_time_s=wall_time_s,
+        cpu_time_s=sum(p.cpu_time_s for p in parts),
+        build_time_s=sum(p.build_time_s for p in parts),
+        settings=first.settings,
+        info=info,
+        ipopt_log=log,
+        **tables,
+    )
+
+
+def solve_independent_parts(
+    trial: Trial, parts: list[Trial], settings: Settings, workers: int = 1
+) -> Solution:
+    started = _time.perf_counter()
+    solutions = solve_parts(parts, settings, workers)
+    return merge_solutions(trial, solutions, _time.perf_counter() - started)

@@ -1,0 +1,44 @@
+"""A trial whose muscles form independent groups (two legs) is solved part by part."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from muscle_redundancy.examples.synthetic import make_example, two_leg_trial
+from muscle_redundancy.problem.settings import Settings
+from muscle_redundancy.solving.solve import solve
+
+
+@pytest.fixture(scope="module")
+def trials():
+    one = make_example().trial
+    return one, two_leg_trial(one)
+
+
+def test_parts_are_the_legs(trials):
+    one, two = trials
+    assert one.independent_parts() == [one]
+    parts = two.independent_parts()
+    assert [p.coordinate_names for p in parts] == [
+        ("hip_flexion_r", "knee_angle_r", "ankle_angle_r"),
+        ("hip_flexion_l", "knee_angle_l", "ankle_angle_l"),
+    ]
+    assert all(name.endswith("_r") for name in parts[0].muscle_names)
+    assert all(name.endswith("_l") for name in parts[1].muscle_names)
+    np.testing.assert_array_equal(parts[1].moments_Nm, np.asarray(two.moments_Nm)[:, 3:])
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_split_solution_equals_the_whole(trials, workers):
+    _, two = trials
+    settings = Settings(transcription="trapezoidal", mesh_intervals=50)
+    whole = solve(two, settings.with_changes(split_independent_parts=False))
+    split = solve(two, settings.with_changes(parallel_workers=workers))
+    assert len(split.info["independent_parts"]) == 2
+    assert list(split.activations.columns) == list(two.muscle_names)
+    assert list(split.reserve_torques_Nm.columns) == list(two.coordinate_names)
+    assert split.max_moment_error_Nm < 1e-6
+    assert abs(split.objective - whole.objective) / whole.objective < 0.01
+    difference = split.excitations.to_numpy() - whole.excitations.to_numpy()
+    assert np.sqrt(np.mean(difference**2)) < 0.02
