@@ -106,8 +106,11 @@ def test_casadi_symbols():
     ev, av = ca.SX.sym("e", 3), ca.SX.sym("a", 3)
     g = ca.Function("g", [ev, av], [STEEP.derivative(ev, av)])
     values = np.array(g([1.0, 0.0, 0.4], [0.5, 0.5, 0.4])).ravel()
-    np.testing.assert_allclose(values, STEEP.derivative(np.array([1.0, 0.0, 0.4]), 0.5 * np.array(
-        [1.0, 1.0, 0.8])), rtol=1e-13)
+    np.testing.assert_allclose(
+        values,
+        STEEP.derivative(np.array([1.0, 0.0, 0.4]), 0.5 * np.array([1.0, 1.0, 0.8])),
+        rtol=1e-13,
+    )
 
 
 def test_agrees_with_sympy_given_our_constants():

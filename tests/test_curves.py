@@ -65,14 +65,16 @@ def test_stiffness_for_strain():
 
 
 @pytest.mark.parametrize(
-    "curves, at_one, peak_height", [(PAPER, 0.99943, 1.0005), (OPENSIM, 1.0, 1.0011)],
+    "curves, at_one, peak_height",
+    [(PAPER, 0.99943, 1.0005), (OPENSIM, 1.0, 1.0011)],
     ids=["paper", "opensim"],
 )
 def test_active_force_length_landmarks(curves, at_one, peak_height):
     fact = curves.active_force_length
     assert fact(1.0) == pytest.approx(at_one, abs=1e-5)
-    peak = minimize_scalar(lambda x: -fact(x), bounds=(0.9, 1.1), method="bounded",
-                           options={"xatol": 1e-9})
+    peak = minimize_scalar(
+        lambda x: -fact(x), bounds=(0.9, 1.1), method="bounded", options={"xatol": 1e-9}
+    )
     assert peak.x == pytest.approx(1.0133, abs=2e-4)
     assert -peak.fun == pytest.approx(peak_height, abs=1e-4)
     # method.md 4.2: values with the full-precision constants; never zero
@@ -199,8 +201,9 @@ def test_inverse_extended_finite_monotone_and_c1_far_outside(curves):
         left = (fv.inverse_extended(f0) - fv.inverse_extended(f0 - h)) / h
         right = (fv.inverse_extended(f0 + h) - fv.inverse_extended(f0)) / h
         assert left == pytest.approx(right, rel=1e-4)
-        assert fv.inverse_extended(f0 + 1e-9) == pytest.approx(fv.inverse_extended(f0 - 1e-9),
-                                                               abs=1e-7)
+        assert fv.inverse_extended(f0 + 1e-9) == pytest.approx(
+            fv.inverse_extended(f0 - 1e-9), abs=1e-7
+        )
 
 
 # --------------------------------------------------------------------------- derivatives
@@ -306,8 +309,12 @@ def test_casadi_per_muscle_tendon_stiffness_symbol():
 
 def test_casadi_gradient_equals_derivative():
     x = ca.SX.sym("x")
-    for curve, value in ((PAPER.tendon, 1.02), (PAPER.active_force_length, 0.7),
-                         (OPENSIM.passive_force_length, 1.3), (PAPER.force_velocity, 0.4)):
+    for curve, value in (
+        (PAPER.tendon, 1.02),
+        (PAPER.active_force_length, 0.7),
+        (OPENSIM.passive_force_length, 1.3),
+        (PAPER.force_velocity, 0.4),
+    ):
         gradient = ca.Function("g", [x], [ca.gradient(curve(x), x)])
         assert float(gradient(value)) == pytest.approx(float(curve.derivative(value)), rel=1e-12)
 
@@ -335,10 +342,12 @@ def _fv_constants(f: ForceVelocity):
 
 @BOTH
 def test_sympy_tendon_with_our_constants(curves):
-    forward = _sympy_function(biomechanics.TendonForceLengthDeGroote2016,
-                              *_tendon_constants(curves.tendon))
-    inverse = _sympy_function(biomechanics.TendonForceLengthInverseDeGroote2016,
-                              *_tendon_constants(curves.tendon))
+    forward = _sympy_function(
+        biomechanics.TendonForceLengthDeGroote2016, *_tendon_constants(curves.tendon)
+    )
+    inverse = _sympy_function(
+        biomechanics.TendonForceLengthInverseDeGroote2016, *_tendon_constants(curves.tendon)
+    )
     lengths = np.linspace(0.98, 1.07, 19)
     np.testing.assert_allclose(curves.tendon(lengths), forward(lengths), rtol=1e-13, atol=1e-15)
     forces = np.linspace(0.0, 3.0, 19)
@@ -347,19 +356,21 @@ def test_sympy_tendon_with_our_constants(curves):
 
 @BOTH
 def test_sympy_active_force_length_with_our_constants(curves):
-    sympy_curve = _sympy_function(biomechanics.FiberForceLengthActiveDeGroote2016,
-                                  *_active_constants(curves.active_force_length))
+    sympy_curve = _sympy_function(
+        biomechanics.FiberForceLengthActiveDeGroote2016,
+        *_active_constants(curves.active_force_length),
+    )
     lengths = np.linspace(0.3, 1.8, 31)
-    np.testing.assert_allclose(curves.active_force_length(lengths), sympy_curve(lengths),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        curves.active_force_length(lengths), sympy_curve(lengths), rtol=1e-12
+    )
 
 
 def test_sympy_passive_force_length_with_our_constants():
     """SymPy's passive curve is the paper's form; OpenSim's shifted curve is not."""
     p = PAPER.passive_force_length
     forward = _sympy_function(biomechanics.FiberForceLengthPassiveDeGroote2016, p.e0, p.kpe)
-    inverse = _sympy_function(biomechanics.FiberForceLengthPassiveInverseDeGroote2016,
-                              p.e0, p.kpe)
+    inverse = _sympy_function(biomechanics.FiberForceLengthPassiveInverseDeGroote2016, p.e0, p.kpe)
     lengths = np.linspace(0.3, 1.8, 31)
     np.testing.assert_allclose(p(lengths), forward(lengths), rtol=1e-12, atol=1e-15)
     forces = np.linspace(0.0, 2.0, 21)
@@ -376,8 +387,9 @@ def test_sympy_force_velocity_with_our_constants(curves):
     v = np.linspace(-1.0, 1.0, 41)
     np.testing.assert_allclose(curves.force_velocity(v), forward(v), rtol=1e-12)
     forces = np.linspace(0.05, 1.75, 41)
-    np.testing.assert_allclose(curves.force_velocity.inverse(forces), inverse(forces),
-                               rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(
+        curves.force_velocity.inverse(forces), inverse(forces), rtol=1e-11, atol=1e-13
+    )
 
 
 def test_sympy_defaults_differ_from_the_paper():

@@ -217,8 +217,9 @@ def test_rigid_tendon_matches_the_implicit_residuals_at_slack_length(curves, see
         rigid.normalized_tendon_force,
         atol=1e-10,
     )
-    np.testing.assert_allclose(state4.normalized_tendon_force, rigid.normalized_tendon_force,
-                               atol=1e-10)
+    np.testing.assert_allclose(
+        state4.normalized_tendon_force, rigid.normalized_tendon_force, atol=1e-10
+    )
     # linear in a: F~T = active a + passive
     active, passive, l_m_norm, v_m_norm = mt.rigid_tendon_force_coefficients(
         curves, params, lMT, s["vMT"]

@@ -16,8 +16,17 @@ from muscle_redundancy.workflow import load_trial, solve_config
 
 pytestmark = [pytest.mark.slow, pytest.mark.opensim]
 
-RIGHT = {"hamstrings_r", "bifemsh_r", "glut_max_r", "iliopsoas_r", "rect_fem_r", "vasti_r",
-         "gastroc_r", "soleus_r", "tib_ant_r"}
+RIGHT = {
+    "hamstrings_r",
+    "bifemsh_r",
+    "glut_max_r",
+    "iliopsoas_r",
+    "rect_fem_r",
+    "vasti_r",
+    "gastroc_r",
+    "soleus_r",
+    "tib_ant_r",
+}
 
 
 @pytest.fixture(scope="module")
@@ -52,10 +61,12 @@ def test_solve_converges(cfg, tmp_path):
     started = time.perf_counter()
     solution = solve_config(cfg, output=tmp_path / "out")
     total = time.perf_counter() - started
-    print(f"\ngait10dof F3 radau: {solution.iterations} iterations, IPOPT "
-          f"{solution.wall_time_s:.1f} s, build {solution.build_time_s:.1f} s, total "
-          f"{total:.1f} s, objective "
-          f"{solution.objective:.5g}, largest reserve {solution.max_reserve_torque_Nm:.3f} N m")
+    print(
+        f"\ngait10dof F3 radau: {solution.iterations} iterations, IPOPT "
+        f"{solution.wall_time_s:.1f} s, build {solution.build_time_s:.1f} s, total "
+        f"{total:.1f} s, objective "
+        f"{solution.objective:.5g}, largest reserve {solution.max_reserve_torque_Nm:.3f} N m"
+    )
     assert solution.converged, solution.status
     assert solution.max_moment_error_Nm < 1e-3
     assert (tmp_path / "out" / "config.json").is_file()

@@ -62,15 +62,21 @@ _solutions: dict = {}
 def solved(trial, formulation, guess, transcription="trapezoidal"):
     key = (formulation, guess, transcription)
     if key not in _solutions:
-        settings = Settings(formulation=formulation, initial_guess=guess,
-                            transcription=transcription, fiber_length_bounds=BOUNDS)
+        settings = Settings(
+            formulation=formulation,
+            initial_guess=guess,
+            transcription=transcription,
+            fiber_length_bounds=BOUNDS,
+        )
         started = time.perf_counter()
         solution = solve(trial, settings, raise_on_failure=False)
         total = time.perf_counter() - started
-        print(f"\ngait2392 {formulation} {transcription} from {guess}: {solution.status}, "
-              f"{solution.iterations} iterations, IPOPT {solution.wall_time_s:.1f} s, total "
-              f"{total:.1f} s, objective {solution.objective:.6g}, largest reserve torque "
-              f"{solution.max_reserve_torque_Nm:.3f} N m")
+        print(
+            f"\ngait2392 {formulation} {transcription} from {guess}: {solution.status}, "
+            f"{solution.iterations} iterations, IPOPT {solution.wall_time_s:.1f} s, total "
+            f"{total:.1f} s, objective {solution.objective:.6g}, largest reserve torque "
+            f"{solution.max_reserve_torque_Nm:.3f} N m"
+        )
         _solutions[key] = solution
     return _solutions[key]
 
@@ -102,16 +108,21 @@ def test_formulations_and_guesses_agree(trial):
     objectives = np.array([s.objective for s in solutions.values()])
     spread = (objectives.max() - objectives.min()) / objectives.min()
     reference = solutions[("F3", "static-optimization")]
-    rms = {case: float(np.sqrt(np.mean((s.excitations.to_numpy()
-                                         - reference.excitations.to_numpy()) ** 2)))
-           for case, s in solutions.items()}
+    rms = {
+        case: float(
+            np.sqrt(np.mean((s.excitations.to_numpy() - reference.excitations.to_numpy()) ** 2))
+        )
+        for case, s in solutions.items()
+    }
     largest = max(s.max_reserve_torque_Nm for s in solutions.values())
     reserves = reference.reserve_torques_Nm.abs()
     worst = reserves.max().idxmax()
     worst = f"{worst} at {reserves[worst].idxmax():.4g} s"
-    print(f"\nobjectives {dict(zip(CASES, objectives.round(6), strict=True))}; relative spread "
-          f"{spread:.2e}; excitation RMS vs F3/SO {rms}; largest reserve torque {largest:.3f} N m"
-          f" ({worst})")
+    print(
+        f"\nobjectives {dict(zip(CASES, objectives.round(6), strict=True))}; relative spread "
+        f"{spread:.2e}; excitation RMS vs F3/SO {rms}; largest reserve torque {largest:.3f} N m"
+        f" ({worst})"
+    )
     assert all(s.converged for s in solutions.values())
     assert spread < 0.01
     assert max(rms.values()) < 0.02

@@ -34,17 +34,47 @@ from muscle_redundancy.workflow import load_trial
 pytestmark = [pytest.mark.slow, pytest.mark.opensim]
 
 SIDES = ("r", "l")
-COORDS = [f"{c}_{s}" for s in SIDES for c in ("hip_flexion", "hip_adduction", "hip_rotation",
-                                                "knee_angle", "ankle_angle")]
-MAIN = [f"{m}_{s}" for s in SIDES for m in ("soleus", "gasmed", "gaslat", "tibant", "vaslat",
-                                              "vasmed", "vasint", "recfem", "bflh", "semimem",
-                                              "glmax1", "glmax2", "glmed1", "glmed2", "iliacus",
-                                              "psoas")]
-MOCO = {"rigid": "walk3d_rigid_fbp_mesh0.02_solution.sto",
-        "F3": "walk3d_compliant_all_fbp_mesh0.02_solution.sto"}
-SETTINGS = dict(curve_set="opensim", ignore_passive_fiber_force=True,
-                active_force_width_scale=1.5, mesh_interval_s=0.02, padding_samples=0,
-                reserve_scale_Nm=1.0, reserve_weight=1.0, transcription="trapezoidal")
+COORDS = [
+    f"{c}_{s}"
+    for s in SIDES
+    for c in ("hip_flexion", "hip_adduction", "hip_rotation", "knee_angle", "ankle_angle")
+]
+MAIN = [
+    f"{m}_{s}"
+    for s in SIDES
+    for m in (
+        "soleus",
+        "gasmed",
+        "gaslat",
+        "tibant",
+        "vaslat",
+        "vasmed",
+        "vasint",
+        "recfem",
+        "bflh",
+        "semimem",
+        "glmax1",
+        "glmax2",
+        "glmed1",
+        "glmed2",
+        "iliacus",
+        "psoas",
+    )
+]
+MOCO = {
+    "rigid": "walk3d_rigid_fbp_mesh0.02_solution.sto",
+    "F3": "walk3d_compliant_all_fbp_mesh0.02_solution.sto",
+}
+SETTINGS = dict(
+    curve_set="opensim",
+    ignore_passive_fiber_force=True,
+    active_force_width_scale=1.5,
+    mesh_interval_s=0.02,
+    padding_samples=0,
+    reserve_scale_Nm=1.0,
+    reserve_weight=1.0,
+    transcription="trapezoidal",
+)
 
 
 @pytest.fixture(scope="module")
@@ -85,8 +115,11 @@ def compare(solution, reference_path: Path, skip_s: float = 0.0) -> dict:
     for muscle in MAIN:
         theirs = ref.column(f"/forceset/{muscle}/activation")[keep]
         ours = np.interp(t, ours_t, solution.activations[muscle].to_numpy())
-        out[muscle] = (float(np.sqrt(np.mean((ours - theirs) ** 2))),
-                       float(ours.max() - theirs.max()), float(theirs.max()))
+        out[muscle] = (
+            float(np.sqrt(np.mean((ours - theirs) ** 2))),
+            float(ours.max() - theirs.max()),
+            float(theirs.max()),
+        )
     return out
 
 
@@ -99,17 +132,21 @@ def test_agrees_with_mocoinverse(trial, shared_dir, formulation):
     total = time.perf_counter() - started
     assert solution.converged, solution.status
     reference = shared_dir / "reference" / "mocoinverse" / MOCO[formulation]
-    print(f"\nRajagopal {formulation} trapezoidal: {solution.iterations} iterations, IPOPT "
-          f"{solution.wall_time_s:.1f} s, total {total:.1f} s, objective "
-          f"{solution.objective:.4f}, largest reserve {solution.max_reserve_torque_Nm:.2f} N m")
+    print(
+        f"\nRajagopal {formulation} trapezoidal: {solution.iterations} iterations, IPOPT "
+        f"{solution.wall_time_s:.1f} s, total {total:.1f} s, objective "
+        f"{solution.objective:.4f}, largest reserve {solution.max_reserve_torque_Nm:.2f} N m"
+    )
     for skip in (0.0, EDGE_S):
         result = compare(solution, reference, skip)
         rms = np.array([v[0] for v in result.values()])
         peak = np.array([v[1] for v in result.values()])
-        print(f"activation vs MocoInverse ({MOCO[formulation]}), {len(MAIN)} main muscles, "
-              f"first {skip * 1000:.0f} ms left out: RMS median {np.median(rms):.3f}, max "
-              f"{rms.max():.3f}; |peak difference| median {np.median(np.abs(peak)):.3f}, max "
-              f"{np.abs(peak).max():.3f}")
+        print(
+            f"activation vs MocoInverse ({MOCO[formulation]}), {len(MAIN)} main muscles, "
+            f"first {skip * 1000:.0f} ms left out: RMS median {np.median(rms):.3f}, max "
+            f"{rms.max():.3f}; |peak difference| median {np.median(np.abs(peak)):.3f}, max "
+            f"{np.abs(peak).max():.3f}"
+        )
     for muscle, (r, p, ref_peak) in result.items():
         print(f"  {muscle:10s} RMS {r:.3f}  peak ours-Moco {p:+.3f} (Moco {ref_peak:.3f})")
     # asserted without the first 50 ms (free initial state here, a(t0) = e(t0) in Moco)

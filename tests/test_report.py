@@ -48,8 +48,7 @@ def solved_folders(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("report_results")
     folders = {}
     for name, formulation in (("compliant", "F3"), ("rigid", "rigid")):
-        settings = Settings(formulation=formulation, transcription="trapezoidal",
-                            mesh_intervals=40)
+        settings = Settings(formulation=formulation, transcription="trapezoidal", mesh_intervals=40)
         solution = solve(example.trial, settings)
         assert solution.converged
         folders[name] = solution.write(root / name)
@@ -93,16 +92,27 @@ def test_load_results_reads_every_table(solved_folders):
     assert results.summary["trial"] == TRIAL
     assert len(results.muscles) == 9
     assert results.coordinates == ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
-    for name in ("excitations", "activations", "tendon_forces_normalized", "tendon_forces_N",
-                 "fiber_lengths_normalized", "fiber_velocities_normalized",
-                 "reserve_torques_Nm", "moments_id_Nm", "muscle_moments_Nm"):
+    for name in (
+        "excitations",
+        "activations",
+        "tendon_forces_normalized",
+        "tendon_forces_N",
+        "fiber_lengths_normalized",
+        "fiber_velocities_normalized",
+        "reserve_torques_Nm",
+        "moments_id_Nm",
+        "muscle_moments_Nm",
+    ):
         table = results.table(name)
         assert isinstance(table, pd.DataFrame), name
         assert table.index.name == "time"
     assert list(results.table("tendon_forces_N").columns) == results.muscles
     # the moment balance holds in what was read back
-    balance = (results.table("moments_id_Nm") - results.table("muscle_moments_Nm")
-               - results.table("reserve_torques_Nm"))
+    balance = (
+        results.table("moments_id_Nm")
+        - results.table("muscle_moments_Nm")
+        - results.table("reserve_torques_Nm")
+    )
     assert np.abs(balance.to_numpy()).max() < 1e-6
     assert results.table("activations").to_numpy().min() >= 0.0
 
@@ -161,11 +171,26 @@ def test_load_reference_static_optimization(shared_dir):
 
 
 def test_muscle_panels_anatomical_order_and_sides():
-    names = ["tibant_l", "soleus_r", "vasmed_r", "glmax1_r", "tibant_r", "zzz_r", "psoas_r",
-             "soleus_l", "bflh_r"]
+    names = [
+        "tibant_l",
+        "soleus_r",
+        "vasmed_r",
+        "glmax1_r",
+        "tibant_r",
+        "zzz_r",
+        "psoas_r",
+        "soleus_l",
+        "bflh_r",
+    ]
     panels = muscle_panels(names)
     assert [base for base, _ in panels] == [
-        "glmax1", "psoas", "bflh", "vasmed", "soleus", "tibant", "zzz",
+        "glmax1",
+        "psoas",
+        "bflh",
+        "vasmed",
+        "soleus",
+        "tibant",
+        "zzz",
     ]
     assert dict(panels)["soleus"] == ["soleus_r", "soleus_l"]
     assert dict(panels)["tibant"] == ["tibant_r", "tibant_l"]
@@ -175,16 +200,24 @@ def test_muscle_panels_anatomical_order_and_sides():
 
 def _two_sided(label: str, scale: float) -> LoadedResults:
     time = pd.Index(np.linspace(0.5, 1.5, 21), name="time")
-    data = {name: scale * (0.2 + 0.1 * np.sin(np.linspace(0, 6, 21) + k))
-            for k, name in enumerate(["soleus_r", "soleus_l", "gasmed_r", "gasmed_l"])}
-    return LoadedResults(label=label, tables={"activations": pd.DataFrame(data, index=time)},
-                         summary={"trial": "two_sides", "kind": "moco"}, kind="moco")
+    data = {
+        name: scale * (0.2 + 0.1 * np.sin(np.linspace(0, 6, 21) + k))
+        for k, name in enumerate(["soleus_r", "soleus_l", "gasmed_r", "gasmed_l"])
+    }
+    return LoadedResults(
+        label=label,
+        tables={"activations": pd.DataFrame(data, index=time)},
+        summary={"trial": "two_sides", "kind": "moco"},
+        kind="moco",
+    )
 
 
 def test_left_and_right_share_a_panel(tmp_path):
     pages = make_report(_two_sided("A", 1.0), [_two_sided("B", 0.5)])
-    assert pages.titles == [page_title("summary", "two_sides"),
-                            page_title("activations", "two_sides")]
+    assert pages.titles == [
+        page_title("summary", "two_sides"),
+        page_title("activations", "two_sides"),
+    ]
     (activation_page,) = pages.of_kind("activations")
     axes = activation_page.figure.axes
     assert [ax.get_title(loc="left").split()[0] for ax in axes] == ["gasmed", "soleus"]
@@ -226,8 +259,9 @@ def test_each_activation_panel_has_one_line_per_result(report):
     first = axes[0]
     base = first.get_title(loc="left").split()[0]
     name = next(m for m in primary.muscles if m.startswith(base))
-    np.testing.assert_allclose(first.get_lines()[0].get_ydata(),
-                               primary.table("activations")[name].to_numpy())
+    np.testing.assert_allclose(
+        first.get_lines()[0].get_ydata(), primary.table("activations")[name].to_numpy()
+    )
 
 
 def test_other_pages_have_units_and_lines(report):

@@ -57,8 +57,12 @@ def written(tmp_path_factory):
 
 def test_opensim_reads_our_sto_files(written):
     files = [written / name for name in (*TABLES, "moments_Nm.sto", MOCO_SOLUTION)]
-    proc = subprocess.run([opensim_python(), "-c", READER, *map(str, files)],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [opensim_python(), "-c", READER, *map(str, files)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     tables = json.loads(proc.stdout)
     for path in files:

@@ -28,8 +28,15 @@ from muscle_redundancy.problem.muscles import Muscle
 from muscle_redundancy.workflow import TrialInputError, load_trial, solve_config
 
 COORDS = ["hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_angle_r", "ankle_angle_r"]
-SMALL_MUSCLES = ["med_gas_r", "lat_gas_r", "soleus_r", "tib_ant_r", "vas_int_r", "rect_fem_r",
-                 "bifemsh_r"]
+SMALL_MUSCLES = [
+    "med_gas_r",
+    "lat_gas_r",
+    "soleus_r",
+    "tib_ant_r",
+    "vas_int_r",
+    "rect_fem_r",
+    "bifemsh_r",
+]
 
 
 @pytest.fixture()
@@ -66,8 +73,14 @@ def config(tmp_path: Path, d: Path, **fields) -> TrialConfig:
     return TrialConfig.from_toml(write_toml(tmp_path, d, **fields))
 
 
-def modified_copy(src: Path, dst: Path, drop: str | None = None, nan_at: tuple | None = None,
-                  duplicate_row: int | None = None, swap_rows: int | None = None) -> Path:
+def modified_copy(
+    src: Path,
+    dst: Path,
+    drop: str | None = None,
+    nan_at: tuple | None = None,
+    duplicate_row: int | None = None,
+    swap_rows: int | None = None,
+) -> Path:
     table = read_storage(src)
     labels, values, time = list(table.labels), table.values.copy(), table.time_s.copy()
     if drop is not None:
@@ -88,10 +101,19 @@ def modified_copy(src: Path, dst: Path, drop: str | None = None, nan_at: tuple |
         dst.write_text("\n".join(lines) + "\n")
         return dst
     if nan_at is not None:  # write_storage refuses NaN: write by hand
-        text = ["nan-test", "version=1", f"nRows={len(time)}", f"nColumns={len(labels) + 1}",
-                "inDegrees=no", "endheader", "\t".join(["time", *labels])]
-        text += ["\t".join(repr(float(x)) for x in (t, *row)) for t, row in zip(time, values,
-                                                                               strict=True)]
+        text = [
+            "nan-test",
+            "version=1",
+            f"nRows={len(time)}",
+            f"nColumns={len(labels) + 1}",
+            "inDegrees=no",
+            "endheader",
+            "\t".join(["time", *labels]),
+        ]
+        text += [
+            "\t".join(repr(float(x)) for x in (t, *row))
+            for t, row in zip(time, values, strict=True)
+        ]
         dst.write_text("\n".join(text) + "\n")
         return dst
     write_storage(dst, time, (labels, values), in_degrees=table.in_degrees, overwrite=True)
@@ -179,8 +201,9 @@ def test_bad_time_stamps_surface_the_reader_message(tmp_path, g2392, kind):
 
 
 def test_nan_values_name_the_column(tmp_path, g2392):
-    bad = modified_copy(g2392 / "Walking_ID.sto", tmp_path / "ID.sto",
-                        nan_at=(30, "ankle_angle_r_moment"))
+    bad = modified_copy(
+        g2392 / "Walking_ID.sto", tmp_path / "ID.sto", nan_at=(30, "ankle_angle_r_moment")
+    )
     cfg = config(tmp_path, g2392, moments=f"'{bad}'")
     with pytest.raises(TrialInputError, match="NaN") as error:
         load_trial(cfg)
@@ -204,8 +227,9 @@ def test_unknown_muscle_lists_the_muscles(tmp_path, g2392):
 
 
 def test_muscle_spanning_none_of_the_coordinates(tmp_path, g2392):
-    cfg = config(tmp_path, g2392, coordinates="['ankle_angle_r']",
-                 muscles="['soleus_r', 'glut_max1_r']")
+    cfg = config(
+        tmp_path, g2392, coordinates="['ankle_angle_r']", muscles="['soleus_r', 'glut_max1_r']"
+    )
     with pytest.raises(TrialInputError, match="glut_max1_r") as error:
         load_trial(cfg)
     assert "span none" in str(error.value) and "soleus_r" not in str(error.value)
@@ -285,8 +309,12 @@ def flat(result) -> str:
 def small_toml(tmp_path, g2392, **fields) -> Path:
     settings = {"formulation": "'rigid'", "mesh_intervals": 20}
     settings.update(fields.pop("settings", {}))
-    base = {"coordinates": "['knee_angle_r', 'ankle_angle_r']", "muscles": str(SMALL_MUSCLES),
-            "window_s": "[0.8, 1.4]", "settings": settings}
+    base = {
+        "coordinates": "['knee_angle_r', 'ankle_angle_r']",
+        "muscles": str(SMALL_MUSCLES),
+        "window_s": "[0.8, 1.4]",
+        "settings": settings,
+    }
     base.update(fields)
     return write_toml(tmp_path, g2392, **base)
 
@@ -306,8 +334,10 @@ def test_cli_exit_0_on_converged(tmp_path, g2392):
 def test_cli_exit_1_on_not_converged(tmp_path, g2392):
     path = small_toml(tmp_path, g2392)
     out = tmp_path / "fail"
-    result = runner.invoke(app, ["solve", str(path), "--output", str(out), "--formulation", "F3",
-                                 "--max-iterations", "2"])
+    result = runner.invoke(
+        app,
+        ["solve", str(path), "--output", str(out), "--formulation", "F3", "--max-iterations", "2"],
+    )
     assert result.exit_code == 1, result.output
     assert "NOT CONVERGED" in flat(result) and "not a solution" in flat(result)
     assert (out / "NOT_CONVERGED.txt").is_file()
@@ -375,8 +405,9 @@ def test_automatic_selection_threshold():
 
 def test_apply_overrides_exact_and_fnmatch():
     muscles = [Muscle(n, 1000.0, 0.1, 0.2) for n in ("soleus_r", "gasmed_r", "gaslat_r", "ta_r")]
-    out = apply_overrides(muscles, {"soleus_r|gas*": {"tendon_stiffness": 20},
-                                    "ta_r": {"max_isometric_force": 500}})
+    out = apply_overrides(
+        muscles, {"soleus_r|gas*": {"tendon_stiffness": 20}, "ta_r": {"max_isometric_force": 500}}
+    )
     assert [m.tendon_stiffness for m in out] == [20, 20, 20, None]
     assert out[3].max_isometric_force_N == 500
     with pytest.raises(TrialInputError, match="matches no muscle.*soleus_r, gasmed_r"):
@@ -406,11 +437,28 @@ def test_solution_folder_copy_is_complete(tmp_path, g2392):
 def test_cli_options_override_the_config(tmp_path, g2392):
     path = small_toml(tmp_path, g2392)
     out = tmp_path / "opts"
-    result = runner.invoke(app, [
-        "solve", str(path), "--output", str(out), "--window", "0.9", "1.3",
-        "--mesh-intervals", "12", "--transcription", "trapezoidal", "--filter-hz", "8",
-        "--set", "overrides.soleus_r.tendon_stiffness=20", "--set", "filter.moments_hz=false",
-    ])
+    result = runner.invoke(
+        app,
+        [
+            "solve",
+            str(path),
+            "--output",
+            str(out),
+            "--window",
+            "0.9",
+            "1.3",
+            "--mesh-intervals",
+            "12",
+            "--transcription",
+            "trapezoidal",
+            "--filter-hz",
+            "8",
+            "--set",
+            "overrides.soleus_r.tendon_stiffness=20",
+            "--set",
+            "filter.moments_hz=false",
+        ],
+    )
     assert result.exit_code == 0, result.output
     cfg = TrialConfig.load(out / "config.json")
     assert cfg.window_s == (0.9, 1.3) and cfg.settings.mesh_intervals == 12

@@ -31,8 +31,9 @@ def demo(
     output: Path = typer.Option(Path("mrs-demo"), "--output", "-o", help="folder for the results"),
     formulation: str = typer.Option("F3", help="F1, F2, F3, F4 or rigid"),
     transcription: str = typer.Option("radau", help="radau or trapezoidal"),
-    initial_guess: str = typer.Option("static-optimization",
-                                      help="static-optimization or arbitrary"),
+    initial_guess: str = typer.Option(
+        "static-optimization", help="static-optimization or arbitrary"
+    ),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing output folder"),
 ) -> None:
     """Solve the built-in synthetic walking example (3 DOFs, 9 muscles) with a known answer."""
@@ -41,12 +42,15 @@ def demo(
     from .solving.solution import SolverDidNotConverge
 
     if output.exists() and not overwrite:
-        console.print(f"[red]error:[/red] output folder {output} already exists; choose another "
-                      "with --output or pass --overwrite")
+        console.print(
+            f"[red]error:[/red] output folder {output} already exists; choose another "
+            "with --output or pass --overwrite"
+        )
         raise typer.Exit(2)
     try:
-        settings = Settings(formulation=formulation, transcription=transcription,
-                            initial_guess=initial_guess)
+        settings = Settings(
+            formulation=formulation, transcription=transcription, initial_guess=initial_guess
+        )
     except ValueError as error:
         console.print(f"[red]error:[/red] {error}")
         raise typer.Exit(2) from None
@@ -57,12 +61,16 @@ def demo(
             console.print(f"[bold red]NOT CONVERGED:[/bold red] {error}")
             raise typer.Exit(1) from None
     s = report.solution
-    console.print(f"[green]converged[/green] ({s.status}) in {s.iterations} iterations, "
-                  f"objective {s.objective:.5g}, solve {s.wall_time_s:.2f} s, "
-                  f"build {s.build_time_s:.2f} s")
-    console.print("joint moments matched: RMS error of muscles alone "
-                  f"{report.rms_moment_error_Nm:.3g} N m, "
-                  f"largest reserve {report.max_reserve_Nm:.3f} N m")
+    console.print(
+        f"[green]converged[/green] ({s.status}) in {s.iterations} iterations, "
+        f"objective {s.objective:.5g}, solve {s.wall_time_s:.2f} s, "
+        f"build {s.build_time_s:.2f} s"
+    )
+    console.print(
+        "joint moments matched: RMS error of muscles alone "
+        f"{report.rms_moment_error_Nm:.3g} N m, "
+        f"largest reserve {report.max_reserve_Nm:.3f} N m"
+    )
     table = Table(title="tendon force vs the simulated ground truth")
     table.add_column("muscle")
     table.add_column("correlation", justify="right")
@@ -98,8 +106,9 @@ def _split_names(values: list[str] | None) -> list[str] | None:
 @app.command("solve")
 def solve_command(
     config: Path = typer.Argument(..., help="the trial configuration (.toml, or config.json)"),
-    output: Path | None = typer.Option(None, "--output", "-o",
-                                       help="results folder (default: 'output' in the config)"),
+    output: Path | None = typer.Option(
+        None, "--output", "-o", help="results folder (default: 'output' in the config)"
+    ),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing output folder"),
     formulation: str | None = typer.Option(None, help="F1, F2, F3, F4 or rigid"),
     transcription: str | None = typer.Option(None, help="radau or trapezoidal"),
@@ -112,12 +121,15 @@ def solve_command(
     tendon_stiffness: float | None = typer.Option(None, help="kT of every muscle without its own"),
     max_iterations: int | None = typer.Option(None, help="IPOPT iteration limit"),
     tolerance: float | None = typer.Option(None, help="IPOPT tolerance"),
-    window: tuple[float, float] | None = typer.Option(None, "--window",
-                                                      help="START END of the cycle (s)"),
-    coordinates: list[str] | None = typer.Option(None, "--coordinate", "-c",
-                                                 help="a coordinate (repeat, or comma-separate)"),
-    muscles: list[str] | None = typer.Option(None, "--muscle", "-m",
-                                             help="a muscle (repeat, or comma-separate)"),
+    window: tuple[float, float] | None = typer.Option(
+        None, "--window", help="START END of the cycle (s)"
+    ),
+    coordinates: list[str] | None = typer.Option(
+        None, "--coordinate", "-c", help="a coordinate (repeat, or comma-separate)"
+    ),
+    muscles: list[str] | None = typer.Option(
+        None, "--muscle", "-m", help="a muscle (repeat, or comma-separate)"
+    ),
     model: Path | None = typer.Option(None, help=".osim model"),
     motion: Path | None = typer.Option(None, help="inverse kinematics .mot/.sto"),
     moments: Path | None = typer.Option(None, help="inverse dynamics .sto"),
@@ -131,8 +143,11 @@ def solve_command(
         False, "--report", help="also write report.pdf and report_png/ into the results folder"
     ),
     set_: list[str] | None = typer.Option(
-        None, "--set", help="any configuration field, dotted: settings.solver.tolerance=1e-4, "
-        "filter.moments_hz=false, overrides.'soleus_r'.tendon_stiffness=20 (repeatable)"),
+        None,
+        "--set",
+        help="any configuration field, dotted: settings.solver.tolerance=1e-4, "
+        "filter.moments_hz=false, overrides.'soleus_r'.tendon_stiffness=20 (repeatable)",
+    ),
 ) -> None:
     """Solve one trial described by a TOML configuration; options override the file.
 
@@ -148,22 +163,33 @@ def solve_command(
 
     changes: dict = {}
     for key, value in (
-        ("settings.formulation", formulation), ("settings.transcription", transcription),
-        ("settings.radau_degree", radau_degree), ("settings.mesh_intervals", mesh_intervals),
+        ("settings.formulation", formulation),
+        ("settings.transcription", transcription),
+        ("settings.radau_degree", radau_degree),
+        ("settings.mesh_intervals", mesh_intervals),
         ("settings.mesh_interval_s", mesh_interval_s),
-        ("settings.padding_samples", padding_samples), ("settings.initial_guess", initial_guess),
-        ("settings.curve_set", curve_set), ("settings.tendon_stiffness", tendon_stiffness),
+        ("settings.padding_samples", padding_samples),
+        ("settings.initial_guess", initial_guess),
+        ("settings.curve_set", curve_set),
+        ("settings.tendon_stiffness", tendon_stiffness),
         ("settings.solver.max_iterations", max_iterations),
-        ("settings.solver.tolerance", tolerance), ("filter.cutoff_hz", filter_hz),
-        ("filter.order", filter_order), ("name", name),
+        ("settings.solver.tolerance", tolerance),
+        ("filter.cutoff_hz", filter_hz),
+        ("filter.order", filter_order),
+        ("name", name),
         ("window_s", list(window) if window else None),
-        ("coordinates", _split_names(coordinates)), ("muscles", _split_names(muscles)),
+        ("coordinates", _split_names(coordinates)),
+        ("muscles", _split_names(muscles)),
     ):
         if value is not None:
             changes[key] = value
-    for key, value in (("model", model), ("motion", motion), ("moments", moments),
-                       ("muscle_analysis", muscle_analysis),
-                       ("function_based_paths", function_based_paths)):
+    for key, value in (
+        ("model", model),
+        ("motion", motion),
+        ("moments", moments),
+        ("muscle_analysis", muscle_analysis),
+        ("function_based_paths", function_based_paths),
+    ):
         if value is not None:
             changes[key] = str(value.resolve())
     if mesh_intervals is not None:
@@ -188,20 +214,24 @@ def solve_command(
             cfg = TrialConfig.load(config)
             if changes:
                 cfg = cfg.with_changes(changes)
-            with console.status(f"solving {cfg.trial_name} "
-                                f"({cfg.settings.formulation.value})..."):
+            with console.status(f"solving {cfg.trial_name} ({cfg.settings.formulation.value})..."):
                 solution = solve_config(cfg, output=output, overwrite=overwrite, report=report)
     except (TrialInputError, ValidationError, FileExistsError) as error:
         raise _fail(str(error)) from None
     folder = solution.info.get("output_folder")
     padded, window = solution.info.get("padded_window_s"), solution.info.get("window_s")
     if padded and window and cfg.settings.padding_samples > 0:
-        ends = [side for side, p, w in (("start", padded[0], window[0]),
-                                        ("end", padded[1], window[1])) if abs(p - w) < 1e-9]
+        ends = [
+            side
+            for side, p, w in (("start", padded[0], window[0]), ("end", padded[1], window[1]))
+            if abs(p - w) < 1e-9
+        ]
         if ends:
-            show_note(f"the window could not be padded at its {' and '.join(ends)} (the data "
-                      "end there), so results within about 50 ms of it are affected by the free "
-                      "initial/final state")
+            show_note(
+                f"the window could not be padded at its {' and '.join(ends)} (the data "
+                "end there), so results within about 50 ms of it are affected by the free "
+                "initial/final state"
+            )
     if not solution.converged:
         console.print(
             f"[bold red]NOT CONVERGED[/bold red] [red]({escape(solution.status)} after "
@@ -216,8 +246,10 @@ def solve_command(
         f"{len(s.activations.columns)} muscles, {len(s.reserve_torques_Nm.columns)} coordinates, "
         f"objective {s.objective:.6g}, IPOPT {s.wall_time_s:.1f} s, build {s.build_time_s:.1f} s"
     )
-    console.print(f"largest reserve torque {s.max_reserve_torque_Nm:.3f} N m, largest moment "
-                  f"error {s.max_moment_error_Nm:.2e} N m")
+    console.print(
+        f"largest reserve torque {s.max_reserve_torque_Nm:.3f} N m, largest moment "
+        f"error {s.max_moment_error_Nm:.2e} N m"
+    )
     table = Table(title="peak activations (top 10)")
     table.add_column("muscle")
     table.add_column("peak activation", justify="right")
@@ -265,21 +297,37 @@ def _inspect_model(model, all_rows: bool) -> None:
     from collections import Counter
 
     types = Counter(model.muscle_types.values())
-    console.print(f"[bold]{escape(model.name)}[/bold] ({escape(str(model.path))}), OpenSim "
-                  f"document version {model.opensim_version}")
-    console.print(f"{len(model.muscles)} enabled muscles: "
-                  + ", ".join(f"{n} {escape(t)}" for t, n in types.items())
-                  + (f"; {len(model.disabled_muscles)} disabled" if model.disabled_muscles else ""))
+    console.print(
+        f"[bold]{escape(model.name)}[/bold] ({escape(str(model.path))}), OpenSim "
+        f"document version {model.opensim_version}"
+    )
+    console.print(
+        f"{len(model.muscles)} enabled muscles: "
+        + ", ".join(f"{n} {escape(t)}" for t, n in types.items())
+        + (f"; {len(model.disabled_muscles)} disabled" if model.disabled_muscles else "")
+    )
     table = Table(title="muscles")
-    for column in ("muscle", "type", "FM0 (N)", "lM0 (m)", "lTs (m)", "alpha0 (deg)",
-                   "vMmax (lM0/s)"):
+    for column in (
+        "muscle",
+        "type",
+        "FM0 (N)",
+        "lM0 (m)",
+        "lTs (m)",
+        "alpha0 (deg)",
+        "vMmax (lM0/s)",
+    ):
         table.add_column(column, justify="left" if column in ("muscle", "type") else "right")
     shown = model.muscles if all_rows else model.muscles[:60]
     for m in shown:
-        table.add_row(m.name, model.muscle_types[m.name], f"{m.max_isometric_force_N:.0f}",
-                      f"{m.optimal_fiber_length_m:.4f}", f"{m.tendon_slack_length_m:.4f}",
-                      f"{math.degrees(m.pennation_angle_at_optimal_rad):.1f}",
-                      f"{m.max_contraction_velocity_m_per_s / m.optimal_fiber_length_m:.3g}")
+        table.add_row(
+            m.name,
+            model.muscle_types[m.name],
+            f"{m.max_isometric_force_N:.0f}",
+            f"{m.optimal_fiber_length_m:.4f}",
+            f"{m.tendon_slack_length_m:.4f}",
+            f"{math.degrees(m.pennation_angle_at_optimal_rad):.1f}",
+            f"{m.max_contraction_velocity_m_per_s / m.optimal_fiber_length_m:.3g}",
+        )
     console.print(table)
     if len(shown) < len(model.muscles):
         console.print(f"... {len(model.muscles) - len(shown)} more (use --all)")
@@ -298,8 +346,9 @@ def _inspect_model(model, all_rows: bool) -> None:
             notes.append("locked")
         if c.has_coupler_constraint:
             notes.append("coupled to " + ", ".join(c.coupler_independent_coordinates))
-        coords.add_row(c.name, f"{c.joint} ({c.joint_type})", c.motion_type, rng,
-                       escape("; ".join(notes)))
+        coords.add_row(
+            c.name, f"{c.joint} ({c.joint_type})", c.motion_type, rng, escape("; ".join(notes))
+        )
     console.print(coords)
 
 
@@ -314,8 +363,10 @@ def _inspect_table(table, all_rows: bool) -> None:
     else:
         degrees = "no inDegrees header (read as radians)"
     console.print(f"[bold]{escape(table.name)}[/bold] ({escape(str(table.path))})")
-    console.print(f"{len(time)} rows, {len(table.labels)} columns (plus time), time "
-                  f"{time[0]:g} to {time[-1]:g} s{rate}; angles in {degrees}")
+    console.print(
+        f"{len(time)} rows, {len(table.labels)} columns (plus time), time "
+        f"{time[0]:g} to {time[-1]:g} s{rate}; angles in {degrees}"
+    )
     out = Table(title="columns")
     for column in ("column", "short label", "min", "max"):
         out.add_column(column, justify="right" if column in ("min", "max") else "left")
@@ -323,8 +374,9 @@ def _inspect_table(table, all_rows: bool) -> None:
     for i, label in enumerate(labels):
         short = table.short_labels[i]
         values = table.values[:, i]
-        out.add_row(label, "" if short == label else short, f"{values.min():.4g}",
-                    f"{values.max():.4g}")
+        out.add_row(
+            label, "" if short == label else short, f"{values.min():.4g}", f"{values.max():.4g}"
+        )
     console.print(out)
     if len(labels) < len(table.labels):
         console.print(f"... {len(table.labels) - len(labels)} more (use --all)")
@@ -334,7 +386,9 @@ def _inspect_table(table, all_rows: bool) -> None:
 def report_cli(
     results: Path = typer.Argument(..., help="a results folder (or a reference .sto)"),
     compare: list[str] = typer.Option(
-        [], "--compare", "-c",
+        [],
+        "--compare",
+        "-c",
         help="results folders, MocoInverse solutions or Static Optimization activation files "
         "to overlay, each optionally 'label=path' (repeat the option)",
     ),
@@ -351,8 +405,10 @@ def report_cli(
         figures = report_command(results, compare, output, percent_of_trial=percent)
     except (FileNotFoundError, ValueError) as error:
         raise _fail(str(error)) from None
-    console.print(f"wrote {len(figures.pages)} pages to [bold]{figures.pdf}[/bold] "
-                  f"(PNGs in {figures.png_dir})")
+    console.print(
+        f"wrote {len(figures.pages)} pages to [bold]{figures.pdf}[/bold] "
+        f"(PNGs in {figures.png_dir})"
+    )
     for note in figures.notes:
         console.print(f"note: {note}")
 

@@ -86,29 +86,38 @@ _SIDE_STYLE = {"_r": "-", "": "-", "_l": "--"}
 
 # Anatomical order: (group, patterns matched at the start of the lower-case name without side)
 _GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("hip", (
-        r"glut|glmax|glmed|glmin|gmax|gmed|gmin",
-        r"ilio|iliacus|psoas",
-        r"add|pect",
-        r"piri|gem|quad|obt",
-        r"tfl|tensor",
-        r"sar",
-    )),
-    ("knee", (
-        r"ham|semimem|semiten|bflh|bfsh|bifem|bi_fem|bicep|bf_",
-        r"grac",
-        r"rect|recfem|rec_fem",
-        r"vas",
-    )),
-    ("ankle", (
-        r"gas|med_gas|lat_gas",
-        r"sol",
-        r"tibpost|tib_post|post_tib",
-        r"tibant|tib_ant|ant_tib",
-        r"per",
-        r"edl|ehl|ext_dig|ext_hal",
-        r"fdl|fhl|flex_dig|flex_hal",
-    )),
+    (
+        "hip",
+        (
+            r"glut|glmax|glmed|glmin|gmax|gmed|gmin",
+            r"ilio|iliacus|psoas",
+            r"add|pect",
+            r"piri|gem|quad|obt",
+            r"tfl|tensor",
+            r"sar",
+        ),
+    ),
+    (
+        "knee",
+        (
+            r"ham|semimem|semiten|bflh|bfsh|bifem|bi_fem|bicep|bf_",
+            r"grac",
+            r"rect|recfem|rec_fem",
+            r"vas",
+        ),
+    ),
+    (
+        "ankle",
+        (
+            r"gas|med_gas|lat_gas",
+            r"sol",
+            r"tibpost|tib_post|post_tib",
+            r"tibant|tib_ant|ant_tib",
+            r"per",
+            r"edl|ehl|ext_dig|ext_hal",
+            r"fdl|fhl|flex_dig|flex_hal",
+        ),
+    ),
 )
 
 
@@ -225,8 +234,9 @@ def _new_figure(title: str):
     return fig
 
 
-def _panel_axes(fig, n: int, grid: tuple[int, int], sharex: bool = True,
-                fixed_columns: bool = False):
+def _panel_axes(
+    fig, n: int, grid: tuple[int, int], sharex: bool = True, fixed_columns: bool = False
+):
     rows, cols = _grid_shape(n, grid)
     if fixed_columns:  # panels of the same width on every page
         cols = min(n, grid[1])
@@ -264,14 +274,18 @@ def _result_label(result: LoadedResults) -> str:
 def _legend(fig, results: Sequence[LoadedResults], extra: Sequence = (), sides: bool = False):
     from matplotlib.lines import Line2D
 
-    handles = [Line2D([], [], color=_color(i), lw=2, label=_result_label(r))
-               for i, r in enumerate(results)]
+    handles = [
+        Line2D([], [], color=_color(i), lw=2, label=_result_label(r)) for i, r in enumerate(results)
+    ]
     if sides:
-        handles += [Line2D([], [], color="0.3", ls="-", label="right (_r)"),
-                    Line2D([], [], color="0.3", ls="--", label="left (_l)")]
+        handles += [
+            Line2D([], [], color="0.3", ls="-", label="right (_r)"),
+            Line2D([], [], color="0.3", ls="--", label="left (_l)"),
+        ]
     handles += list(extra)
-    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 6),
-               frameon=False)
+    fig.legend(
+        handles=handles, loc="outside lower center", ncols=min(len(handles), 6), frameon=False
+    )
 
 
 def _trial(primary: LoadedResults) -> str:
@@ -331,9 +345,14 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
     labels = [clip(_result_label(r)) for r in results]
     failed = [r for r in results if r.converged is False]
     table_top = 0.98 - (0.05 + 0.03 * len(failed) if failed else 0.0)
-    table = ax.table(cellText=cells, rowLabels=[name for name, _ in rows], colLabels=labels,
-                     loc="upper center", cellLoc="center",
-                     bbox=[0.22, 0.36, 0.78, table_top - 0.36])
+    table = ax.table(
+        cellText=cells,
+        rowLabels=[name for name, _ in rows],
+        colLabels=labels,
+        loc="upper center",
+        cellLoc="center",
+        bbox=[0.22, 0.36, 0.78, table_top - 0.36],
+    )
     table.auto_set_font_size(False)
     table.set_fontsize(9 if len(results) < 4 else 7.5)
     for (row, col), cell in table.get_celld().items():
@@ -350,12 +369,22 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
     if failed:
         text = "NOT CONVERGED — these numbers are not a solution:\n" + "\n".join(
             f"{r.label}: {r.summary.get('status', 'unknown status')} after "
-            f"{r.summary.get('iterations', '?')} iterations" for r in failed
+            f"{r.summary.get('iterations', '?')} iterations"
+            for r in failed
         )
-        ax.text(0.5, 0.995, text, transform=ax.transAxes, ha="center", va="top", fontsize=14,
-                color="white", fontweight="bold",
-                bbox={"boxstyle": "round,pad=0.5", "facecolor": "#c00000", "edgecolor": "none"},
-                zorder=5)
+        ax.text(
+            0.5,
+            0.995,
+            text,
+            transform=ax.transAxes,
+            ha="center",
+            va="top",
+            fontsize=14,
+            color="white",
+            fontweight="bold",
+            bbox={"boxstyle": "round,pad=0.5", "facecolor": "#c00000", "edgecolor": "none"},
+            zorder=5,
+        )
     settings = results[0].summary.get("settings") or {}
     if settings:
         items = []
@@ -366,25 +395,47 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
                 else:
                     value = ", ".join(f"{k}={v}" for k, v in value.items() if v not in ({}, None))
             items.extend(textwrap.wrap(f"{key} = {value}", 52, subsequent_indent="    "))
-        ax.text(0.0, y, f"Settings of {results[0].label}:", transform=ax.transAxes,
-                fontweight="bold", va="top")
+        ax.text(
+            0.0,
+            y,
+            f"Settings of {results[0].label}:",
+            transform=ax.transAxes,
+            fontweight="bold",
+            va="top",
+        )
         n_cols = 3
         per_col = math.ceil(len(items) / n_cols)
         for c in range(n_cols):
             chunk = items[c * per_col : (c + 1) * per_col]
-            ax.text(c / n_cols, y - 0.035, "\n".join(chunk), transform=ax.transAxes, va="top",
-                    fontsize=7.5, family="monospace", linespacing=1.35)
+            ax.text(
+                c / n_cols,
+                y - 0.035,
+                "\n".join(chunk),
+                transform=ax.transAxes,
+                va="top",
+                fontsize=7.5,
+                family="monospace",
+                linespacing=1.35,
+            )
     if notes:
         wrapped = [textwrap.fill(f"• {n}", 150, subsequent_indent="   ") for n in notes[:6]]
         if len(notes) > 6:
             wrapped.append(f"• ... and {len(notes) - 6} more")
-        ax.text(0.0, 0.05, "Notes:\n" + "\n".join(wrapped),
-                transform=ax.transAxes, va="top", fontsize=8, color="#8a4b00")
+        ax.text(
+            0.0,
+            0.05,
+            "Notes:\n" + "\n".join(wrapped),
+            transform=ax.transAxes,
+            va="top",
+            fontsize=8,
+            color="#8a4b00",
+        )
     return fig
 
 
-def _muscle_grid_pages(kind, primary, results, table_name, ylabel, trial, grid, percent,
-                       y_from_zero=True, min_top=None):
+def _muscle_grid_pages(
+    kind, primary, results, table_name, ylabel, trial, grid, percent, y_from_zero=True, min_top=None
+):
     panels = muscle_panels(primary.muscles)
     pages = _chunks(panels, grid[0] * grid[1])
     any_left = any(split_side(n)[1] == "_l" for _, names in panels for n in names)
@@ -396,8 +447,9 @@ def _muscle_grid_pages(kind, primary, results, table_name, ylabel, trial, grid, 
         for k, (ax, (base, names)) in enumerate(zip(axes, chunk, strict=True)):
             top = 0.0
             for i, result in enumerate(results):
-                table = table_name(result) if callable(table_name) else result.tables.get(
-                    table_name)
+                table = (
+                    table_name(result) if callable(table_name) else result.tables.get(table_name)
+                )
                 if table is None:
                     continue
                 for name in names:
@@ -405,8 +457,13 @@ def _muscle_grid_pages(kind, primary, results, table_name, ylabel, trial, grid, 
                         continue
                     side = split_side(name)[1]
                     x = _x_values(result, table.index, percent)
-                    ax.plot(x, table[name].to_numpy(), color=_color(i), ls=_SIDE_STYLE[side],
-                            lw=1.8 if i == 0 else 1.4)
+                    ax.plot(
+                        x,
+                        table[name].to_numpy(),
+                        color=_color(i),
+                        ls=_SIDE_STYLE[side],
+                        lw=1.8 if i == 0 else 1.4,
+                    )
                     top = max(top, float(np.nanmax(table[name].to_numpy())))
             group = muscle_group(names[0])
             ax.set_title(f"{base}" + (f"  ({group})" if group != "other" else ""), loc="left")
@@ -416,9 +473,11 @@ def _muscle_grid_pages(kind, primary, results, table_name, ylabel, trial, grid, 
                 ax.set_ylabel(ylabel)
             if k + cols >= len(chunk):
                 ax.set_xlabel(_x_label(percent))
-        shown = [r for r in results
-                 if (table_name(r) if callable(table_name) else r.tables.get(table_name))
-                 is not None]
+        shown = [
+            r
+            for r in results
+            if (table_name(r) if callable(table_name) else r.tables.get(table_name)) is not None
+        ]
         _legend(fig, shown, sides=any_left)
         figures.append((fig, title))
     return figures
@@ -463,8 +522,12 @@ def _reserve_pages(primary, results, trial, percent):
             peaks.append(float(np.abs(values).max()))
         ax.set_title(coordinate, loc="left")
         if peaks:
-            ax.set_title(f"max |T$_R$| = {peaks[0]:.3g} N m ({having[0][1].label})",
-                         loc="right", fontsize=8, color="0.3")
+            ax.set_title(
+                f"max |T$_R$| = {peaks[0]:.3g} N m ({having[0][1].label})",
+                loc="right",
+                fontsize=8,
+                color="0.3",
+            )
         ax.set_ylabel("reserve torque (N m)")
         if bottom:
             ax.set_xlabel(_x_label(percent))
@@ -478,8 +541,9 @@ def _reserve_pages(primary, results, trial, percent):
 def _moment_pages(primary, results, trial, percent):
     from matplotlib.lines import Line2D
 
-    having = [(i, r) for i, r in enumerate(results)
-              if "moments_id_Nm" in r and "muscle_moments_Nm" in r]
+    having = [
+        (i, r) for i, r in enumerate(results) if "moments_id_Nm" in r and "muscle_moments_Nm" in r
+    ]
 
     def draw(ax, coordinate, first_col, bottom):
         ax.axhline(0.0, color="0.5", lw=0.8)
@@ -505,8 +569,12 @@ def _moment_pages(primary, results, trial, percent):
             ax.plot(x, reserve, color=_color(i), ls="--", lw=1.0, zorder=2)
             errors.append(float(np.abs(id_table[coordinate].to_numpy() - muscles - reserve).max()))
         if errors:
-            ax.set_title(f"max |ID − muscles − reserve| = {errors[0]:.2g} N m "
-                         f"({having[0][1].label})", loc="right", fontsize=8, color="0.3")
+            ax.set_title(
+                f"max |ID − muscles − reserve| = {errors[0]:.2g} N m ({having[0][1].label})",
+                loc="right",
+                fontsize=8,
+                color="0.3",
+            )
         ax.set_title(coordinate, loc="left")
         ax.set_ylabel("moment (N m)")
         if bottom:
@@ -550,8 +618,9 @@ def _fiber_pages(primary, results, trial):
     for p, chunk in enumerate(pages, start=1):
         title = page_title("fiber_lengths", trial, p, len(pages))
         fig = _new_figure(title)
-        top, bottom = fig.subplots(2, 1, sharex=True,
-                                   gridspec_kw={"height_ratios": [1, max(2.0, len(chunk) / 6)]})
+        top, bottom = fig.subplots(
+            2, 1, sharex=True, gridspec_kw={"height_ratios": [1, max(2.0, len(chunk) / 6)]}
+        )
         top.plot(lengths, active, color="k", lw=2, label="active f$_{act}$")
         top.plot(lengths, passive, color="0.5", lw=1.4, ls="--", label="passive f$_{pas}$")
         top.set_ylim(0, 1.25)
@@ -569,10 +638,22 @@ def _fiber_pages(primary, results, trial):
                 values = table[name].to_numpy()
                 y = row + (j - (n_sets - 1) / 2) * (0.6 / max(n_sets, 1))
                 lo, hi = float(values.min()), float(values.max())
-                bottom.plot([lo, hi], [y, y], color=_color(i), lw=5 if n_sets < 3 else 3,
-                            solid_capstyle="butt")
-                bottom.plot([float(np.median(values))], [y], "o", color="white", ms=5,
-                            mec=_color(i), mew=1.2)
+                bottom.plot(
+                    [lo, hi],
+                    [y, y],
+                    color=_color(i),
+                    lw=5 if n_sets < 3 else 3,
+                    solid_capstyle="butt",
+                )
+                bottom.plot(
+                    [float(np.median(values))],
+                    [y],
+                    "o",
+                    color="white",
+                    ms=5,
+                    mec=_color(i),
+                    mew=1.2,
+                )
                 span_lo.append(lo)
                 span_hi.append(hi)
         bottom.set_yticks(range(len(chunk)))
@@ -581,8 +662,10 @@ def _fiber_pages(primary, results, trial):
         bottom.grid(axis="y", alpha=0.15)
         bottom.set_xlabel("normalized fiber length l$^M$/l$^M_0$ (–)")
         bottom.set_ylabel("muscle")
-        bottom.set_title("Range of each muscle's fiber length over the trial "
-                         "(bar: min–max, dot: median)", loc="left")
+        bottom.set_title(
+            "Range of each muscle's fiber length over the trial (bar: min–max, dot: median)",
+            loc="left",
+        )
         lo = min([0.4, *span_lo]) - 0.05
         hi = max([1.6, *span_hi]) + 0.05
         bottom.set_xlim(lo, hi)
@@ -591,8 +674,9 @@ def _fiber_pages(primary, results, trial):
     return figures
 
 
-def _input_mismatch(primary: LoadedResults, other: LoadedResults,
-                    tolerance_Nm: float = 0.5) -> str | None:
+def _input_mismatch(
+    primary: LoadedResults, other: LoadedResults, tolerance_Nm: float = 0.5
+) -> str | None:
     """A note if the two sets' inverse-dynamics moments differ (not the same input data)."""
     a, b = primary.tables.get("moments_id_Nm"), other.tables.get("moments_id_Nm")
     if a is None or b is None:
@@ -613,8 +697,10 @@ def _input_mismatch(primary: LoadedResults, other: LoadedResults,
             worst, where = float(difference), coordinate
     if worst <= tolerance_Nm:
         return None
-    return (f"the inverse-dynamics moments of {other.label} and {primary.label} differ by up "
-            f"to {worst:.3g} N m ({where}): they were not solved from the same data")
+    return (
+        f"the inverse-dynamics moments of {other.label} and {primary.label} differ by up "
+        f"to {worst:.3g} N m ({where}): they were not solved from the same data"
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -654,32 +740,52 @@ def make_report(
     for other in others:
         common = primary_muscles & set(other.muscles)
         if not common:
-            notes.append(f"{other.label} has no muscle in common with {primary.label}: it "
-                         "does not appear in the muscle pages")
+            notes.append(
+                f"{other.label} has no muscle in common with {primary.label}: it "
+                "does not appear in the muscle pages"
+            )
         elif len(common) < len(primary_muscles):
-            notes.append(f"{other.label} has {len(common)} of the {len(primary_muscles)} "
-                         f"muscles of {primary.label}")
+            notes.append(
+                f"{other.label} has {len(common)} of the {len(primary_muscles)} "
+                f"muscles of {primary.label}"
+            )
         mismatch = _input_mismatch(primary, other)
         if mismatch is not None:
             notes.append(mismatch)
     for result in all_results:
-        notes.extend(f"{result.label}: {note}" for note in result.notes
-                     if not note.startswith("not muscles"))
+        notes.extend(
+            f"{result.label}: {note}" for note in result.notes if not note.startswith("not muscles")
+        )
     trial = _trial(primary)
     report = ReportFigures(notes=notes)
     with matplotlib.rc_context(_STYLE):
         drawn: list[tuple[str, object, str]] = []
         title = page_title("summary", trial)
         drawn.append(("summary", _summary_page(all_results, title, notes), title))
-        for fig, title in _muscle_grid_pages("activations", primary, all_results, "activations",
-                                             "activation (–)", trial, grid, percent_of_trial,
-                                             min_top=0.1):
+        for fig, title in _muscle_grid_pages(
+            "activations",
+            primary,
+            all_results,
+            "activations",
+            "activation (–)",
+            trial,
+            grid,
+            percent_of_trial,
+            min_top=0.1,
+        ):
             drawn.append(("activations", fig, title))
         tendon_table, tendon_label = _tendon_table_choice(all_results)
         if tendon_table is not None and tendon_table in primary:
-            for fig, title in _muscle_grid_pages("tendon_forces", primary, all_results,
-                                                 tendon_table, tendon_label, trial, grid,
-                                                 percent_of_trial):
+            for fig, title in _muscle_grid_pages(
+                "tendon_forces",
+                primary,
+                all_results,
+                tendon_table,
+                tendon_label,
+                trial,
+                grid,
+                percent_of_trial,
+            ):
                 drawn.append(("tendon_forces", fig, title))
         if "reserve_torques_Nm" in primary:
             for fig, title in _reserve_pages(primary, all_results, trial, percent_of_trial):
@@ -696,8 +802,7 @@ def make_report(
             png_dir = Path(png_dir)
             png_dir.mkdir(parents=True, exist_ok=True)
             counts: dict[str, int] = {}
-            totals = {kind: sum(1 for p in report.pages if p.kind == kind)
-                      for kind in TITLES}
+            totals = {kind: sum(1 for p in report.pages if p.kind == kind) for kind in TITLES}
             for number, page in enumerate(report.pages, start=1):
                 counts[page.kind] = counts.get(page.kind, 0) + 1
                 suffix = f"_{counts[page.kind]}" if totals[page.kind] > 1 else ""
@@ -712,8 +817,13 @@ def make_report(
             output_pdf.parent.mkdir(parents=True, exist_ok=True)
             partial = output_pdf.with_name(f".{output_pdf.name}.partial")
             try:
-                with PdfPages(partial, metadata={"Title": f"Muscle redundancy report: {trial}",
-                                                 "Creator": "muscle_redundancy"}) as pdf:
+                with PdfPages(
+                    partial,
+                    metadata={
+                        "Title": f"Muscle redundancy report: {trial}",
+                        "Creator": "muscle_redundancy",
+                    },
+                ) as pdf:
                     for page in report.pages:
                         pdf.savefig(page.figure)
                 os.replace(partial, output_pdf)
@@ -743,8 +853,16 @@ def report_command(
         output = source / "report.pdf" if source.is_dir() else source.with_suffix(".report.pdf")
     output = Path(output)
     if output.suffix.lower() != ".pdf":
-        output = output.with_suffix(output.suffix + ".pdf") if output.suffix else (
-            output.with_suffix(".pdf"))
+        output = (
+            output.with_suffix(output.suffix + ".pdf")
+            if output.suffix
+            else (output.with_suffix(".pdf"))
+        )
     png_dir = output.with_name(f"{output.stem}_png")
-    return make_report(primary, [load_any(c) for c in compare], output_pdf=output,
-                       png_dir=png_dir, percent_of_trial=percent_of_trial)
+    return make_report(
+        primary,
+        [load_any(c) for c in compare],
+        output_pdf=output,
+        png_dir=png_dir,
+        percent_of_trial=percent_of_trial,
+    )

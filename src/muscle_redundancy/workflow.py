@@ -59,8 +59,9 @@ def _read_model(path: Path):
     from .io.osim_model import OsimModelError, read_osim_model
 
     if not Path(path).is_file():
-        raise TrialInputError(f"model file {str(path)!r} does not exist; check 'model' in the "
-                              "configuration")
+        raise TrialInputError(
+            f"model file {str(path)!r} does not exist; check 'model' in the configuration"
+        )
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -73,8 +74,9 @@ def _read_table(path: Path, what: str, field: str):
     from .io.storage import StorageError, read_storage
 
     if not Path(path).is_file():
-        raise TrialInputError(f"{what} file {str(path)!r} does not exist; check '{field}' in the "
-                              "configuration")
+        raise TrialInputError(
+            f"{what} file {str(path)!r} does not exist; check '{field}' in the configuration"
+        )
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -122,8 +124,12 @@ def _geometry(config: TrialConfig, model) -> tuple[MuscleGeometry, str]:
     where = f"muscle analysis (OpenSim) of {str(config.motion)!r}"
     try:
         geometry = compute_muscle_geometry(
-            config.model, config.motion, coords, muscles=None,
-            function_based_paths=config.function_based_paths, cache_dir=config.cache_dir,
+            config.model,
+            config.motion,
+            coords,
+            muscles=None,
+            function_based_paths=config.function_based_paths,
+            cache_dir=config.cache_dir,
         )
     except FileNotFoundError as error:
         raise TrialInputError(str(error)) from None
@@ -136,8 +142,10 @@ def _geometry(config: TrialConfig, model) -> tuple[MuscleGeometry, str]:
 
 
 def _check_finite(geometry: MuscleGeometry, where: str) -> None:
-    for label, values in (("muscle-tendon length", geometry.lengths_m),
-                          ("moment arm", geometry.moment_arms_m)):
+    for label, values in (
+        ("muscle-tendon length", geometry.lengths_m),
+        ("moment arm", geometry.moment_arms_m),
+    ):
         bad = ~np.isfinite(values)
         if bad.any():
             idx = np.argwhere(bad)[0]
@@ -150,8 +158,9 @@ def _check_finite(geometry: MuscleGeometry, where: str) -> None:
             )
 
 
-def _window(config: TrialConfig, t0: float, t1: float, dt: float, ranges: str,
-            notes: list[str]) -> tuple[float, float]:
+def _window(
+    config: TrialConfig, t0: float, t1: float, dt: float, ranges: str, notes: list[str]
+) -> tuple[float, float]:
     if config.window_s is None:
         return t0, t1
     start, end = (float(w) for w in config.window_s)
@@ -232,8 +241,8 @@ def load_trial(config: TrialConfig | str | Path) -> Trial:
         if idle:
             peak = np.abs(geometry.moment_arms_m).max(axis=0)
             details = ", ".join(
-                f"{m!r} (largest |moment arm| "
-                f"{peak[geometry.muscle_names.index(m)].max():.2g} m)" for m in idle
+                f"{m!r} (largest |moment arm| {peak[geometry.muscle_names.index(m)].max():.2g} m)"
+                for m in idle
             )
             raise TrialInputError(
                 f"muscle(s) {details} span none of the chosen coordinates "
@@ -253,32 +262,44 @@ def load_trial(config: TrialConfig | str | Path) -> Trial:
     geometry = geometry.select(muscle_names=selected)
 
     order = config.filter.order
-    geometry = filter_geometry(geometry, config.filter.cutoff("lengths"),
-                               config.filter.cutoff("moment_arms"), order)
-    moments = lowpass(id_table.time_s, moments, config.filter.cutoff("moments"), order,
-                      what="inverse-dynamics moments")
+    geometry = filter_geometry(
+        geometry, config.filter.cutoff("lengths"), config.filter.cutoff("moment_arms"), order
+    )
+    moments = lowpass(
+        id_table.time_s,
+        moments,
+        config.filter.cutoff("moments"),
+        order,
+        what="inverse-dynamics moments",
+    )
 
     # Common times: the geometry's samples inside the moments' time range.
     g_time, m_time = geometry.time_s, id_table.time_s
     tol = 1e-6
     inside = (g_time >= m_time[0] - tol) & (g_time <= m_time[-1] + tol)
-    ranges = (f"muscle geometry from {where}: {g_time[0]:g}-{g_time[-1]:g} s; moments in "
-              f"{str(config.moments)!r}: {m_time[0]:g}-{m_time[-1]:g} s")
+    ranges = (
+        f"muscle geometry from {where}: {g_time[0]:g}-{g_time[-1]:g} s; moments in "
+        f"{str(config.moments)!r}: {m_time[0]:g}-{m_time[-1]:g} s"
+    )
     if inside.sum() < 4:
-        raise TrialInputError(f"the muscle geometry and the moments barely overlap in time "
-                              f"({ranges}); use files of the same trial")
+        raise TrialInputError(
+            f"the muscle geometry and the moments barely overlap in time "
+            f"({ranges}); use files of the same trial"
+        )
     time = g_time[inside]
     geometry = resample_geometry(geometry, time)
-    moments = resample(m_time, moments, np.clip(time, m_time[0], m_time[-1]),
-                       what="inverse-dynamics moments")
+    moments = resample(
+        m_time, moments, np.clip(time, m_time[0], m_time[-1]), what="inverse-dynamics moments"
+    )
 
     notes: list[str] = []
     dt = float(np.median(np.diff(time)))
     window = _window(config, float(time[0]), float(time[-1]), dt, ranges, notes)
 
     by_name = {m.name: m for m in model.muscles}
-    muscles = apply_overrides([by_name[m] for m in selected], config.overrides,
-                              known_names=model.muscle_names)
+    muscles = apply_overrides(
+        [by_name[m] for m in selected], config.overrides, known_names=model.muscle_names
+    )
     metadata = {
         "model": str(config.model),
         "motion": str(config.motion),
@@ -306,9 +327,10 @@ def fiber_length_warnings(trial: Trial, settings) -> list[str]:
     notes = []
     lengths = trial.geometry.lengths_m
     for i, m in enumerate(trial.muscles):
-        lower = max(settings.fiber_length_bounds.lower,
-                    np.sin(m.pennation_angle_at_optimal_rad)
-                    + settings.fiber_length_margin_above_width)
+        lower = max(
+            settings.fiber_length_bounds.lower,
+            np.sin(m.pennation_angle_at_optimal_rad) + settings.fiber_length_margin_above_width,
+        )
         along = np.maximum(lengths[:, i] - m.tendon_slack_length_m, 0.0)
         fiber = np.sqrt(along**2 + m.fiber_width_m**2) / m.optimal_fiber_length_m
         k = int(np.argmin(fiber))
@@ -349,12 +371,14 @@ def solve_config(config, output=None, overwrite: bool = False, report: bool = Fa
         warnings.warn(note, stacklevel=2)
         trial.metadata.setdefault("notes", []).append(note)
     solution = solve(trial, config.settings, raise_on_failure=False)
-    solution.info.update({
-        "selected_muscles": trial.metadata.get("selected_muscles"),
-        "input_notes": trial.metadata.get("notes", []),
-        "geometry_source": trial.metadata.get("geometry_source"),
-        "filter_hz": trial.metadata.get("filter_hz"),
-    })
+    solution.info.update(
+        {
+            "selected_muscles": trial.metadata.get("selected_muscles"),
+            "input_notes": trial.metadata.get("notes", []),
+            "geometry_source": trial.metadata.get("geometry_source"),
+            "filter_hz": trial.metadata.get("filter_hz"),
+        }
+    )
     _check_output(folder, overwrite)
     solution.write(folder, overwrite=overwrite)
     effective = config.with_changes({"output": str(folder.resolve())})
@@ -363,12 +387,12 @@ def solve_config(config, output=None, overwrite: bool = False, report: bool = Fa
         (folder / NOT_CONVERGED_FILE).write_text(
             f"NOT CONVERGED: IPOPT status {solution.status!r} after {solution.iterations} "
             "iterations.\nThe files in this folder are the solver's last iterate, for diagnosis; "
-            "they are not a solution.\n", encoding="utf-8")
+            "they are not a solution.\n",
+            encoding="utf-8",
+        )
     if report:
         from .report import report_command
 
         report_command(folder)  # report.pdf and report_png/ in the results folder
     solution.info["output_folder"] = str(folder)
     return solution
-
-

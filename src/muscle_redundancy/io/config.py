@@ -53,8 +53,15 @@ __all__ = [
 ]
 
 #: Fields holding file or folder paths (resolved against the configuration file's folder).
-PATH_FIELDS = ("model", "motion", "moments", "muscle_analysis", "function_based_paths", "output",
-               "cache_dir")
+PATH_FIELDS = (
+    "model",
+    "motion",
+    "moments",
+    "muscle_analysis",
+    "function_based_paths",
+    "output",
+    "cache_dir",
+)
 
 Cutoff = float | Literal["off"] | None
 
@@ -130,7 +137,8 @@ class TrialConfig(BaseModel):
         None, description="muscles to use; None: every muscle spanning a chosen coordinate"
     )
     moment_arm_threshold_m: float = Field(
-        DEFAULT_MOMENT_ARM_THRESHOLD_M, gt=0,
+        DEFAULT_MOMENT_ARM_THRESHOLD_M,
+        gt=0,
         description="a muscle spans a coordinate if |moment arm| exceeds this at any frame",
     )
     window_s: tuple[float, float] | None = Field(
@@ -159,8 +167,9 @@ class TrialConfig(BaseModel):
     @classmethod
     def _not_empty(cls, value):
         if value is not None and not value:
-            raise ValueError("an empty muscle list; leave 'muscles' out to select them "
-                             "automatically")
+            raise ValueError(
+                "an empty muscle list; leave 'muscles' out to select them automatically"
+            )
         return value
 
     @model_validator(mode="after")
@@ -179,8 +188,9 @@ class TrialConfig(BaseModel):
         """
         path = Path(path)
         if not path.is_file():
-            raise TrialInputError(f"configuration file {str(path)!r} does not exist; check the "
-                                  "path")
+            raise TrialInputError(
+                f"configuration file {str(path)!r} does not exist; check the path"
+            )
         try:
             with open(path, "rb") as handle:
                 data = tomllib.load(handle)
@@ -270,7 +280,10 @@ def format_validation_error(error: ValidationError, where: str) -> str:
         elif item.get("type") == "missing":
             message = "required field is missing"
         value = item.get("input")
-        shown = "" if item.get("type") in ("missing",) or isinstance(value, dict) else (
-            f" (got {value!r})")
+        shown = (
+            ""
+            if item.get("type") in ("missing",) or isinstance(value, dict)
+            else (f" (got {value!r})")
+        )
         lines.append(f"  field {loc!r}: {message}{shown}")
     return f"{where} is invalid:\n" + "\n".join(lines)

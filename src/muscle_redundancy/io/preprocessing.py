@@ -75,10 +75,10 @@ def lowpass(
     if time.size < 2 or np.any(np.diff(time) <= 0):
         raise TrialInputError(f"cannot filter the {what}: time stamps must increase")
     if not _uniform(time):
-        grid = np.linspace(time[0], time[-1], int(round((time[-1] - time[0])
-                                                        / np.median(np.diff(time)))) + 1)
-        filtered = lowpass(grid, CubicSpline(time, data, axis=0)(grid), cutoff_hz, order,
-                           what=what)
+        grid = np.linspace(
+            time[0], time[-1], int(round((time[-1] - time[0]) / np.median(np.diff(time)))) + 1
+        )
+        filtered = lowpass(grid, CubicSpline(time, data, axis=0)(grid), cutoff_hz, order, what=what)
         return CubicSpline(grid, filtered, axis=0)(time)
     fs = 1.0 / float(np.median(np.diff(time)))
     nyquist = fs / 2
@@ -115,8 +115,9 @@ def resample(
             f"cannot resample the {what} onto {new[0]:g}-{new[-1]:g} s: its data cover only "
             f"{time[0]:g}-{time[-1]:g} s"
         )
-    return CubicSpline(time, np.asarray(values, dtype=float), axis=0)(np.clip(new, time[0],
-                                                                             time[-1]))
+    return CubicSpline(time, np.asarray(values, dtype=float), axis=0)(
+        np.clip(new, time[0], time[-1])
+    )
 
 
 def resample_geometry(geometry: MuscleGeometry, new_time_s: np.ndarray) -> MuscleGeometry:
@@ -125,10 +126,12 @@ def resample_geometry(geometry: MuscleGeometry, new_time_s: np.ndarray) -> Muscl
         time_s=np.asarray(new_time_s, dtype=float).copy(),
         muscle_names=geometry.muscle_names,
         coordinate_names=geometry.coordinate_names,
-        lengths_m=resample(geometry.time_s, geometry.lengths_m, new_time_s,
-                           what="muscle-tendon lengths"),
-        moment_arms_m=resample(geometry.time_s, geometry.moment_arms_m, new_time_s,
-                               what="moment arms"),
+        lengths_m=resample(
+            geometry.time_s, geometry.lengths_m, new_time_s, what="muscle-tendon lengths"
+        ),
+        moment_arms_m=resample(
+            geometry.time_s, geometry.moment_arms_m, new_time_s, what="moment arms"
+        ),
     )
 
 
@@ -143,10 +146,20 @@ def filter_geometry(
         time_s=geometry.time_s,
         muscle_names=geometry.muscle_names,
         coordinate_names=geometry.coordinate_names,
-        lengths_m=lowpass(geometry.time_s, geometry.lengths_m, lengths_cutoff_hz, order,
-                          what="muscle-tendon lengths"),
-        moment_arms_m=lowpass(geometry.time_s, geometry.moment_arms_m, moment_arms_cutoff_hz,
-                              order, what="moment arms"),
+        lengths_m=lowpass(
+            geometry.time_s,
+            geometry.lengths_m,
+            lengths_cutoff_hz,
+            order,
+            what="muscle-tendon lengths",
+        ),
+        moment_arms_m=lowpass(
+            geometry.time_s,
+            geometry.moment_arms_m,
+            moment_arms_cutoff_hz,
+            order,
+            what="moment arms",
+        ),
     )
 
 

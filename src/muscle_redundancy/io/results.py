@@ -192,8 +192,9 @@ def load_results(folder: str | os.PathLike, label: str | None = None) -> LoadedR
     if label is None:
         formulation = summary.get("formulation")
         label = f"{folder.name} ({formulation})" if formulation else folder.name
-    return LoadedResults(label=label, tables=tables, summary=summary, source=folder,
-                         kind="results", notes=notes)
+    return LoadedResults(
+        label=label, tables=tables, summary=summary, source=folder, kind="results", notes=notes
+    )
 
 
 def _moco_summary(table, path: Path) -> dict:
@@ -324,8 +325,12 @@ def load_reference(
             )
         tables["activations"] = frame[names]
         trial = path.stem.removesuffix("_activation").removesuffix("_StaticOptimization")
-        summary = {"kind": "static_optimization", "trial": trial,
-                   "formulation": "static optimization", "transcription": "per frame"}
+        summary = {
+            "kind": "static_optimization",
+            "trial": trial,
+            "formulation": "static optimization",
+            "transcription": "per frame",
+        }
         kind = "static_optimization"
     else:
         raise ResultsError(
@@ -336,15 +341,21 @@ def load_reference(
     sidecar = _reference_sidecar(path)
     if sidecar:
         summary["reference_summary"] = sidecar.get("name", "")
-        for key, target in (("status", "status"), ("iterations", "iterations"),
-                            ("objective", "objective"), ("solve_wall_s", "wall_time_s"),
-                            ("wall_s", "wall_time_s"), ("success", "converged"),
-                            ("ok", "converged")):
+        for key, target in (
+            ("status", "status"),
+            ("iterations", "iterations"),
+            ("objective", "objective"),
+            ("solve_wall_s", "wall_time_s"),
+            ("wall_s", "wall_time_s"),
+            ("success", "converged"),
+            ("ok", "converged"),
+        ):
             if key in sidecar and target not in summary:
                 summary[target] = sidecar[key]
     summary["muscles"] = list(tables["activations"].columns)
-    return LoadedResults(label=label, tables=tables, summary=summary, source=path, kind=kind,
-                         notes=notes)
+    return LoadedResults(
+        label=label, tables=tables, summary=summary, source=path, kind=kind, notes=notes
+    )
 
 
 def load_any(source, label: str | None = None) -> LoadedResults:

@@ -23,7 +23,7 @@ import numpy as np
 from .backend import math_for
 from .curves import CurveSet
 
-#: dF~T/dt = TENDON_FORCE_RATE_SCALE * uF in formulation 3 (1/s), as in the paper.
+#: dF~T/dt = TENDON_FORCE_RATE_SCALE_PER_S * uF in formulation 3 (1/s), as in the paper.
 TENDON_FORCE_RATE_SCALE_PER_S = 10.0
 
 
@@ -223,7 +223,7 @@ def rigid_tendon(curves, params, activation, lMT_m, vMT_m_per_s):
 
 
 def rigid_tendon_force_coefficients(curves, params, lMT_m, vMT_m_per_s):
-    """F~T = active * a + passive for a rigid tendon; returns (active, passive, state at a=0).
+    """F~T = active * a + passive for a rigid tendon: (active, passive, l~M, v~M).
 
     Used by static optimization, where the torque constraint is linear in a.
     """

@@ -24,8 +24,8 @@ class Bounds(BaseModel):
     """A closed interval [lower, upper]."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
-    lower: float
-    upper: float
+    lower: float = Field(allow_inf_nan=False)
+    upper: float = Field(allow_inf_nan=False)
 
     @model_validator(mode="after")
     def _ordered(self) -> Bounds:
@@ -102,7 +102,7 @@ class Settings(BaseModel):
     fiber_velocity_bounds: Bounds = _bounds(-1.0, 1.0)
     fiber_length_margin_above_width: float = Field(
         0.05,
-        ge=0,
+        ge=1e-3,
         description="l~M >= sin(alpha0) + margin, so fiber-length formulations stay defined",
     )
 
@@ -166,6 +166,11 @@ class Settings(BaseModel):
                 "fiber_length_bounds.lower must be above 0.15: the active force-length curve "
                 "has a pole at l~M = 0.1495"
             )
+        if self.fiber_velocity_bounds.lower < -1.0 or self.fiber_velocity_bounds.upper > 1.0:
+            raise ValueError(
+                "fiber_velocity_bounds (normalized, v~M = vM/vMmax) must lie within [-1, 1], the "
+                "force-velocity curve's domain (fv < 0 below -1.03)"
+            )
         if self.tendon_force_bounds.lower < 0:
             raise ValueError("tendon_force_bounds.lower must be >= 0 (the tendon only pulls)")
         return self
@@ -184,7 +189,13 @@ class Settings(BaseModel):
     def number_of_intervals(self, duration_s: float) -> int:
         """Mesh intervals over a window of the given duration."""
         if self.mesh_interval_s is not None:
-            return max(2, int(round(duration_s / self.mesh_interval_s)))
+            intervals = max(2, int(round(duration_s / self.mesh_interval_s)))
+            if intervals > 100_000:
+                raise ValueError(
+                    f"mesh_interval_s = {self.mesh_interval_s:g} s gives {intervals} intervals "
+                    f"over {duration_s:g} s, more than 100000; choose a longer interval"
+                )
+            return intervals
         return 100 if self.mesh_intervals is None else self.mesh_intervals
 
     def with_changes(self, **changes) -> Settings:

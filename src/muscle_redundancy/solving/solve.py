@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import tempfile
 import time as _time
+import warnings
 from dataclasses import dataclass
 
 import casadi as ca
@@ -25,7 +26,7 @@ def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
         "tol": s.tolerance,
         "max_iter": s.max_iterations,
         "linear_solver": s.linear_solver,
-        "print_level": s.print_level if log_path is None else max(s.print_level, 5),
+        "print_level": s.print_level,
         "sb": "yes",
         "hessian_approximation": "exact" if s.hessian == "exact" else "limited-memory",
     }
@@ -60,6 +61,13 @@ def prepare(trial: Trial, settings: Settings | None = None) -> PreparedProblem:
         guess = arbitrary_guess(nlp)
     else:
         guess, so = static_optimization_guess(nlp)
+        if not so.converged:
+            warnings.warn(
+                f"static optimization for the initial guess did not converge ({so.status}); "
+                "starting from the arbitrary guess instead",
+                stacklevel=2,
+            )
+            guess = arbitrary_guess(nlp)
     return PreparedProblem(nlp, guess, _time.perf_counter() - started, so)
 
 
@@ -95,7 +103,7 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     with tempfile.TemporaryDirectory() as tmp:
         log_path = os.path.join(tmp, "ipopt.log")
         options = ipopt_options(settings, log_path)
-        if settings.solver.hessian == "exact":
+        if settings.solver.hessian == "exact" and problem.is_as_built():
             options["hess_lag"] = hessian_of_lagrangian(problem)
         solver = ca.nlpsol("muscle_redundancy", "ipopt", problem.nlp, options)
         build_s = _time.perf_counter() - build_started

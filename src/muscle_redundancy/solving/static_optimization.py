@@ -2,7 +2,9 @@
 
 At every time t (independently):  minimize  sum_m a_m^2 + w sum_k eT_k^2
 subject to  sum_m d_mk FM0_m (A_m a_m + P_m) + Tmax eT_k = T_ID,k,  0 <= a <= 1, -1 <= eT <= 1,
-and F~T = A a + P >= 0 (the same tendon-force lower bound as the dynamic problem),
+and F~T = A a + P >= tendon_force_bounds.lower (0: the tendon only pulls), the bound every
+dynamic formulation has too (a departure from the paper's lsqlin problem, where the slightly
+negative passive curve can push: without it the static-optimization limit is not reached),
 where A = fact(l~M) fv(v~M) cos(alpha) and P = fpas(l~M) cos(alpha) follow from rigid-tendon
 kinematics (lT = lTs). This is the paper's static-optimization comparison and our hot start.
 All samples are stacked into one sparse QP and solved by IPOPT in a single call.
@@ -53,8 +55,9 @@ def solve_static_optimization(
 ) -> StaticOptimizationResult:
     """Rigid-tendon static optimization at ``time_s`` (default: the trial's samples).
 
-    The activation lower bound is 0, as in the paper's static optimization; the reserve scale
-    and weight and the curves come from ``settings``.
+    Activations are bounded by [0, 1] (as in the paper's static optimization) and raised
+    where needed so the tendon force is not below ``settings.tendon_force_bounds.lower``; the
+    reserve scale and weight and the curves come from ``settings``.
     """
     settings = settings or Settings()
     curves = curves_for(settings)
@@ -86,7 +89,9 @@ def solve_static_optimization(
     )
     # the tendon only pulls: A a + P >= tendon_force_bounds.lower, i.e. a bound on a
     # (the paper's passive curve is slightly negative below optimal length)
-    a_lower = np.clip((settings.tendon_force_bounds.lower - passive) / active, 0.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        needed = (settings.tendon_force_bounds.lower - passive) / active
+    a_lower = np.where(active > 1e-9, np.clip(needed, 0.0, 1.0), 0.0)
     lbx = np.r_[a_lower.ravel(), -np.ones(n * K)]
     ubx = np.r_[np.ones(n * M), np.ones(n * K)]
 

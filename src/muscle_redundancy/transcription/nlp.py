@@ -16,17 +16,22 @@ Decision vector, in this order (column-major blocks, so each block runs node by 
     U  (n_controls, n_collocated) rows: e_1..e_M, then u_1..u_M (uF for F3, uv for F4;
                                   absent otherwise), then eT_1..eT_K
 
-Constraints g (all equalities, in this order):
+Constraints g, in this order:
 
-    defects     (n_states, n_defects)   X S^T - h F(X, U) D^T (see ``CollocationGrid``)
-    equilibrium (M, n_collocated)       Hill residual / FM0 (F3, F4)
-    moments     (K, n_collocated)       (sum_m d_mk FM0_m F~T_m + Tmax eT_k - T_ID,k) / Tmax
-
-and one set of inequalities, so that all formulations share one feasible set:
-
-    other state (M, n_collocated)       F2, F4: F~T = ft(l~T) within the tendon-force bounds
-                                        F1, F3: l~M within the fiber-length bounds
-                                        (a slack tendon could otherwise push: ft(1) < 0)
+    defects     (n_states, n_defects)   X S^T - F(X, U) D^T = 0 (D includes the interval
+                                        lengths; see ``CollocationGrid``)
+    equilibrium (M, n_collocated)       Hill equilibrium = 0 (F3: force residual / FM0;
+                                        F4: tendon-length residual, see musculotendon)
+    moments     (K, n_collocated)       (sum_m d_mk FM0_m F~T_m + Tmax eT_k - T_ID,k) / Tmax = 0
+    other state (M, n_collocated)       inequalities, so that all formulations share one
+                                        feasible set: F2, F4: F~T (the fiber force along the
+                                        tendon for F4) within the tendon-force bounds; F1, F3:
+                                        l~M within the fiber-length bounds; rigid: F~T within
+                                        the tendon-force bounds (a slack tendon or the paper's
+                                        slightly negative passive curve could otherwise push).
+                                        Not in the paper's bounds (method.md 1.6).
+    initial     (M,)                    a(t0) - e(first collocated node) = 0, only when
+                                        ``Settings.initial_activation`` asks for it
 
 The point-wise model is one CasADi function of (x, u, data) built once from SX symbols and
 mapped over the collocated nodes.
@@ -140,12 +145,10 @@ def build_point_model(
     integrand = ca.sumsqr(e) + settings.reserve_weight * ca.sumsqr(reserve)
     if n_extra and settings.extra_control_weight > 0:
         integrand += settings.extra_control_weight * ca.sumsqr(extra)
-    if formulation.state_is_fiber_length:
-        other = state.normalized_tendon_force
-    elif formulation.state_is_tendon_force:
+    if formulation.state_is_tendon_force:
         other = state.normalized_fiber_length
-    else:
-        other = ca.SX(0, 1)
+    else:  # F2, F4 and rigid: the tendon force
+        other = state.normalized_tendon_force
     dynamics = ca.Function(
         "point_dynamics",
         [x, u, data],
@@ -198,6 +201,15 @@ class MuscleRedundancyNLP:
     ubg: np.ndarray
     padded_window_s: tuple[float, float]
     initial_activation_fixed: bool = False
+    n_other_per_node: int = 0
+
+    def is_as_built(self) -> bool:
+        """False once the CasADi problem's cost or constraints were replaced (the escape
+        hatch): the block-wise Hessian then no longer applies."""
+        return self.nlp["f"] is self._built[0] and self.nlp["g"] is self._built[1]
+
+    def __post_init__(self) -> None:
+        self._built = (self.nlp["f"], self.nlp["g"])
 
     @property
     def n_state_values(self) -> int:
@@ -234,7 +246,7 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     params = muscle_parameters_for(trial, settings, curves)
     (start, end), padded_before, _ = trial.padded_window_s(settings.padding_samples)
     fix_initial = settings.initial_activation == "equals-excitation" or (
-        settings.initial_activation == "auto" and padded_before < settings.padding_samples
+        settings.initial_activation == "auto" and padded_before < max(settings.padding_samples, 1)
     )
     n_intervals = settings.number_of_intervals(end - start)
     grid = make_grid(
@@ -267,14 +279,12 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     ubw = np.r_[np.tile(ubx, grid.n_nodes), np.tile(ubu, grid.n_collocated)]
     n_equal = g.shape[0] - other.numel()
     lbg, ubg = np.zeros(n_equal), np.zeros(n_equal)
-    if formulation.state_is_fiber_length:
-        lo = np.full(M, settings.tendon_force_bounds.lower)
-        hi = np.full(M, settings.tendon_force_bounds.upper)
-    elif formulation.state_is_tendon_force:
+    if formulation.state_is_tendon_force:
         lo = fiber_length_lower_bounds(settings, trial)
         hi = np.full(M, settings.fiber_length_bounds.upper)
     else:
-        lo = hi = np.zeros(0)
+        lo = np.full(M, settings.tendon_force_bounds.lower)
+        hi = np.full(M, settings.tendon_force_bounds.upper)
     lbg = np.r_[lbg, np.tile(lo, grid.n_collocated)]
     ubg = np.r_[ubg, np.tile(hi, grid.n_collocated)]
     if fix_initial:
@@ -299,15 +309,31 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
         ubg=ubg,
         padded_window_s=(start, end),
         initial_activation_fixed=fix_initial,
+        n_other_per_node=int(other.shape[0]),
     )
 
 
 def fiber_length_lower_bounds(settings: Settings, trial: Trial) -> np.ndarray:
-    """Per-muscle lower bound of l~M: the setting, raised to sin(alpha0) + margin."""
+    """Per-muscle lower bound of l~M: the setting, raised to sin(alpha0) + margin.
+
+    Raises ValueError naming the muscles whose raised lower bound is not below the upper one.
+    """
     sin_alpha0 = np.array([np.sin(m.pennation_angle_at_optimal_rad) for m in trial.muscles])
-    return np.maximum(
+    lower = np.maximum(
         settings.fiber_length_bounds.lower, sin_alpha0 + settings.fiber_length_margin_above_width
     )
+    bad = [
+        m.name
+        for m, low in zip(trial.muscles, lower, strict=True)
+        if not low < settings.fiber_length_bounds.upper
+    ]
+    if bad:
+        raise ValueError(
+            f"muscles {bad}: sin(pennation at optimal length) + fiber_length_margin_above_width "
+            f"is not below fiber_length_bounds.upper = {settings.fiber_length_bounds.upper}; "
+            "raise the upper bound or lower the margin"
+        )
+    return lower
 
 
 def _state_bounds(formulation, settings, trial, M):
@@ -355,9 +381,12 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     nx, nu, nc = model.n_states, model.n_controls, grid.n_collocated
     n_eq = model.n_extra
     K = model.n_coordinates
-    n_fixed = model.n_muscles if problem.initial_activation_fixed else 0
-    n_g = int(problem.nlp["g"].shape[0])
-    n_other = (n_g - n_fixed - nx * grid.state_matrix.shape[0] - (n_eq + K) * nc) // nc
+    if not problem.is_as_built():
+        raise ValueError(
+            "the NLP's cost or constraints were changed after build_nlp; "
+            "the block-wise Hessian does not apply (let CasADi derive it)"
+        )
+    n_other = problem.n_other_per_node
     n_data = problem.node_data.shape[0]
 
     z = ca.SX.sym("z", nx + nu)
