@@ -225,3 +225,21 @@ def test_round_trip_through_a_dict():
     )
     assert Settings.model_validate(s.model_dump()) == s
     assert Settings.model_validate_json(s.model_dump_json()) == s
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"fiber_velocity_bounds": {"lower": -5.0, "upper": 5.0}}, "force-velocity curve's domain"),
+        ({"tendon_force_bounds": {"lower": 0.0, "upper": float("inf")}}, "finite number"),
+        ({"fiber_length_margin_above_width": 0.0}, "greater than or equal to 0.001"),
+    ],
+)
+def test_values_that_would_break_the_model_are_refused(changes, message):
+    with pytest.raises(ValidationError, match=message):
+        Settings(**changes)
+
+
+def test_a_mesh_interval_giving_too_many_intervals_is_refused():
+    with pytest.raises(ValueError, match="more than 100000"):
+        Settings(mesh_interval_s=1e-7).number_of_intervals(1.2)

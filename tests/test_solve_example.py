@@ -187,3 +187,19 @@ def test_node_hessian_with_tied_initial_activation(example):
     a = np.array(ca.DM(hessian_of_lagrangian(problem)(w, [], 1.3, lam_g)).full())
     b = np.array(ca.DM(solver.get_function("nlp_hess_l")(w, [], 1.3, lam_g)).full())
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
+
+
+def test_escape_hatch_changed_problem_gets_casadis_hessian(example):
+    """Changing the CasADi problem before solving is allowed: the block-wise Hessian is then
+    not used (it would no longer be the Hessian of the changed problem)."""
+    import casadi as ca
+
+    from muscle_redundancy.solving.solve import prepare
+
+    prepared = prepare(example.trial, Settings(transcription="trapezoidal", mesh_intervals=30))
+    assert prepared.nlp.is_as_built()
+    # an extra cost term on the first excitation
+    prepared.nlp.nlp["f"] = prepared.nlp.nlp["f"] + 0.0 * ca.sumsqr(prepared.nlp.nlp["x"][0])
+    assert not prepared.nlp.is_as_built()
+    solution = prepared.solve()
+    assert solution.converged
