@@ -350,3 +350,33 @@ def test_formulation_values_are_the_paper_numbers():
     assert "implicit" in Formulation.FIBER_LENGTH_IMPLICIT.label
     with pytest.raises(ValueError):
         Formulation("F5")
+
+
+@CURVE_SETS
+def test_time_varying_bounds_are_the_other_states_bounds(curves):
+    """The bounds on F~T derived from the l~M bounds (and vice versa) map onto each other."""
+    from muscle_redundancy.examples.synthetic import make_example
+    from muscle_redundancy.problem.formulation import Formulation
+    from muscle_redundancy.problem.settings import Settings
+    from muscle_redundancy.transcription.bounds import state_bounds
+
+    trial = make_example().trial
+    settings = Settings()
+    params = mt.MuscleParameters.from_muscles(trial.muscles, curves)
+    inputs = trial.splines().evaluate(trial.time_s)
+    M = len(trial.muscles)
+    low, high = state_bounds(
+        Formulation.TENDON_FORCE_IMPLICIT, settings, trial, params, curves, inputs
+    )
+    for bound in (low[M:], high[M:]):
+        interior = (bound > 1e-9) & (bound < 3 - 1e-9)  # not clipped to F~T's own bounds
+        l_t = curves.tendon.inverse(bound.T, params.tendon_stiffness) * params.tendon_slack_length_m
+        l_m, _ = mt.geometry_from_tendon_length(params, inputs.lengths_m, l_t)
+        l_m_norm = (l_m / params.optimal_fiber_length_m).T
+        on_a_bound = np.isclose(l_m_norm, 1.6) | np.isclose(
+            l_m_norm,
+            np.maximum(
+                0.4, np.sin([m.pennation_angle_at_optimal_rad for m in trial.muscles]) + 0.05
+            )[:, None],
+        )
+        assert np.all(on_a_bound[interior])

@@ -203,3 +203,17 @@ def test_escape_hatch_changed_problem_gets_casadis_hessian(example):
     assert not prepared.nlp.is_as_built()
     solution = prepared.solve()
     assert solution.converged
+
+
+@pytest.mark.parametrize("formulation", ["F1", "F2", "F3", "F4"])
+def test_other_state_bounds_hold_at_the_solution(solutions, formulation):
+    """Every formulation keeps F~T in its bounds and l~M in its bounds (one feasible set),
+    though each bounds only its own state directly."""
+    solution = solutions[formulation, "static-optimization"]
+    settings = Settings()
+    forces = solution.tendon_forces_normalized.to_numpy()
+    lengths = solution.fiber_lengths_normalized.to_numpy()
+    assert forces.min() >= settings.tendon_force_bounds.lower - 1e-6
+    assert forces.max() <= settings.tendon_force_bounds.upper + 1e-6
+    assert lengths.min() >= settings.fiber_length_bounds.lower - 1e-6
+    assert lengths.max() <= settings.fiber_length_bounds.upper + 1e-6

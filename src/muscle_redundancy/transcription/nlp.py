@@ -7,7 +7,9 @@ Optimal control problem (De Groote et al. 2016, eqs. 1-17), for M muscles and K 
                contraction dynamics of the chosen formulation (F1-F4; none for a rigid tendon)
                sum_m d_mk FT_m + Tmax eT_k = T_ID,k               (eq. 11, every collocated node)
                Hill equilibrium residual = 0                      (F3, F4 only)
-               bounds of method.md 1.6; initial and final states free.
+               bounds of method.md 1.6, plus the other state's bounds turned into
+               time-varying bounds of the state (see ``bounds``), so that all formulations
+               share one feasible set; initial and final states free.
 
 Decision vector, in this order (column-major blocks, so each block runs node by node):
 
@@ -23,13 +25,6 @@ Constraints g, in this order:
     equilibrium (M, n_collocated)       Hill equilibrium = 0 (F3: force residual / FM0;
                                         F4: tendon-length residual, see musculotendon)
     moments     (K, n_collocated)       (sum_m d_mk FM0_m F~T_m + Tmax eT_k - T_ID,k) / Tmax = 0
-    other state (M, n_collocated)       inequalities, so that all formulations share one
-                                        feasible set: F2, F4: F~T (the fiber force along the
-                                        tendon for F4) within the tendon-force bounds; F1, F3:
-                                        l~M within the fiber-length bounds; rigid: F~T within
-                                        the tendon-force bounds (a slack tendon or the paper's
-                                        slightly negative passive curve could otherwise push).
-                                        Not in the paper's bounds (method.md 1.6).
     initial     (M,)                    a(t0) - e(first collocated node) = 0, only when
                                         ``Settings.initial_activation`` asks for it
 
@@ -51,6 +46,7 @@ from ..problem.formulation import Formulation
 from ..problem.settings import Settings
 from ..problem.trial import Trial, TrialInputs
 from . import make_grid
+from .bounds import control_bounds, state_bounds
 from .grid import CollocationGrid
 
 
@@ -91,7 +87,7 @@ class PointModel:
     data = [lMT (M), vMT (M), moment arms (M*K, muscle-major), T_ID (K)].
     """
 
-    dynamics: ca.Function  # (x, u, data) -> (xdot, equilibrium, moments, integrand, other)
+    dynamics: ca.Function  # (x, u, data) -> (xdot, equilibrium, moments, integrand)
     outputs: ca.Function  # (x, u, data) -> (F~T, l~M, v~M)
     n_muscles: int
     n_coordinates: int
@@ -145,16 +141,12 @@ def build_point_model(
     integrand = ca.sumsqr(e) + settings.reserve_weight * ca.sumsqr(reserve)
     if n_extra and settings.extra_control_weight > 0:
         integrand += settings.extra_control_weight * ca.sumsqr(extra)
-    if formulation.state_is_tendon_force:
-        other = state.normalized_fiber_length
-    else:  # F2, F4 and rigid: the tendon force
-        other = state.normalized_tendon_force
     dynamics = ca.Function(
         "point_dynamics",
         [x, u, data],
-        [xdot, equilibrium, moments, integrand, other],
+        [xdot, equilibrium, moments, integrand],
         ["x", "u", "data"],
-        ["xdot", "equilibrium", "moments", "integrand", "other_state"],
+        ["xdot", "equilibrium", "moments", "integrand"],
     )
     outputs = ca.Function(
         "point_outputs",
@@ -201,7 +193,6 @@ class MuscleRedundancyNLP:
     ubg: np.ndarray
     padded_window_s: tuple[float, float]
     initial_activation_fixed: bool = False
-    n_other_per_node: int = 0
 
     def is_as_built(self) -> bool:
         """False once the CasADi problem's cost or constraints were replaced (the escape
@@ -262,31 +253,22 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     X = ca.MX.sym("X", model.n_states, grid.n_nodes)
     U = ca.MX.sym("U", model.n_controls, grid.n_collocated)
     mapped = model.dynamics.map(grid.n_collocated)
-    xdot, equilibrium, moments, integrand, other = mapped(
+    xdot, equilibrium, moments, integrand = mapped(
         X[:, grid.collocated], U, ca.DM(data[:, grid.collocated])
     )
     defects = ca.mtimes(X, ca.DM(grid.state_matrix.T)) - ca.mtimes(
         xdot, ca.DM(grid.derivative_matrix.T)
     )
     cost = ca.mtimes(integrand, ca.DM(grid.quadrature_weights_s))
-    g = ca.vertcat(ca.vec(defects), ca.vec(equilibrium), ca.vec(moments), ca.vec(other))
+    g = ca.vertcat(ca.vec(defects), ca.vec(equilibrium), ca.vec(moments))
     w = ca.vertcat(ca.vec(X), ca.vec(U))
 
     # bounds, node by node
-    lbx, ubx = _state_bounds(formulation, settings, trial, M)
-    lbu, ubu = _control_bounds(formulation, settings, M, K)
-    lbw = np.r_[np.tile(lbx, grid.n_nodes), np.tile(lbu, grid.n_collocated)]
-    ubw = np.r_[np.tile(ubx, grid.n_nodes), np.tile(ubu, grid.n_collocated)]
-    n_equal = g.shape[0] - other.numel()
-    lbg, ubg = np.zeros(n_equal), np.zeros(n_equal)
-    if formulation.state_is_tendon_force:
-        lo = fiber_length_lower_bounds(settings, trial)
-        hi = np.full(M, settings.fiber_length_bounds.upper)
-    else:
-        lo = np.full(M, settings.tendon_force_bounds.lower)
-        hi = np.full(M, settings.tendon_force_bounds.upper)
-    lbg = np.r_[lbg, np.tile(lo, grid.n_collocated)]
-    ubg = np.r_[ubg, np.tile(hi, grid.n_collocated)]
+    lbx, ubx = state_bounds(formulation, settings, trial, params, curves, inputs)
+    lbu, ubu = control_bounds(formulation, settings, M, K)
+    lbw = np.r_[lbx.T.ravel(), np.tile(lbu, grid.n_collocated)]
+    ubw = np.r_[ubx.T.ravel(), np.tile(ubu, grid.n_collocated)]
+    lbg, ubg = np.zeros(g.shape[0]), np.zeros(g.shape[0])
     if fix_initial:
         # a(t0) = e at the first collocated node (MocoInverse's endpoint constraint): without
         # padding, a free initial activation produces force at no cost in the cost function
@@ -309,56 +291,7 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
         ubg=ubg,
         padded_window_s=(start, end),
         initial_activation_fixed=fix_initial,
-        n_other_per_node=int(other.shape[0]),
     )
-
-
-def fiber_length_lower_bounds(settings: Settings, trial: Trial) -> np.ndarray:
-    """Per-muscle lower bound of l~M: the setting, raised to sin(alpha0) + margin.
-
-    Raises ValueError naming the muscles whose raised lower bound is not below the upper one.
-    """
-    sin_alpha0 = np.array([np.sin(m.pennation_angle_at_optimal_rad) for m in trial.muscles])
-    lower = np.maximum(
-        settings.fiber_length_bounds.lower, sin_alpha0 + settings.fiber_length_margin_above_width
-    )
-    bad = [
-        m.name
-        for m, low in zip(trial.muscles, lower, strict=True)
-        if not low < settings.fiber_length_bounds.upper
-    ]
-    if bad:
-        raise ValueError(
-            f"muscles {bad}: sin(pennation at optimal length) + fiber_length_margin_above_width "
-            f"is not below fiber_length_bounds.upper = {settings.fiber_length_bounds.upper}; "
-            "raise the upper bound or lower the margin"
-        )
-    return lower
-
-
-def _state_bounds(formulation, settings, trial, M):
-    lower = [np.full(M, settings.activation_lower_bound)]
-    upper = [np.ones(M)]
-    if formulation.state_is_tendon_force:
-        lower.append(np.full(M, settings.tendon_force_bounds.lower))
-        upper.append(np.full(M, settings.tendon_force_bounds.upper))
-    elif formulation.state_is_fiber_length:
-        lower.append(fiber_length_lower_bounds(settings, trial))
-        upper.append(np.full(M, settings.fiber_length_bounds.upper))
-    return np.concatenate(lower), np.concatenate(upper)
-
-
-def _control_bounds(formulation, settings, M, K):
-    lower, upper = [np.zeros(M)], [np.ones(M)]
-    if formulation is Formulation.TENDON_FORCE_IMPLICIT:
-        lower.append(np.full(M, settings.tendon_force_control_bounds.lower))
-        upper.append(np.full(M, settings.tendon_force_control_bounds.upper))
-    elif formulation is Formulation.FIBER_LENGTH_IMPLICIT:
-        lower.append(np.full(M, settings.fiber_velocity_bounds.lower))
-        upper.append(np.full(M, settings.fiber_velocity_bounds.upper))
-    lower.append(-np.ones(K))
-    upper.append(np.ones(K))
-    return np.concatenate(lower), np.concatenate(upper)
 
 
 def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
@@ -370,7 +303,7 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     the mapped Hessian of one node's Lagrangian
 
         L_j = sigma w_j integrand_j - mu_j . xdot_j + lam_eq_j . eq_j + lam_mom_j . mom_j
-              + lam_other_j . other_j,   with mu = Lambda_defects @ derivative_matrix,
+              (with mu = Lambda_defects @ derivative_matrix),
 
     its nonzeros reordered into the NLP's upper-triangular pattern. This avoids expanding the
     whole NLP into scalar expressions (seconds for a few muscles, minutes for many) and keeps
@@ -386,7 +319,6 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
             "the NLP's cost or constraints were changed after build_nlp; "
             "the block-wise Hessian does not apply (let CasADi derive it)"
         )
-    n_other = problem.n_other_per_node
     n_data = problem.node_data.shape[0]
 
     z = ca.SX.sym("z", nx + nu)
@@ -395,17 +327,12 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     mu = ca.SX.sym("mu", nx)
     lam_eq = ca.SX.sym("lam_eq", n_eq)
     lam_mom = ca.SX.sym("lam_mom", K)
-    lam_other = ca.SX.sym("lam_other", n_other)
-    xdot, eq, mom, integrand, other = model.dynamics(z[:nx], z[nx:], data)
+    xdot, eq, mom, integrand = model.dynamics(z[:nx], z[nx:], data)
     lagrangian = sigma_w * integrand - ca.dot(mu, xdot) + ca.dot(lam_mom, mom)
     if n_eq:
         lagrangian += ca.dot(lam_eq, eq)
-    if n_other:
-        lagrangian += ca.dot(lam_other, other)
     block = ca.triu(ca.hessian(lagrangian, z)[0])
-    node_hessian = ca.Function(
-        "node_hessian", [z, data, sigma_w, mu, lam_eq, lam_mom, lam_other], [block]
-    )
+    node_hessian = ca.Function("node_hessian", [z, data, sigma_w, mu, lam_eq, lam_mom], [block])
     pattern = block.sparsity()
     rows_local, cols_local = (np.array(v) for v in pattern.get_triplet())
 
@@ -436,8 +363,6 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     lam_eq_all = ca.reshape(lam_g[offset : offset + n_eq * nc], n_eq, nc)
     offset += n_eq * nc
     lam_mom_all = ca.reshape(lam_g[offset : offset + K * nc], K, nc)
-    offset += K * nc
-    lam_other_all = ca.reshape(lam_g[offset : offset + n_other * nc], n_other, nc)
     Z = ca.vertcat(X[:, grid.collocated], U)
     sigma_w_all = lam_f * ca.DM(grid.quadrature_weights_s).T
     blocks = node_hessian.map(nc)(
@@ -447,7 +372,6 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
         mu_all,
         lam_eq_all,
         lam_mom_all,
-        lam_other_all,
     )
     nonzeros = blocks.nz[:]  # block after block, each in its own CSC order
     hessian = ca.MX(global_pattern, nonzeros[order.tolist()])
