@@ -26,6 +26,7 @@ def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
         "tol": s.tolerance,
         "max_iter": s.max_iterations,
         "linear_solver": s.linear_solver,
+        "mu_strategy": s.barrier_strategy,
         "print_level": s.print_level,
         "sb": "yes",
         "hessian_approximation": "exact" if s.hessian == "exact" else "limited-memory",
