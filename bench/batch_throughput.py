@@ -37,15 +37,22 @@ RESULTS = BENCH / "results"
 SHARED = Path(os.environ.get("MRS_SHARED", str(BENCH.parent.parent / "shared"))).resolve()
 DATA = SHARED / "data" / "gait2392_ultrasound"
 STRIDES = (1, 2, 3, 4, 5)
-MUSCLES = ["med_gas_r", "lat_gas_r", "soleus_r", "tib_ant_r", "vas_lat_r", "bifemsh_r",
-           "per_long_r"]
+MUSCLES = [
+    "med_gas_r",
+    "lat_gas_r",
+    "soleus_r",
+    "tib_ant_r",
+    "vas_lat_r",
+    "bifemsh_r",
+    "per_long_r",
+]
 PRESETS = {
-    "small": {"muscles": MUSCLES, "settings": {"transcription": "trapezoidal",
-                                               "mesh_intervals": 40}},
-    "radau100": {"muscles": MUSCLES, "settings": {"transcription": "radau",
-                                                  "mesh_intervals": 100}},
-    "all_muscles": {"muscles": None, "settings": {"transcription": "radau",
-                                                  "mesh_intervals": 50}},
+    "small": {
+        "muscles": MUSCLES,
+        "settings": {"transcription": "trapezoidal", "mesh_intervals": 40},
+    },
+    "radau100": {"muscles": MUSCLES, "settings": {"transcription": "radau", "mesh_intervals": 100}},
+    "all_muscles": {"muscles": None, "settings": {"transcription": "radau", "mesh_intervals": 50}},
 }
 
 
@@ -71,12 +78,19 @@ def configs(preset: str, motions: dict, cache: Path) -> list[dict]:
     out = []
     for n, (motion, first) in motions.items():
         settings = {"fiber_length_bounds": {"lower": 0.2, "upper": 1.8}, **spec["settings"]}
-        out.append({
-            "name": f"stride_{n}", "model": str(DATA / "model.osim"), "motion": str(motion),
-            "moments": str(DATA / f"trial_{n}_ID.mot"), "cache_dir": str(cache),
-            "coordinates": ["ankle_angle_r", "knee_angle_r"], "muscles": spec["muscles"],
-            "window_s": [round(first + 0.6, 3), round(first + 1.0, 3)], "settings": settings,
-        })
+        out.append(
+            {
+                "name": f"stride_{n}",
+                "model": str(DATA / "model.osim"),
+                "motion": str(motion),
+                "moments": str(DATA / f"trial_{n}_ID.mot"),
+                "cache_dir": str(cache),
+                "coordinates": ["ankle_angle_r", "knee_angle_r"],
+                "muscles": spec["muscles"],
+                "window_s": [round(first + 0.6, 3), round(first + 1.0, 3)],
+                "settings": settings,
+            }
+        )
     return out
 
 
@@ -95,17 +109,27 @@ def run(preset: str, workers: int, trials: list[dict], root: Path) -> dict:
 
     load_before = os.getloadavg()[0]
     started = time.perf_counter()
-    summary = solve_many(trials, output_root=root / f"{preset}_{workers}w", workers=workers,
-                         force=True, progress=False)
+    summary = solve_many(
+        trials,
+        output_root=root / f"{preset}_{workers}w",
+        workers=workers,
+        force=True,
+        progress=False,
+    )
     wall = time.perf_counter() - started
     load_after = os.getloadavg()[0]
     rows = summary.rows
     busy = sum(r["wall_time_s"] or 0.0 for r in rows)
     return {
-        "preset": preset, "workers": workers, "trials": len(rows),
-        "converged": summary.n_converged, "failed": summary.n_failed,
-        "wall_s": wall, "trials_per_minute": 60.0 * len(rows) / wall,
-        "trial_wall_s_sum": busy, "trial_wall_s": {r["trial"]: r["wall_time_s"] for r in rows},
+        "preset": preset,
+        "workers": workers,
+        "trials": len(rows),
+        "converged": summary.n_converged,
+        "failed": summary.n_failed,
+        "wall_s": wall,
+        "trials_per_minute": 60.0 * len(rows) / wall,
+        "trial_wall_s_sum": busy,
+        "trial_wall_s": {r["trial"]: r["wall_time_s"] for r in rows},
         "iterations": {r["trial"]: r["iterations"] for r in rows},
         "statuses": {r["trial"]: r["status"] for r in rows},
         "load_average_1min": [load_before, load_after],
@@ -118,12 +142,14 @@ def best_runs(runs: list[dict]) -> list[dict]:
     for r in runs:
         key = (r["preset"], r["workers"])
         if key not in best or r["wall_s"] < best[key]["wall_s"]:
-            best[key] = dict(r, repeats=[x["wall_s"] for x in runs
-                                         if (x["preset"], x["workers"]) == key])
+            best[key] = dict(
+                r, repeats=[x["wall_s"] for x in runs if (x["preset"], x["workers"]) == key]
+            )
     out = list(best.values())
     for r in out:
         one = best.get((r["preset"], 1)) or min(
-            (x for x in out if x["preset"] == r["preset"]), key=lambda x: x["workers"])
+            (x for x in out if x["preset"] == r["preset"]), key=lambda x: x["workers"]
+        )
         r["speed_up"] = one["wall_s"] / r["wall_s"]
     return out
 
@@ -131,14 +157,16 @@ def best_runs(runs: list[dict]) -> list[dict]:
 def markdown(result: dict) -> str:
     m = result["machine"]
     lines = [
-        "# Batch throughput (solve_many on a local Dask cluster)", "",
+        "# Batch throughput (solve_many on a local Dask cluster)",
+        "",
         f"{result['date']}; {m['cpu_count']} CPUs, {m['platform']}, Python {m['python']}, "
         f"dask {m['dask']}. Five gait2392_ultrasound strides (ankle + knee, 0.4 s of stance); "
         "OpenSim muscle geometry cached before timing "
         f"({result['geometry_warmup_s']:.1f} s to compute it). Wall time includes starting and "
         f"closing the cluster; best of {result['repeat']} interleaved repeats. 1-minute load "
         f"average before the runs {result['load_average_start']:.1f} (other processes on the "
-        "machine slow the runs down).", "",
+        "machine slow the runs down).",
+        "",
         "| preset | workers | converged | wall (s), best | repeats (s) | trials/min | "
         "sum of trial walls (s) | load avg | speed-up |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -149,18 +177,23 @@ def markdown(result: dict) -> str:
         lines.append(
             f"| {r['preset']} | {r['workers']} | {r['converged']}/{r['trials']} | "
             f"{r['wall_s']:.1f} | {repeats} | {r['trials_per_minute']:.1f} | "
-            f"{r['trial_wall_s_sum']:.1f} | {load} | {r['speed_up']:.2f} |")
-    lines += ["", "Speed-up: the best wall time with 1 worker divided by the best with N "
-              "workers. Sum of trial walls: the time the workers spent in the trials (loading, "
-              "building, solving, writing); near the wall time times the workers when they are "
-              "busy all along."]
+            f"{r['trial_wall_s_sum']:.1f} | {load} | {r['speed_up']:.2f} |"
+        )
+    lines += [
+        "",
+        "Speed-up: the best wall time with 1 worker divided by the best with N "
+        "workers. Sum of trial walls: the time the workers spent in the trials (loading, "
+        "building, solving, writing); near the wall time times the workers when they are "
+        "busy all along.",
+    ]
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", nargs="+", default=["small", "radau100"],
-                        choices=sorted(PRESETS))
+    parser.add_argument(
+        "--preset", nargs="+", default=["small", "radau100"], choices=sorted(PRESETS)
+    )
     parser.add_argument("--workers", nargs="+", type=int, default=[1, 2])
     parser.add_argument("--repeat", type=int, default=2, help="interleaved repeats (best kept)")
     args = parser.parse_args(argv)
@@ -184,16 +217,26 @@ def main(argv=None) -> int:
                     r = run(preset, workers, trials, tmp / "results")
                     r["repeat"] = repeat
                     runs.append(r)
-                    print(f"{preset:12s} {workers} worker(s): {r['converged']}/{r['trials']} "
-                          f"converged, wall {r['wall_s']:.1f} s, "
-                          f"{r['trials_per_minute']:.1f} trials/min (load average "
-                          f"{r['load_average_1min'][0]:.1f})", flush=True)
+                    print(
+                        f"{preset:12s} {workers} worker(s): {r['converged']}/{r['trials']} "
+                        f"converged, wall {r['wall_s']:.1f} s, "
+                        f"{r['trials_per_minute']:.1f} trials/min (load average "
+                        f"{r['load_average_1min'][0]:.1f})",
+                        flush=True,
+                    )
     result = {
         "date": dt.datetime.now().isoformat(timespec="seconds"),
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
-                    "python": platform.python_version(), "dask": dask.__version__},
-        "geometry_warmup_s": warm, "repeat": args.repeat, "load_average_start": load_start,
-        "best": best_runs(runs), "runs": runs,
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "dask": dask.__version__,
+        },
+        "geometry_warmup_s": warm,
+        "repeat": args.repeat,
+        "load_average_start": load_start,
+        "best": best_runs(runs),
+        "runs": runs,
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "batch_throughput.json").write_text(json.dumps(result, indent=2) + "\n")

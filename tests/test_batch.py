@@ -28,8 +28,15 @@ from muscle_redundancy.batch import (
 )
 from muscle_redundancy.io.config import TrialConfig
 
-MUSCLES = ["med_gas_r", "lat_gas_r", "soleus_r", "tib_ant_r", "vas_lat_r", "bifemsh_r",
-           "per_long_r"]
+MUSCLES = [
+    "med_gas_r",
+    "lat_gas_r",
+    "soleus_r",
+    "tib_ant_r",
+    "vas_lat_r",
+    "bifemsh_r",
+    "per_long_r",
+]
 STRIDES = (1, 2, 3, 4, 5)
 
 
@@ -66,11 +73,18 @@ def strides(shared_dir: Path, tmp_path_factory) -> dict:
     trials = {}
     for n in STRIDES:
         start = _with_degrees_header(data / f"trial_{n}_IK.mot", folder / f"trial_{n}_IK.mot")
-        trials[n] = {"motion": str(folder / f"trial_{n}_IK.mot"),
-                     "moments": str(data / f"trial_{n}_ID.mot"),
-                     "window_s": [round(start + 0.6, 3), round(start + 1.0, 3)]}
-    return {"model": str(data / "model.osim"), "data": data, "folder": folder,
-            "cache": str(folder / "cache"), "trials": trials}
+        trials[n] = {
+            "motion": str(folder / f"trial_{n}_IK.mot"),
+            "moments": str(data / f"trial_{n}_ID.mot"),
+            "window_s": [round(start + 0.6, 3), round(start + 1.0, 3)],
+        }
+    return {
+        "model": str(data / "model.osim"),
+        "data": data,
+        "folder": folder,
+        "cache": str(folder / "cache"),
+        "trials": trials,
+    }
 
 
 def _base_toml(strides: dict, mesh_intervals: int = 40) -> str:
@@ -87,8 +101,10 @@ def _base_toml(strides: dict, mesh_intervals: int = 40) -> str:
 
 
 def _trial_toml(name: str, trial: dict, **extra) -> str:
-    text = (f"\n[[trials]]\nname = '{name}'\nmotion = '{trial['motion']}'\n"
-            f"moments = '{trial['moments']}'\nwindow_s = {trial['window_s']!r}\n")
+    text = (
+        f"\n[[trials]]\nname = '{name}'\nmotion = '{trial['motion']}'\n"
+        f"moments = '{trial['moments']}'\nwindow_s = {trial['window_s']!r}\n"
+    )
     for key, value in extra.items():
         text += f"{key} = {json.dumps(value)}\n"
     return text
@@ -97,8 +113,12 @@ def _trial_toml(name: str, trial: dict, **extra) -> str:
 def _stamp(folder: Path) -> tuple:
     """What changes if a results folder is written again."""
     marker = json.loads((folder / BATCH_MARKER).read_text())
-    return (folder.stat().st_mtime_ns, (folder / "summary.json").stat().st_mtime_ns,
-            marker["finished"], marker["worker"])
+    return (
+        folder.stat().st_mtime_ns,
+        (folder / "summary.json").stat().st_mtime_ns,
+        marker["finished"],
+        marker["worker"],
+    )
 
 
 # ----------------------------------------------------------------------------- slow: real strides
@@ -126,19 +146,22 @@ def test_five_strides_and_a_broken_trial_then_resume(strides, tmp_path, capsys):
         assert row["status"] == "converged", row
         assert row["iterations"] > 0 and row["objective"] > 0
         assert row["max_reserve_Nm"] < 5
-        done, why = check_results(root / f"stride_{n}",
-                                  load_manifest(manifest).trials[n - 1].config)
+        done, why = check_results(
+            root / f"stride_{n}", load_manifest(manifest).trials[n - 1].config
+        )
         assert done, why
     assert rows["broken"]["status"] == "input error"
     assert "missing_ID.mot" in rows["broken"]["error"]
     assert not (root / "broken").exists()
     assert len({rows[f"stride_{n}"]["worker"] for n in STRIDES}) == 2  # both workers used
     header = (root / "batch_summary.csv").read_text().splitlines()[0]
-    assert header.startswith("trial,status,converged,iterations,objective,max_reserve_Nm,"
-                             "wall_time_s")
+    assert header.startswith(
+        "trial,status,converged,iterations,objective,max_reserve_Nm,wall_time_s"
+    )
     # Nothing half-written is left beside the results.
     assert sorted(p.name for p in root.iterdir()) == sorted(
-        [f"stride_{n}" for n in STRIDES] + ["batch_summary.csv", "batch_summary.json"])
+        [f"stride_{n}" for n in STRIDES] + ["batch_summary.csv", "batch_summary.json"]
+    )
 
     before = {n: _stamp(root / f"stride_{n}") for n in STRIDES}
     again = solve_many(manifest, workers=2, progress=False)
@@ -150,17 +173,22 @@ def test_five_strides_and_a_broken_trial_then_resume(strides, tmp_path, capsys):
         assert _stamp(root / f"stride_{n}") == before[n], "a finished trial was solved again"
 
     # A changed setting for one trial: only that one is solved again.
-    manifest.write_text(text.replace(
-        f"name = 'stride_3'\nmotion = '{strides['trials'][3]['motion']}'",
-        f"name = 'stride_3'\nsettings.mesh_intervals = 30\n"
-        f"motion = '{strides['trials'][3]['motion']}'"))
+    manifest.write_text(
+        text.replace(
+            f"name = 'stride_3'\nmotion = '{strides['trials'][3]['motion']}'",
+            f"name = 'stride_3'\nsettings.mesh_intervals = 30\n"
+            f"motion = '{strides['trials'][3]['motion']}'",
+        )
+    )
     third = solve_many(manifest, workers=2, progress=False)
-    assert third.row("stride_3")["status"] == "converged"
+    assert third.row("stride_3")["status"] == "converged", third.row("stride_3")
     assert "configuration changed (settings)" in third.row("stride_3")["note"]
     assert third.n_skipped == 4
     assert _stamp(root / "stride_3") != before[3]
-    assert json.loads((root / "stride_3" / "config.json").read_text())["settings"][
-        "mesh_intervals"] == 30
+    assert (
+        json.loads((root / "stride_3" / "config.json").read_text())["settings"]["mesh_intervals"]
+        == 30
+    )
 
 
 @pytest.mark.slow
@@ -169,8 +197,11 @@ def test_worker_killed_mid_trial_is_reported_and_resumed(strides, tmp_path):
     root = tmp_path / "results"
     # The victim is solved on a finer Radau mesh (a few seconds) so it is surely still running.
     text = f"output_root = '{root}'\n" + _base_toml(strides)
-    text += _trial_toml("victim", strides["trials"][1], **{
-        "settings.transcription": "radau", "settings.mesh_intervals": 120})
+    text += _trial_toml(
+        "victim",
+        strides["trials"][1],
+        **{"settings.transcription": "radau", "settings.mesh_intervals": 120},
+    )
     text += _trial_toml("stride_2", strides["trials"][2])
     text += _trial_toml("stride_4", strides["trials"][4])
     manifest = tmp_path / "crash.toml"
@@ -203,8 +234,8 @@ def test_worker_killed_mid_trial_is_reported_and_resumed(strides, tmp_path):
     victim = summary.row("victim")
     assert victim["status"] == "crashed", victim
     assert "worker process running this trial died" in victim["error"]
-    assert summary.row("stride_2")["status"] == "converged"
-    assert summary.row("stride_4")["status"] == "converged"
+    assert summary.row("stride_2")["status"] == "converged", summary.rows
+    assert summary.row("stride_4")["status"] == "converged", summary.rows
     assert summary.exit_code == 1
     # The killed trial left no folder that looks finished: only its hidden staging folder.
     assert not (root / "victim").exists()
@@ -214,9 +245,9 @@ def test_worker_killed_mid_trial_is_reported_and_resumed(strides, tmp_path):
 
     before = _stamp(root / "stride_2")
     rerun = solve_many(manifest, workers=2, progress=False)
-    assert rerun.row("victim")["status"] == "converged"
-    assert rerun.row("stride_2")["status"] == "skipped"
-    assert rerun.row("stride_4")["status"] == "skipped"
+    assert rerun.row("victim")["status"] == "converged", rerun.row("victim")
+    assert rerun.row("stride_2")["status"] == "skipped", (summary.rows, rerun.rows)
+    assert rerun.row("stride_4")["status"] == "skipped", (summary.rows, rerun.rows)
     assert rerun.exit_code == 0
     assert _stamp(root / "stride_2") == before
     assert check_results(root / "victim", trials[0].config)[0]
@@ -240,8 +271,9 @@ mesh_intervals = 40
 def test_toml_manifest_base_file_overrides_and_outputs(tmp_path):
     (tmp_path / "cfg").mkdir()
     (tmp_path / "cfg" / "base.toml").write_text(BASE)
-    (tmp_path / "cfg" / "full.toml").write_text(BASE.replace('motion = "default_IK.mot"',
-                                                             'motion = "full_IK.mot"'))
+    (tmp_path / "cfg" / "full.toml").write_text(
+        BASE.replace('motion = "default_IK.mot"', 'motion = "full_IK.mot"')
+    )
     manifest = tmp_path / "m.toml"
     manifest.write_text("""
 base = "cfg/base.toml"
@@ -280,7 +312,8 @@ overrides."soleus_r".tendon_stiffness = 20
     assert d.config.filter.cutoff_hz == 8
     assert d.config.overrides == {"soleus_r": {"tendon_stiffness": 20}}
     assert load_manifest(manifest, output_root=tmp_path / "x").trials[0].output == (
-        tmp_path / "x" / "a")
+        tmp_path / "x" / "a"
+    )
     # The payload shipped to a worker is plain JSON and rebuilds the same configuration.
     payload = json.loads(json.dumps(a.payload()))
     assert TrialConfig.model_validate(payload["config"]).settings.mesh_intervals == 50
@@ -297,8 +330,11 @@ def test_toml_manifest_of_config_files_and_inline_base(tmp_path):
     assert m.trials[0].output == tmp_path / "out" / "one"
 
     inline = tmp_path / "inline.toml"
-    inline.write_text("[base]\n" + BASE.split("[settings]")[0]
-                      + "settings.formulation = 'F2'\n[[trials]]\nname = 'x'\n")
+    inline.write_text(
+        "[base]\n"
+        + BASE.split("[settings]")[0]
+        + "settings.formulation = 'F2'\n[[trials]]\nname = 'x'\n"
+    )
     (trial,) = load_manifest(inline).trials
     assert trial.config.settings.formulation.value == "F2"
     assert trial.config.model == tmp_path / "model.osim"
@@ -311,7 +347,8 @@ def test_csv_manifest(tmp_path):
         "# a comment line\n"
         "name,base,motion,moments,window_s,settings.mesh_intervals,muscles\n"
         "s1,base.toml,s1_IK.mot,s1_ID.mot,2.9 3.3,30,soleus_r med_gas_r\n"
-        "s2,base.toml,s2_IK.mot,s2_ID.mot,,,\n")
+        "s2,base.toml,s2_IK.mot,s2_ID.mot,,,\n"
+    )
     s1, s2 = load_manifest(manifest).trials
     assert s1.config.window_s == (2.9, 3.3) and s1.config.settings.mesh_intervals == 30
     assert s1.config.muscles == ["soleus_r", "med_gas_r"]
@@ -320,21 +357,29 @@ def test_csv_manifest(tmp_path):
     assert s2.output == tmp_path / "trials_results" / "s2"
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("trails = []\n", "unknown top-level key 'trails' (did you mean trials?)"),
-    ("[[trials]]\nname = 'x'\nwindw_s = [1, 2]\n", "trial 1 ('x'): unknown key 'windw_s'"),
-    ("[[trials]]\nname = 'x'\nmotion = 'a.mot'\n",
-     "trial 1 ('x'): missing 'model', 'moments', 'coordinates'. Give a 'base'"),
-    ("base = 'no_such_base.toml'\n[[trials]]\nname = 'x'\n",
-     "base configuration file"),
-    ("[[trials]]\nname = 'x'\nbase = 'base.toml'\nsettings.formulation = 'F9'\n",
-     "trial 1 ('x') is invalid:\n  field 'settings.formulation'"),
-    ("base = 'base.toml'\n[[trials]]\nname = 'x'\n[[trials]]\nname = 'x'\n",
-     "trial 2 ('x'): the same name 'x' as trial 1"),
-    ("base = 'base.toml'\n[[trials]]\nname = '../up'\n", "cannot be a folder name"),
-    ("[[trials]\n", "is not valid TOML"),
-    ("output_root = 'r'\n", "lists no trials"),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("trails = []\n", "unknown top-level key 'trails' (did you mean trials?)"),
+        ("[[trials]]\nname = 'x'\nwindw_s = [1, 2]\n", "trial 1 ('x'): unknown key 'windw_s'"),
+        (
+            "[[trials]]\nname = 'x'\nmotion = 'a.mot'\n",
+            "trial 1 ('x'): missing 'model', 'moments', 'coordinates'. Give a 'base'",
+        ),
+        ("base = 'no_such_base.toml'\n[[trials]]\nname = 'x'\n", "base configuration file"),
+        (
+            "[[trials]]\nname = 'x'\nbase = 'base.toml'\nsettings.formulation = 'F9'\n",
+            "trial 1 ('x') is invalid:\n  field 'settings.formulation'",
+        ),
+        (
+            "base = 'base.toml'\n[[trials]]\nname = 'x'\n[[trials]]\nname = 'x'\n",
+            "trial 2 ('x'): the same name 'x' as trial 1",
+        ),
+        ("base = 'base.toml'\n[[trials]]\nname = '../up'\n", "cannot be a folder name"),
+        ("[[trials]\n", "is not valid TOML"),
+        ("output_root = 'r'\n", "lists no trials"),
+    ],
+)
 def test_manifest_errors_name_the_file_and_trial(tmp_path, text, expected):
     (tmp_path / "base.toml").write_text(BASE)
     manifest = tmp_path / "bad_manifest.toml"
@@ -346,10 +391,13 @@ def test_manifest_errors_name_the_file_and_trial(tmp_path, text, expected):
     assert expected in message
 
 
-@pytest.mark.parametrize("header, expected", [
-    ("name,base,motoin", "bad CSV header: unknown column 'motoin' (did you mean motion?)"),
-    ("name,base,settings.x,name", "bad CSV header: repeated column(s) ['name']"),
-])
+@pytest.mark.parametrize(
+    "header, expected",
+    [
+        ("name,base,motoin", "bad CSV header: unknown column 'motoin' (did you mean motion?)"),
+        ("name,base,settings.x,name", "bad CSV header: repeated column(s) ['name']"),
+    ],
+)
 def test_csv_header_errors_name_the_file(tmp_path, header, expected):
     manifest = tmp_path / "bad.csv"
     manifest.write_text(header + "\na,base.toml,a.mot,a\n")
@@ -380,13 +428,21 @@ def _fake_results(folder: Path, config: TrialConfig, converged=True, marker=True
     from muscle_redundancy.batch import input_digests
 
     folder.mkdir(parents=True)
-    (folder / "summary.json").write_text(json.dumps(
-        {"converged": converged, "iterations": 7, "objective": 0.5,
-         "max_reserve_torque_Nm": 0.1}))
+    (folder / "summary.json").write_text(
+        json.dumps(
+            {
+                "converged": converged,
+                "iterations": 7,
+                "objective": 0.5,
+                "max_reserve_torque_Nm": 0.1,
+            }
+        )
+    )
     (folder / "config.json").write_text(config.with_changes({"output": str(folder)}).to_json())
     if marker:
-        (folder / BATCH_MARKER).write_text(json.dumps(
-            {"input_digests": input_digests(config), "wall_time_s": 1.0, "worker": "w"}))
+        (folder / BATCH_MARKER).write_text(
+            json.dumps({"input_digests": input_digests(config), "wall_time_s": 1.0, "worker": "w"})
+        )
 
 
 @pytest.fixture()
@@ -394,8 +450,10 @@ def fake_trial(tmp_path):
     for name in ("model.osim", "a_IK.mot", "a_ID.mot"):
         (tmp_path / name).write_text(name)
     manifest = tmp_path / "m.toml"
-    manifest.write_text("[base]\nmodel = 'model.osim'\ncoordinates = ['knee_angle_r']\n"
-                        "[[trials]]\nname = 'a'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n")
+    manifest.write_text(
+        "[base]\nmodel = 'model.osim'\ncoordinates = ['knee_angle_r']\n"
+        "[[trials]]\nname = 'a'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n"
+    )
     return manifest, load_manifest(manifest).trials[0]
 
 

@@ -119,8 +119,19 @@ _ENTRY_KEYS = ("config", "base", "window_start_s", "window_end_s")
 _LIST_FIELDS = ("coordinates", "muscles")
 #: Statuses of a trial in the summary; "converged" and "skipped" are successes.
 SUCCESS = ("converged", "skipped")
-COLUMNS = ("trial", "status", "converged", "iterations", "objective", "max_reserve_Nm",
-           "wall_time_s", "output", "worker", "note", "error")
+COLUMNS = (
+    "trial",
+    "status",
+    "converged",
+    "iterations",
+    "objective",
+    "max_reserve_Nm",
+    "wall_time_s",
+    "output",
+    "worker",
+    "note",
+    "error",
+)
 
 
 class ManifestError(TrialInputError):
@@ -139,8 +150,11 @@ class BatchTrial:
     def payload(self) -> dict:
         """What is shipped to a worker: plain JSON data, no objects."""
         config = self.config.with_changes({"output": str(self.output)})
-        return {"name": self.name, "output": str(self.output),
-                "config": config.model_dump(mode="json")}
+        return {
+            "name": self.name,
+            "output": str(self.output),
+            "config": config.model_dump(mode="json"),
+        }
 
 
 @dataclass
@@ -201,8 +215,10 @@ def _resolve_paths(data: dict, folder: Path) -> dict:
 def _read_config_file(path: Path, where: str, what: str) -> dict:
     """A .toml/.json configuration as a dict, its paths made absolute; name defaults to stem."""
     if not path.is_file():
-        raise ManifestError(f"{where}: {what} file {str(path)!r} does not exist; check the path "
-                            "(relative paths are relative to the manifest's folder)")
+        raise ManifestError(
+            f"{where}: {what} file {str(path)!r} does not exist; check the path "
+            "(relative paths are relative to the manifest's folder)"
+        )
     try:
         if path.suffix.lower() == ".json":
             data = json.loads(path.read_text(encoding="utf-8"))
@@ -225,8 +241,9 @@ def _check_keys(keys: Iterable[str], allowed: Iterable[str], where: str, what: s
         if head not in allowed:
             close = difflib.get_close_matches(head, allowed, n=3)
             hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            raise ManifestError(f"{where}: unknown {what} {key!r}{hint}. Known: "
-                                f"{', '.join(allowed)}.")
+            raise ManifestError(
+                f"{where}: unknown {what} {key!r}{hint}. Known: {', '.join(allowed)}."
+            )
 
 
 def _trial_fields() -> list[str]:
@@ -249,8 +266,7 @@ def _window_from(entry: dict, where: str) -> None:
         if start is None or end is None:
             raise ManifestError(f"{where}: give both window_start_s and window_end_s")
         if "window_s" in entry:
-            raise ManifestError(f"{where}: give window_s or window_start_s/window_end_s, "
-                                "not both")
+            raise ManifestError(f"{where}: give window_s or window_start_s/window_end_s, not both")
         entry["window_s"] = [start, end]
     window = entry.get("window_s")
     if isinstance(window, str):
@@ -258,20 +274,29 @@ def _window_from(entry: dict, where: str) -> None:
         try:
             entry["window_s"] = [float(p) for p in parts]
         except ValueError:
-            raise ManifestError(f"{where}: window_s {window!r}: expected two times in s, e.g. "
-                                "'2.99 3.39'") from None
+            raise ManifestError(
+                f"{where}: window_s {window!r}: expected two times in s, e.g. '2.99 3.39'"
+            ) from None
 
 
 def _safe_name(name: str, where: str) -> str:
     name = str(name).strip()
-    if not name or name.startswith(".") or any(c in name for c in "/\\:*?\"<>|"):
-        raise ManifestError(f"{where}: trial name {name!r} cannot be a folder name; use letters, "
-                            "digits, '_', '-' (not starting with '.')")
+    if not name or name.startswith(".") or any(c in name for c in '/\\:*?"<>|'):
+        raise ManifestError(
+            f"{where}: trial name {name!r} cannot be a folder name; use letters, "
+            "digits, '_', '-' (not starting with '.')"
+        )
     return name
 
 
-def _build_trial(entry: dict, index: int, manifest_path: Path | None, base_dir: Path,
-                 base: dict | None, output_root: Path) -> BatchTrial:
+def _build_trial(
+    entry: dict,
+    index: int,
+    manifest_path: Path | None,
+    base_dir: Path,
+    base: dict | None,
+    output_root: Path,
+) -> BatchTrial:
     name_hint = entry.get("name") if isinstance(entry.get("name"), str) else None
     where = _where(manifest_path, index, name_hint)
     allowed = [*_ENTRY_KEYS, *_trial_fields()]
@@ -282,11 +307,13 @@ def _build_trial(entry: dict, index: int, manifest_path: Path | None, base_dir: 
         raise ManifestError(f"{where}: give 'config' (a full configuration) or 'base', not both")
     own_output = entry.get("output")
     if "config" in entry:
-        start = _read_config_file(Path(base_dir / Path(entry.pop("config")).expanduser()), where,
-                                  "configuration")
+        start = _read_config_file(
+            Path(base_dir / Path(entry.pop("config")).expanduser()), where, "configuration"
+        )
     elif "base" in entry:
-        start = _read_config_file(Path(base_dir / Path(entry.pop("base")).expanduser()), where,
-                                  "base configuration")
+        start = _read_config_file(
+            Path(base_dir / Path(entry.pop("base")).expanduser()), where, "base configuration"
+        )
         start.pop("name", None)
     elif base is not None:
         start = base
@@ -318,8 +345,7 @@ def _build_trial(entry: dict, index: int, manifest_path: Path | None, base_dir: 
         if isinstance(error, ValidationError):
             raise ManifestError(format_validation_error(error, where)) from None
         raise
-    return BatchTrial(name=name, config=config, output=Path(os.path.abspath(output)),
-                      entry=index)
+    return BatchTrial(name=name, config=config, output=Path(os.path.abspath(output)), entry=index)
 
 
 def _check_unique(trials: list[BatchTrial], path) -> None:
@@ -329,7 +355,8 @@ def _check_unique(trials: list[BatchTrial], path) -> None:
             if (what, key) in seen:
                 raise ManifestError(
                     f"{_where(path, t.entry, t.name)}: the same {what} {key!r} as trial "
-                    f"{seen[(what, key)]}; give each trial its own 'name' (or 'output')")
+                    f"{seen[(what, key)]}; give each trial its own 'name' (or 'output')"
+                )
             seen[(what, key)] = t.entry
 
 
@@ -342,8 +369,10 @@ def _load_toml_manifest(path: Path) -> tuple[list[dict], Any, Any]:
     _check_keys(data, _MANIFEST_KEYS, _where(path), "top-level key")
     trials = data.get("trials")
     if not isinstance(trials, list) or not trials:
-        raise ManifestError(f"manifest {str(path)!r} lists no trials: add [[trials]] tables "
-                            "(or trials = [\"a.toml\", ...])")
+        raise ManifestError(
+            f"manifest {str(path)!r} lists no trials: add [[trials]] tables "
+            '(or trials = ["a.toml", ...])'
+        )
     entries = []
     for i, item in enumerate(trials, start=1):
         if isinstance(item, str):
@@ -351,8 +380,9 @@ def _load_toml_manifest(path: Path) -> tuple[list[dict], Any, Any]:
         elif isinstance(item, dict):
             entries.append(dict(item))
         else:
-            raise ManifestError(f"{_where(path, i)}: expected a configuration file path or a "
-                                f"table, got {item!r}")
+            raise ManifestError(
+                f"{_where(path, i)}: expected a configuration file path or a table, got {item!r}"
+            )
     return entries, data.get("base"), data.get("output_root")
 
 
@@ -366,8 +396,10 @@ def _load_csv_manifest(path: Path) -> list[dict]:
     try:
         header = [h.strip() for h in next(reader)]
     except StopIteration:
-        raise ManifestError(f"manifest {str(path)!r} is empty; the first line must name the "
-                            "columns (name, base or config, motion, moments, ...)") from None
+        raise ManifestError(
+            f"manifest {str(path)!r} is empty; the first line must name the "
+            "columns (name, base or config, motion, moments, ...)"
+        ) from None
     allowed = [*_ENTRY_KEYS, *_trial_fields()]
     for column in header:
         head = column.split(".")[0]
@@ -377,16 +409,19 @@ def _load_csv_manifest(path: Path) -> list[dict]:
             raise ManifestError(
                 f"manifest {str(path)!r}: bad CSV header: unknown column {column!r}{hint}. "
                 f"Columns can be: {', '.join(allowed)}, or dotted fields "
-                "(settings.mesh_intervals)")
+                "(settings.mesh_intervals)"
+            )
     repeated = sorted({h for h in header if header.count(h) > 1})
     if repeated:
-        raise ManifestError(f"manifest {str(path)!r}: bad CSV header: repeated column(s) "
-                            f"{repeated}")
+        raise ManifestError(
+            f"manifest {str(path)!r}: bad CSV header: repeated column(s) {repeated}"
+        )
     entries = []
     for i, row in enumerate(reader, start=1):
         if len(row) > len(header):
-            raise ManifestError(f"{_where(path, i)}: {len(row)} cells but the header has "
-                                f"{len(header)} columns")
+            raise ManifestError(
+                f"{_where(path, i)}: {len(row)} cells but the header has {len(header)} columns"
+            )
         entry = {}
         for column, cell in zip(header, row, strict=False):
             value = _parse_cell(cell)
@@ -402,8 +437,9 @@ def _load_csv_manifest(path: Path) -> list[dict]:
     return entries
 
 
-def load_manifest(path: str | os.PathLike, output_root: str | os.PathLike | None = None
-                  ) -> Manifest:
+def load_manifest(
+    path: str | os.PathLike, output_root: str | os.PathLike | None = None
+) -> Manifest:
     """Read and validate a TOML or CSV manifest (every trial's configuration is validated).
 
     Raises :class:`ManifestError` naming the manifest file and the trial.
@@ -428,17 +464,18 @@ def load_manifest(path: str | os.PathLike, output_root: str | os.PathLike | None
         out_root = folder / f"{path.stem}_results"
     out_root = Path(os.path.abspath(out_root))
     if isinstance(base, str):
-        base = _read_config_file(folder / Path(base).expanduser(), _where(path),
-                                 "base configuration")
+        base = _read_config_file(
+            folder / Path(base).expanduser(), _where(path), "base configuration"
+        )
         base.pop("name", None)
     elif isinstance(base, dict):
         _check_keys(_nest(base), _trial_fields(), f"{_where(path)}, [base]", "field")
         base = _resolve_paths(_nest(base), folder)
     elif base is not None:
-        raise ManifestError(f"{_where(path)}: 'base' must be a configuration file path or a "
-                            "table")
-    trials = [_build_trial(e, i, path, folder, base, out_root)
-              for i, e in enumerate(entries, start=1)]
+        raise ManifestError(f"{_where(path)}: 'base' must be a configuration file path or a table")
+    trials = [
+        _build_trial(e, i, path, folder, base, out_root) for i, e in enumerate(entries, start=1)
+    ]
     _check_unique(trials, path)
     return Manifest(path=path, trials=trials, output_root=out_root)
 
@@ -468,8 +505,10 @@ def _as_manifest(manifest_or_configs, output_root) -> Manifest:
         elif isinstance(item, str | os.PathLike):
             config = TrialConfig.load(item)
         else:
-            raise ManifestError(f"{_where(None, i)}: expected a TrialConfig, a dict or a "
-                                f"configuration file, got {type(item).__name__}")
+            raise ManifestError(
+                f"{_where(None, i)}: expected a TrialConfig, a dict or a "
+                f"configuration file, got {type(item).__name__}"
+            )
         name = _safe_name(config.trial_name, _where(None, i))
         trials.append(BatchTrial(name=name, config=config, output=root / name, entry=i))
     if not trials:
@@ -539,8 +578,11 @@ def check_results(folder: str | os.PathLike, config: TrialConfig) -> tuple[bool,
         return False, f"{BATCH_MARKER} unreadable"
     current = input_digests(config)
     if recorded != current:
-        changed = sorted(k for k in set(current) | set(recorded or {})
-                         if (recorded or {}).get(k) != current.get(k))
+        changed = sorted(
+            k
+            for k in set(current) | set(recorded or {})
+            if (recorded or {}).get(k) != current.get(k)
+        )
         return False, f"input file(s) changed: {', '.join(changed)}"
     return True, "complete results found"
 
@@ -550,8 +592,11 @@ def _stale(folder: Path) -> list[Path]:
     if not parent.is_dir():
         return []
     pattern = f".{folder.name}."
-    return [p for p in parent.iterdir()
-            if p.name.startswith(pattern) and (p.name.endswith(".partial") or ".old-" in p.name)]
+    return [
+        p
+        for p in parent.iterdir()
+        if p.name.startswith(pattern) and (p.name.endswith(".partial") or ".old-" in p.name)
+    ]
 
 
 def _clean_stale(folder: Path) -> int:
@@ -570,6 +615,12 @@ def _row(name: str, status: str, output=None, **values) -> dict:
     return row
 
 
+def _daemonic() -> bool:
+    import multiprocessing
+
+    return bool(multiprocessing.current_process().daemon)
+
+
 def run_trial(payload: dict) -> dict:
     """Solve one trial on a worker: build it from the JSON configuration, solve, write the
     results folder atomically; returns a small JSON-ready dict (never raises for a bad trial)."""
@@ -583,23 +634,51 @@ def run_trial(payload: dict) -> dict:
     try:
         config = TrialConfig.model_validate(payload["config"])
         final.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial",
-                                        dir=final.parent))
-        (staging / "worker.json").write_text(json.dumps({
-            "trial": name, "pid": os.getpid(), "host": socket.gethostname(),
-            "started": _dt.datetime.now().isoformat(timespec="seconds")}), encoding="utf-8")
+        staging = Path(
+            tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent)
+        )
+        (staging / "worker.json").write_text(
+            json.dumps(
+                {
+                    "trial": name,
+                    "pid": os.getpid(),
+                    "host": socket.gethostname(),
+                    "started": _dt.datetime.now().isoformat(timespec="seconds"),
+                }
+            ),
+            encoding="utf-8",
+        )
         result = staging / "result"
+        to_solve = config
+        if getattr(config.settings, "parallel_workers", 1) > 1 and _daemonic():
+            # A daemonic worker process cannot start processes; the parts give the same result
+            # one after the other (the batch already runs trials in parallel).
+            to_solve = config.with_changes({"settings.parallel_workers": 1})
+            notes.append(
+                "settings.parallel_workers ignored on this Dask worker (a daemonic process "
+                "cannot start processes; start workers with distributed.worker.daemon: false): "
+                "independent parts solved one after the other"
+            )
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            solution = solve_config(config, output=result)
-        notes = list(dict.fromkeys(str(w.message) for w in caught))
+            solution = solve_config(to_solve, output=result)
+        notes += list(dict.fromkeys(str(w.message) for w in caught))
         effective = config.with_changes({"output": str(final)})
         (result / CONFIG_FILE).write_text(effective.to_json() + "\n", encoding="utf-8")
         wall = time.perf_counter() - started
-        (result / BATCH_MARKER).write_text(json.dumps({
-            "trial": name, "worker": worker, "wall_time_s": wall,
-            "finished": _dt.datetime.now().isoformat(timespec="seconds"),
-            "input_digests": input_digests(config)}, indent=2), encoding="utf-8")
+        (result / BATCH_MARKER).write_text(
+            json.dumps(
+                {
+                    "trial": name,
+                    "worker": worker,
+                    "wall_time_s": wall,
+                    "finished": _dt.datetime.now().isoformat(timespec="seconds"),
+                    "input_digests": input_digests(config),
+                },
+                indent=2,
+            ),
+            encoding="utf-8",
+        )
         if final.exists():
             aside = final.with_name(f".{final.name}.old-{os.getpid()}-{time.time_ns()}")
             os.replace(final, aside)
@@ -608,20 +687,42 @@ def run_trial(payload: dict) -> dict:
         else:
             os.replace(result, final)
         status = "converged" if solution.converged else "not converged"
-        return _row(name, status, final, converged=bool(solution.converged),
-                    iterations=int(solution.iterations), objective=float(solution.objective),
-                    max_reserve_Nm=float(solution.max_reserve_torque_Nm), wall_time_s=wall,
-                    worker=worker, note="; ".join(notes)[:2000] or None,
-                    error=None if solution.converged else
-                    f"IPOPT: {solution.status} after {solution.iterations} iterations")
+        return _row(
+            name,
+            status,
+            final,
+            converged=bool(solution.converged),
+            iterations=int(solution.iterations),
+            objective=float(solution.objective),
+            max_reserve_Nm=float(solution.max_reserve_torque_Nm),
+            wall_time_s=wall,
+            worker=worker,
+            note="; ".join(notes)[:2000] or None,
+            error=None
+            if solution.converged
+            else f"IPOPT: {solution.status} after {solution.iterations} iterations",
+        )
     except TrialInputError as error:
-        return _row(name, "input error", final, converged=False, worker=worker,
-                    wall_time_s=time.perf_counter() - started, error=str(error))
+        return _row(
+            name,
+            "input error",
+            final,
+            converged=False,
+            worker=worker,
+            wall_time_s=time.perf_counter() - started,
+            error=str(error),
+        )
     except Exception as error:  # any failure of this trial is recorded, not raised
-        return _row(name, "error", final, converged=False, worker=worker,
-                    wall_time_s=time.perf_counter() - started,
-                    error=f"{type(error).__name__}: {error}",
-                    traceback=traceback.format_exc(limit=8))
+        return _row(
+            name,
+            "error",
+            final,
+            converged=False,
+            worker=worker,
+            wall_time_s=time.perf_counter() - started,
+            error=f"{type(error).__name__}: {error}",
+            traceback=traceback.format_exc(limit=8),
+        )
     finally:
         if staging is not None:
             shutil.rmtree(staging, ignore_errors=True)
@@ -687,10 +788,15 @@ class BatchSummary:
 
     def to_dict(self) -> dict:
         return {
-            "manifest": self.manifest, "output_root": str(self.output_root),
-            "wall_time_s": self.wall_time_s, "workers": self.workers,
-            "scheduler": self.scheduler, "counts": self.counts(),
-            "all_succeeded": self.all_succeeded, **self.extra, "trials": self.rows,
+            "manifest": self.manifest,
+            "output_root": str(self.output_root),
+            "wall_time_s": self.wall_time_s,
+            "workers": self.workers,
+            "scheduler": self.scheduler,
+            "counts": self.counts(),
+            "all_succeeded": self.all_succeeded,
+            **self.extra,
+            "trials": self.rows,
         }
 
     def write(self, folder: str | os.PathLike | None = None) -> tuple[Path, Path]:
@@ -719,12 +825,19 @@ class BatchSummary:
         from rich.table import Table
 
         colors = {"converged": "green", "skipped": "cyan", "not converged": "yellow"}
-        table = Table(title=f"batch: {len(self.rows)} trials, {self.n_converged} solved now, "
-                      f"{self.n_skipped} skipped (done), {self.n_failed} failed, "
-                      f"{self.wall_time_s:.1f} s")
-        for column, justify in (("trial", "left"), ("status", "left"), ("iterations", "right"),
-                                ("objective", "right"), ("max reserve N m", "right"),
-                                ("wall s", "right")):
+        table = Table(
+            title=f"batch: {len(self.rows)} trials, {self.n_converged} solved now, "
+            f"{self.n_skipped} skipped (done), {self.n_failed} failed, "
+            f"{self.wall_time_s:.1f} s"
+        )
+        for column, justify in (
+            ("trial", "left"),
+            ("status", "left"),
+            ("iterations", "right"),
+            ("objective", "right"),
+            ("max reserve N m", "right"),
+            ("wall s", "right"),
+        ):
             table.add_column(column, justify=justify)
 
         def fmt(value, spec):
@@ -732,9 +845,14 @@ class BatchSummary:
 
         for r in self.rows:
             color = colors.get(r["status"], "red")
-            table.add_row(r["trial"], f"[{color}]{r['status']}[/{color}]",
-                          fmt(r.get("iterations"), "d"), fmt(r.get("objective"), ".6g"),
-                          fmt(r.get("max_reserve_Nm"), ".3f"), fmt(r.get("wall_time_s"), ".1f"))
+            table.add_row(
+                r["trial"],
+                f"[{color}]{r['status']}[/{color}]",
+                fmt(r.get("iterations"), "d"),
+                fmt(r.get("objective"), ".6g"),
+                fmt(r.get("max_reserve_Nm"), ".3f"),
+                fmt(r.get("wall_time_s"), ".1f"),
+            )
         return table
 
     def print(self, console=None) -> None:
@@ -745,11 +863,15 @@ class BatchSummary:
         console.print(self.table())
         for r in self.rows:
             if r["status"] not in SUCCESS and r.get("error"):
-                console.print(f"[red]{escape(r['trial'])}[/red] ({escape(r['status'])}): "
-                              f"{escape(str(r['error']))}", soft_wrap=True)
+                console.print(
+                    f"[red]{escape(r['trial'])}[/red] ({escape(r['status'])}): "
+                    f"{escape(str(r['error']))}",
+                    soft_wrap=True,
+                )
         if self.csv_path:
-            console.print(f"summary written to {escape(str(self.csv_path))} and "
-                          f"{escape(self.json_path.name)}")
+            console.print(
+                f"summary written to {escape(str(self.csv_path))} and {escape(self.json_path.name)}"
+            )
 
 
 def _skipped_row(trial: BatchTrial, note: str) -> dict:
@@ -758,10 +880,18 @@ def _skipped_row(trial: BatchTrial, note: str) -> dict:
         marker = json.loads((trial.output / BATCH_MARKER).read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError):
         marker = {}
-    return _row(trial.name, "skipped", trial.output, converged=True,
-                iterations=summary.get("iterations"), objective=summary.get("objective"),
-                max_reserve_Nm=summary.get("max_reserve_torque_Nm"),
-                wall_time_s=marker.get("wall_time_s"), worker=marker.get("worker"), note=note)
+    return _row(
+        trial.name,
+        "skipped",
+        trial.output,
+        converged=True,
+        iterations=summary.get("iterations"),
+        objective=summary.get("objective"),
+        max_reserve_Nm=summary.get("max_reserve_torque_Nm"),
+        wall_time_s=marker.get("wall_time_s"),
+        worker=marker.get("worker"),
+        note=note,
+    )
 
 
 def _client_for(scheduler, workers: int):
@@ -773,9 +903,14 @@ def _client_for(scheduler, workers: int):
 
     if scheduler is None:
         with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
-            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR,
-                                   scheduler_kwargs={"allowed_failures": 0})
+            cluster = LocalCluster(
+                n_workers=int(workers),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",  # any free port: batches may run side by side
+                silence_logs=logging.ERROR,
+                scheduler_kwargs={"allowed_failures": 0},
+            )
         client = Client(cluster)
         return client, [client, cluster], f"LocalCluster({int(workers)} workers)"
     if isinstance(scheduler, Client):
@@ -786,25 +921,44 @@ def _client_for(scheduler, workers: int):
     if hasattr(scheduler, "scheduler_address"):  # a dask Cluster (e.g. dask_jobqueue)
         client = Client(scheduler)
         return client, [client], str(scheduler.scheduler_address)
-    raise TypeError("scheduler must be None, an address 'tcp://host:port', a distributed "
-                    f"Client or a Cluster, not {type(scheduler).__name__}")
+    raise TypeError(
+        "scheduler must be None, an address 'tcp://host:port', a distributed "
+        f"Client or a Cluster, not {type(scheduler).__name__}"
+    )
 
 
 def _crash_row(trial: BatchTrial, error: BaseException, started: float | None) -> dict:
     from distributed import KilledWorker
 
     if isinstance(error, KilledWorker):
-        status, text = "crashed", (
-            "the worker process running this trial died (crashed, killed or out of memory); "
-            f"{type(error).__name__}: {error}")
+        status, text = (
+            "crashed",
+            (
+                "the worker process running this trial died (crashed, killed or out of memory); "
+                f"{type(error).__name__}: {error}"
+            ),
+        )
     else:
         status, text = "error", f"{type(error).__name__}: {error}"
-    return _row(trial.name, status, trial.output, converged=False, error=text,
-                wall_time_s=None if started is None else time.perf_counter() - started)
+    return _row(
+        trial.name,
+        status,
+        trial.output,
+        converged=False,
+        error=text,
+        wall_time_s=None if started is None else time.perf_counter() - started,
+    )
 
 
-def solve_many(manifest_or_configs, output_root=None, workers: int = 2, scheduler=None,
-               force: bool = False, progress: bool = True, console=None) -> BatchSummary:
+def solve_many(
+    manifest_or_configs,
+    output_root=None,
+    workers: int = 2,
+    scheduler=None,
+    force: bool = False,
+    progress: bool = True,
+    console=None,
+) -> BatchSummary:
     """Solve every trial of a manifest (or a list of TrialConfig / dicts / config files) on Dask.
 
     scheduler: None (start ``LocalCluster(n_workers=workers, threads_per_worker=1,
@@ -834,8 +988,17 @@ def solve_many(manifest_or_configs, output_root=None, workers: int = 2, schedule
     interrupted = False
     if todo:
         try:
-            _run(todo, rows, label, scheduler, workers, progress, console,
-                 len(manifest.trials), len(manifest.trials) - len(todo))
+            _run(
+                todo,
+                rows,
+                label,
+                scheduler,
+                workers,
+                progress,
+                console,
+                len(manifest.trials),
+                len(manifest.trials) - len(todo),
+            )
         except KeyboardInterrupt:
             interrupted = True
         for name, reason in reasons.items():
@@ -844,11 +1007,16 @@ def solve_many(manifest_or_configs, output_root=None, workers: int = 2, schedule
                 rows[name]["note"] = reason + (f"; {note}" if note else "")
     summary = BatchSummary(
         rows=[rows[t.name] for t in manifest.trials if t.name in rows],
-        output_root=manifest.output_root, wall_time_s=time.perf_counter() - started,
-        workers=int(workers) if scheduler is None else None, scheduler=label[0],
+        output_root=manifest.output_root,
+        wall_time_s=time.perf_counter() - started,
+        workers=int(workers) if scheduler is None else None,
+        scheduler=label[0],
         manifest=str(manifest.path) if manifest.path else None,
-        extra={"finished": _dt.datetime.now().isoformat(timespec="seconds"), "force": force,
-               "interrupted": interrupted},
+        extra={
+            "finished": _dt.datetime.now().isoformat(timespec="seconds"),
+            "force": force,
+            "interrupted": interrupted,
+        },
     )
     summary.write()
     if progress:
@@ -858,8 +1026,17 @@ def solve_many(manifest_or_configs, output_root=None, workers: int = 2, schedule
     return summary
 
 
-def _run(todo: list[BatchTrial], rows: dict, label: list, scheduler, workers, progress,
-         console, total, done_before) -> None:
+def _run(
+    todo: list[BatchTrial],
+    rows: dict,
+    label: list,
+    scheduler,
+    workers,
+    progress,
+    console,
+    total,
+    done_before,
+) -> None:
     """Solve ``todo``, filling ``rows`` (trial name -> row) as trials finish."""
     from distributed import as_completed
     from rich.progress import (
@@ -871,9 +1048,15 @@ def _run(todo: list[BatchTrial], rows: dict, label: list, scheduler, workers, pr
     )
 
     client, to_close, label[0] = _client_for(scheduler, workers)
-    bar = Progress(TextColumn("[bold]solving trials"), BarColumn(), MofNCompleteColumn(),
-                   TimeElapsedColumn(), TextColumn("{task.fields[last]}"), console=console,
-                   disable=not progress)
+    bar = Progress(
+        TextColumn("[bold]solving trials"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("{task.fields[last]}"),
+        console=console,
+        disable=not progress,
+    )
     futures: dict = {}
     started: dict = {}
     pending = list(todo)
@@ -885,8 +1068,13 @@ def _run(todo: list[BatchTrial], rows: dict, label: list, scheduler, workers, pr
 
     def submit_next() -> None:
         trial = pending.pop(0)
-        future = client.submit(run_trial, trial.payload(), retries=0, pure=False,
-                               key=f"mrs-trial-{trial.name}-{time.time_ns()}")
+        future = client.submit(
+            run_trial,
+            trial.payload(),
+            retries=0,
+            pure=False,
+            key=f"mrs-trial-{trial.name}-{time.time_ns()}",
+        )
         futures[future] = trial
         started[trial.name] = time.perf_counter()
         completed.add(future)
@@ -907,8 +1095,9 @@ def _run(todo: list[BatchTrial], rows: dict, label: list, scheduler, workers, pr
                         row = _crash_row(trial, error, started[trial.name])
                     rows[trial.name] = row
                     color = "green" if row["status"] in SUCCESS else "red"
-                    bar.update(task, advance=1,
-                               last=f"[{color}]{trial.name}: {row['status']}[/{color}]")
+                    bar.update(
+                        task, advance=1, last=f"[{color}]{trial.name}: {row['status']}[/{color}]"
+                    )
                     if pending:
                         submit_next()
             except KeyboardInterrupt:
@@ -916,8 +1105,13 @@ def _run(todo: list[BatchTrial], rows: dict, label: list, scheduler, workers, pr
                     future.cancel()
                 for trial in todo:
                     if trial.name not in rows:
-                        rows[trial.name] = _row(trial.name, "cancelled", trial.output,
-                                                converged=False, error="interrupted")
+                        rows[trial.name] = _row(
+                            trial.name,
+                            "cancelled",
+                            trial.output,
+                            converged=False,
+                            error="interrupted",
+                        )
                 raise
     finally:
         for thing in to_close:
@@ -927,8 +1121,15 @@ def _run(todo: list[BatchTrial], rows: dict, label: list, scheduler, workers, pr
                 pass
 
 
-def batch_command(manifest, workers: int = 2, scheduler: str | None = None,
-                  force: bool = False, output_root=None, *, console=None) -> int:
+def batch_command(
+    manifest,
+    workers: int = 2,
+    scheduler: str | None = None,
+    force: bool = False,
+    output_root=None,
+    *,
+    console=None,
+) -> int:
     """``mrs batch MANIFEST``: solve, print the progress and summary; returns the exit code:
     0 if every trial converged (now or earlier), 1 if any failed, 2 if the manifest is invalid
     or the scheduler cannot be reached (nothing solved), 130 if interrupted (Ctrl-C; the
@@ -938,8 +1139,15 @@ def batch_command(manifest, workers: int = 2, scheduler: str | None = None,
 
     console = console or Console()
     try:
-        summary = solve_many(manifest, output_root=output_root, workers=workers,
-                             scheduler=scheduler, force=force, progress=True, console=console)
+        summary = solve_many(
+            manifest,
+            output_root=output_root,
+            workers=workers,
+            scheduler=scheduler,
+            force=force,
+            progress=True,
+            console=console,
+        )
     except TrialInputError as error:
         console.print(f"[bold red]error:[/bold red] {escape(str(error))}", soft_wrap=True)
         return 2
