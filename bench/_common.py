@@ -97,12 +97,27 @@ def machine_info() -> dict:
     except OSError:
         load = None
     return {
+        "git": git_state(),
         "date": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
         "host": platform.node(),
         "cpus": os.cpu_count(),
         "python": sys.version.split()[0],
         "loadavg_at_start": load,
     }
+
+
+def git_state() -> dict:
+    """The commit and the uncommitted changes under src/ (the package is installed editable,
+    and others may edit it while a benchmark runs)."""
+    def git(*args):
+        try:
+            return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
+                                  timeout=30).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return None
+
+    return {"head": git("rev-parse", "--short", "HEAD"),
+            "src_changes": git("status", "--porcelain", "--", "src")}
 
 
 def loadavg() -> float | None:

@@ -4,10 +4,13 @@ complex case against its time targets.
     python bench/growth.py                      # everything (trapezoidal and Radau)
     python bench/growth.py --quick              # trapezoidal only, fewer sizes
     python bench/growth.py --only target        # just the complex-case time targets
+    python bench/growth.py --sweep-transcriptions trapezoidal --time-limit 400
 
 Case: gait2392 walking, right leg, 5 DOFs, 43 muscles, precomputed MuscleAnalysis, window
-0.516-1.95 s, fiber-length bounds [0.2, 1.8] (see README), formulation F3, arbitrary initial
-guess (the paper's case with the hardest start). Every figure is the wall time of
+0.516-1.95 s, fiber-length bounds [0.2, 1.8] (see README), formulation F3. The target runs start
+from the arbitrary guess (the paper's case with the hardest start); the sweeps from
+``--sweep-guess`` (default: the static-optimization hot start, the package default), with an
+IPOPT wall-time limit per solve (``--time-limit``; a capped run makes the slope a lower bound). Every figure is the wall time of
 ``solve(trial, settings)``: NLP build, initial guess, IPOPT, collecting the solution (the trial is
 loaded once before; its load time is reported separately).
 
@@ -90,17 +93,21 @@ def duplicated(trial, copies: int):
                  f"{trial.name}_x{copies}", dict(trial.metadata))
 
 
-def settings_for(transcription: str, intervals: int):
+def settings_for(transcription: str, intervals: int, guess: str = "arbitrary",
+                 time_limit: float | None = None):
     from muscle_redundancy.problem.settings import Settings
 
-    return Settings(formulation="F3", initial_guess="arbitrary", transcription=transcription,
-                    mesh_intervals=intervals, fiber_length_bounds=COMPLEX_FIBER_BOUNDS)
+    solver = {"options": {"max_wall_time": float(time_limit)}} if time_limit else {}
+    return Settings(formulation="F3", initial_guess=guess, transcription=transcription,
+                    mesh_intervals=intervals, fiber_length_bounds=COMPLEX_FIBER_BOUNDS,
+                    solver=solver)
 
 
-def timed_solve(trial, transcription: str, intervals: int) -> dict:
+def timed_solve(trial, transcription: str, intervals: int, guess: str = "arbitrary",
+                time_limit: float | None = None) -> dict:
     from muscle_redundancy.solving.solve import solve
 
-    settings = settings_for(transcription, intervals)
+    settings = settings_for(transcription, intervals, guess, time_limit)
     load = loadavg()
     started = time.perf_counter()
     solution = solve(trial, settings, raise_on_failure=False)
@@ -108,6 +115,7 @@ def timed_solve(trial, transcription: str, intervals: int) -> dict:
     row = {
         "muscles": len(trial.muscles),
         "transcription": transcription,
+        "guess": guess,
         "mesh_intervals": intervals,
         "converged": solution.converged,
         "status": solution.status,
@@ -171,6 +179,16 @@ def profiled_solve(trial, transcription: str, intervals: int) -> dict:
     return out
 
 
+def _partial(data: dict) -> None:
+    """Rows so far (results/growth_partial.json), in case a long run is stopped."""
+    import json
+
+    from _common import RESULTS, _json_default
+
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "growth_partial.json").write_text(json.dumps(data, default=_json_default))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true",
@@ -179,11 +197,25 @@ def main(argv=None) -> int:
                         help="comma-separated (default trapezoidal,radau; --quick: trapezoidal)")
     parser.add_argument("--only", choices=["all", "target", "muscles", "mesh"], default="all")
     parser.add_argument("--repeats", type=int, default=2, help="runs of each target case")
+    parser.add_argument("--sweep-transcriptions", default=None,
+                        help="transcriptions of the sweeps (default: --transcriptions)")
+    parser.add_argument("--copies", default=None, help="muscle copies, e.g. 1,2,4")
+    parser.add_argument("--intervals", default=None, help="mesh intervals, e.g. 50,100,200,400")
+    parser.add_argument("--sweep-guess", choices=["arbitrary", "static-optimization"],
+                        default="static-optimization",
+                        help="initial guess of the sweeps (the target case is always "
+                             "arbitrary)")
+    parser.add_argument("--time-limit", type=float, default=600.0,
+                        help="IPOPT max_wall_time per sweep solve, s")
     args = parser.parse_args(argv)
     transcriptions = (args.transcriptions.split(",") if args.transcriptions
                       else ["trapezoidal"] if args.quick else ["trapezoidal", "radau"])
-    copies_list = [1, 2] if args.quick else [1, 2, 4]
-    intervals_list = [50, 100, 200] if args.quick else [50, 100, 200, 400]
+    sweep_transcriptions = (args.sweep_transcriptions.split(",")
+                            if args.sweep_transcriptions else transcriptions)
+    copies_list = ([int(c) for c in args.copies.split(",")] if args.copies
+                   else [1, 2] if args.quick else [1, 2, 4])
+    intervals_list = ([int(n) for n in args.intervals.split(",")] if args.intervals
+                      else [50, 100, 200] if args.quick else [50, 100, 200, 400])
 
     info = machine_info()
     print(f"growth.py {info['date']}, load {info['loadavg_at_start']}")
@@ -206,20 +238,25 @@ def main(argv=None) -> int:
                                        f"{transcription}, wall incl. build", best, "<=", limit,
                                        " s"))
             data["profile"].append(profiled_solve(trial, transcription, 100))
+            _partial(data)
 
     if args.only in ("all", "muscles"):
         print("muscles (100 intervals):")
-        for transcription in transcriptions:
+        for transcription in sweep_transcriptions:
             for copies in copies_list:
-                data["muscles"].append(timed_solve(duplicated(trial, copies), transcription, 100))
+                data["muscles"].append(timed_solve(duplicated(trial, copies), transcription, 100,
+                                                   args.sweep_guess, args.time_limit))
+                _partial(data)
     if args.only in ("all", "mesh"):
         print("mesh intervals (43 muscles):")
-        for transcription in transcriptions:
+        for transcription in sweep_transcriptions:
             for n in intervals_list:
-                data["mesh"].append(timed_solve(trial, transcription, n))
+                data["mesh"].append(timed_solve(trial, transcription, n, args.sweep_guess,
+                                                args.time_limit))
+                _partial(data)
 
     for kind, key in (("muscles", "muscles"), ("mesh", "mesh_intervals")):
-        for transcription in transcriptions:
+        for transcription in sweep_transcriptions:
             rows = [r for r in data[kind] if r["transcription"] == transcription]
             if len(rows) < 2:
                 continue
@@ -238,14 +275,15 @@ def main(argv=None) -> int:
     md = [f"# Growth of our solve time ({info['date']})", "",
           f"Machine: {info['cpus']} CPUs, load average at start {info['loadavg_at_start']}, "
           f"at end {data['loadavg_at_end']} (other work may have shared the machine).",
-          "Case: gait2392 right leg, F3, arbitrary guess, fiber-length bounds [0.2, 1.8]. "
+          "Case: gait2392 right leg, F3, fiber-length bounds [0.2, 1.8]; the target runs start "
+          f"from the arbitrary guess, the sweeps from the {args.sweep_guess} guess. "
           "Times are wall seconds of `solve()` (build + guess + IPOPT + solution); "
           f"loading the trial took {load_s:.2f} s.", "", "## Targets", "", targets_md(targets)]
-    header = ["muscles", "transcription", "intervals", "converged", "iterations", "objective",
+    header = ["muscles", "transcription", "guess", "intervals", "converged", "iterations", "objective",
               "total s", "IPOPT s", "build+guess s", "ms/iteration", "NLP vars", "load"]
 
     def rows_of(rows):
-        return [[r["muscles"], r["transcription"], r["mesh_intervals"], r["converged"],
+        return [[r["muscles"], r["transcription"], r["guess"], r["mesh_intervals"], r["converged"],
                  r["iterations"], r["objective"], r["total_wall_s"], r["ipopt_wall_s"],
                  r["build_s"], r["per_iteration_s"] * 1e3, r["nlp_variables"],
                  r["loadavg_1min"]] for r in rows]

@@ -155,9 +155,17 @@ def main(argv=None) -> int:
     parser.add_argument("--variant", choices=["rigid", "compliant", "all"], default="all")
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--transcriptions", default="trapezoidal,radau")
+    parser.add_argument("--warm-transcriptions", default=None,
+                        help="transcriptions also run with a warm cache (default: all; "
+                             "'none' for no warm runs)")
+    parser.add_argument("--tag", default="", help="suffix of the results files")
     parser.add_argument("--mesh-interval", type=float, default=0.02)
     args = parser.parse_args(argv)
     transcriptions = args.transcriptions.split(",")
+    warm_transcriptions = (transcriptions if args.warm_transcriptions is None else
+                           [] if args.warm_transcriptions == "none" else
+                           args.warm_transcriptions.split(","))
+    stem = "vs_mocoinverse" + (f"_{args.tag}" if args.tag else "")
     info = machine_info()
     print(f"vs_mocoinverse.py {info['date']}, load {info['loadavg_at_start']}", flush=True)
     data = {"machine": info, "results": {}}
@@ -188,7 +196,7 @@ def main(argv=None) -> int:
                     caches = {t: tmp / f"cache_{case}_{variant}_{t}_{rep}" for t in
                               transcriptions}
                     for warmth in ("cold", "warm"):
-                        for t in transcriptions:
+                        for t in (transcriptions if warmth == "cold" else warm_transcriptions):
                             config = dict(spec["ours"], settings=our_settings(variant, t))
                             job = {"mode": "solve_config", "config": config,
                                    "output": str(tmp / f"out_{case}_{variant}_{t}_{warmth}")}
@@ -210,6 +218,7 @@ def main(argv=None) -> int:
                                 print(ours.get("stderr_tail", ""), flush=True)
                 result = summarize(case, variant, spec, runs, transcriptions)
                 data["results"][key] = result
+                _partial(stem, data, runs, key)
                 for t in transcriptions:
                     s = result.get(t)
                     if not s:
@@ -259,10 +268,23 @@ def main(argv=None) -> int:
                     [k, v if not isinstance(v, dict) else ", ".join(
                         f"{a}: {fmt(b)}" for a, b in v.items() if a != "rms_by_muscle")]
                     for k, v in result[t].items()]), ""]
-    write_results("vs_mocoinverse", "\n".join(md), data)
+    write_results(stem, "\n".join(md), data)
     print("targets:")
     print_targets(targets)
     return 0
+
+
+def _partial(stem: str, data: dict, runs: dict, key: str) -> None:
+    """Everything so far (results/<stem>_partial.json), in case a long run is stopped."""
+    import json
+
+    from _common import RESULTS, _json_default
+
+    slim = {k: [{a: b for a, b in r.items() if a != "activations"} for r in v]
+            for k, v in runs.items()}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = dict(data, partial_runs={key: slim})
+    (RESULTS / f"{stem}_partial.json").write_text(json.dumps(out, default=_json_default))
 
 
 def summarize(case, variant, spec, runs, transcriptions) -> dict:
@@ -285,10 +307,10 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
     for t in transcriptions:
         cold = [r for r in runs[f"{t}/cold"] if r.get("ok")]
         warm = [r for r in runs[f"{t}/warm"] if r.get("ok")]
-        if not cold or not warm:
+        if not cold:
             continue
         best_cold = min(r["process_wall_s"] for r in cold)
-        best_warm = min(r["process_wall_s"] for r in warm)
+        best_warm = min(r["process_wall_s"] for r in warm) if warm else None
         solve_only = min(r["solve_only_s"] for r in cold + warm)
         first = cold[0]
         s = {
@@ -299,9 +321,9 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
             "ipopt_wall_s": min(r["ipopt_wall_s"] for r in cold + warm),
             "build_s": min(r["build_s"] for r in cold + warm),
             "static_optimization_guess_s": first.get("static_optimization_guess_s"),
-            "muscle_analysis_and_rest_cold_s": best_cold - best_warm,
+            "muscle_analysis_and_rest_cold_s": best_cold - best_warm if warm else None,
             "ratio_solve_vs_cold": moco["solve_wall_s"] / best_cold,
-            "ratio_solve_vs_warm": moco["solve_wall_s"] / best_warm,
+            "ratio_solve_vs_warm": moco["solve_wall_s"] / best_warm if warm else None,
             "ratio_solve_vs_solve_only": moco["solve_wall_s"] / solve_only,
             "ratio_process_vs_cold": moco["process_wall_s"] / best_cold,
             "converged": all(r["converged"] for r in cold + warm),
@@ -321,8 +343,8 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
         a = s["agreement"]
         print(f"[{case}/{variant}] {t}: Moco {moco['solve_wall_s']:.1f} s / ours cold "
               f"{best_cold:.2f} s = {s['ratio_solve_vs_cold']:.1f}x (warm "
-              f"{s['ratio_solve_vs_warm']:.1f}x, solve-only {s['ratio_solve_vs_solve_only']:.1f}"
-              f"x); activations RMS median {a.get('rms_median', float('nan')):.3f} max "
+              f"{fmt(s['ratio_solve_vs_warm'])}x, solve-only "
+              f"{s['ratio_solve_vs_solve_only']:.1f}x); activations RMS median {a.get('rms_median', float('nan')):.3f} max "
               f"{a.get('rms_max', float('nan')):.3f}, max |diff| "
               f"{a.get('max_abs_difference', float('nan')):.3f}; memory "
               f"{s['peak_memory_mb']:.0f} MB", flush=True)
