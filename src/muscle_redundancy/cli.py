@@ -142,6 +142,11 @@ def solve_command(
     report: bool = typer.Option(
         False, "--report", help="also write report.pdf and report_png/ into the results folder"
     ),
+    static_optimization: bool = typer.Option(
+        False,
+        "--static-optimization",
+        help="solve rigid-tendon static optimization instead (every sample of the window)",
+    ),
     set_: list[str] | None = typer.Option(
         None,
         "--set",
@@ -215,7 +220,13 @@ def solve_command(
             if changes:
                 cfg = cfg.with_changes(changes)
             with console.status(f"solving {cfg.trial_name} ({cfg.settings.formulation.value})..."):
-                solution = solve_config(cfg, output=output, overwrite=overwrite, report=report)
+                solution = solve_config(
+                    cfg,
+                    output=output,
+                    overwrite=overwrite,
+                    report=report,
+                    static_optimization=static_optimization,
+                )
     except (TrialInputError, ValidationError, FileExistsError) as error:
         raise _fail(str(error)) from None
     folder = solution.info.get("output_folder")
@@ -397,8 +408,7 @@ def report_cli(
     ),
     percent: bool = typer.Option(False, "--percent", help="time axis in % of the trial"),
 ) -> None:
-    """Figures of a solution: activations, tendon forces, reserves, joint moments, fiber
-    lengths (multi-page PDF and one PNG per page)."""
+    """Figures of a solution: activations, tendon forces, reserves, moments, fiber lengths."""
     from .report import report_command
 
     try:

@@ -353,15 +353,24 @@ def _check_output(folder: Path, overwrite: bool) -> None:
         )
 
 
-def solve_config(config, output=None, overwrite: bool = False, report: bool = False):
+def solve_config(
+    config,
+    output=None,
+    overwrite: bool = False,
+    report: bool = False,
+    static_optimization: bool = False,
+):
     """Load, solve (without raising on non-convergence) and write the results folder.
 
     The folder gets the solution files, ``config.json`` (the effective configuration, absolute
     paths) and, if IPOPT did not converge, ``NOT_CONVERGED.txt``. Returns the Solution; check
     ``solution.converged`` (the caller decides the exit code). An existing output folder is an
-    error (checked before solving) unless ``overwrite``.
+    error (checked before solving) unless ``overwrite``. ``static_optimization``: solve the
+    rigid-tendon static optimization instead (every data sample of the window), the paper's
+    comparison, written in the same format.
     """
     from .solving.solve import solve
+    from .solving.static_optimization import static_optimization_solution
 
     config = _as_config(config)
     folder = Path(output) if output is not None else config.output_folder()
@@ -370,7 +379,10 @@ def solve_config(config, output=None, overwrite: bool = False, report: bool = Fa
     for note in fiber_length_warnings(trial, config.settings):
         warnings.warn(note, stacklevel=2)
         trial.metadata.setdefault("notes", []).append(note)
-    solution = solve(trial, config.settings, raise_on_failure=False)
+    if static_optimization:
+        solution = static_optimization_solution(trial, config.settings)
+    else:
+        solution = solve(trial, config.settings, raise_on_failure=False)
     solution.info.update(
         {
             "selected_muscles": trial.metadata.get("selected_muscles"),

@@ -23,6 +23,7 @@ from ..physics import musculotendon as mt
 from ..problem.settings import Settings
 from ..problem.trial import Trial, TrialInputs
 from ..transcription.nlp import curves_for, muscle_parameters_for
+from .solution import Solution
 
 
 @dataclass
@@ -146,3 +147,54 @@ def _to_dm(matrix) -> ca.DM:
     coo = sparse.csc_matrix(matrix)
     sp = ca.Sparsity(coo.shape[0], coo.shape[1], coo.indptr.tolist(), coo.indices.tolist())
     return ca.DM(sp, coo.data.tolist())
+
+
+def static_optimization_solution(trial: Trial, settings: Settings | None = None) -> Solution:
+    """Static optimization of the trial's cycle as a ``Solution`` (writable, reportable).
+
+    Solved at the trial's data samples inside the window; excitations equal activations (no
+    activation dynamics), fiber lengths and velocities are the rigid-tendon ones, and the
+    formulation is reported as 'static-optimization'.
+    """
+    import pandas as pd
+
+    settings = settings or Settings()
+    start, end = trial.cycle_s
+    time = trial.time_s[(trial.time_s >= start - 1e-9) & (trial.time_s <= end + 1e-9)]
+    started = _time.perf_counter()
+    cpu_started = _time.process_time()
+    inputs = trial.splines().evaluate(time)
+    so = solve_static_optimization(trial, settings, inputs=inputs)
+    index = pd.Index(time, name="time")
+    muscles, coordinates = list(trial.muscle_names), list(trial.coordinate_names)
+
+    def table(values, columns):
+        return pd.DataFrame(np.asarray(values), index=index, columns=columns)
+
+    fm0 = np.array([m.max_isometric_force_N for m in trial.muscles])
+    forces_N = so.tendon_forces_normalized * fm0[None, :]
+    muscle_moments = np.einsum("nmk,nm->nk", inputs.moment_arms_m, forces_N)
+    data = settings.model_dump(mode="json")
+    return Solution(
+        trial_name=trial.name,
+        formulation="static-optimization",
+        transcription="none (every sample)",
+        converged=so.converged,
+        status=so.status,
+        iterations=so.iterations,
+        objective=so.objective,
+        wall_time_s=_time.perf_counter() - started,
+        cpu_time_s=_time.process_time() - cpu_started,
+        build_time_s=0.0,
+        excitations=table(so.activations, muscles),
+        activations=table(so.activations, muscles),
+        tendon_forces_normalized=table(so.tendon_forces_normalized, muscles),
+        tendon_forces_N=table(forces_N, muscles),
+        fiber_lengths_normalized=table(so.fiber_lengths_normalized, muscles),
+        fiber_velocities_normalized=table(so.fiber_velocities_normalized, muscles),
+        reserve_torques_Nm=table(so.reserve_controls * settings.reserve_scale_Nm, coordinates),
+        moments_id_Nm=table(inputs.moments_Nm, coordinates),
+        muscle_moments_Nm=table(muscle_moments, coordinates),
+        settings=data,
+        info={"window_s": [start, end], "frames": len(time)},
+    )
