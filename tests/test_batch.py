@@ -150,6 +150,8 @@ def test_five_strides_and_a_broken_trial_then_resume(strides, tmp_path, capsys):
             root / f"stride_{n}", load_manifest(manifest).trials[n - 1].config
         )
         assert done, why
+        # the batch writes each solved trial's report (issue: figures and reports)
+        assert (root / f"stride_{n}" / "report.pdf").stat().st_size > 0
     assert rows["broken"]["status"] == "input error"
     assert "missing_ID.mot" in rows["broken"]["error"]
     assert not (root / "broken").exists()
@@ -508,3 +510,15 @@ def test_finished_batch_skips_without_a_cluster_and_cleans_stale_staging(fake_tr
     assert other.exists()  # not this batch's
     written = json.loads((summary.output_root / "batch_summary.json").read_text())
     assert written["counts"] == {"skipped": 1} and written["all_succeeded"] is True
+
+
+def test_mrs_batch_command_line_bad_manifest(tmp_path):
+    from typer.testing import CliRunner
+
+    from muscle_redundancy.cli import app
+
+    manifest = tmp_path / "broken.toml"
+    manifest.write_text("[[trial]]\nnonsense = 1\n")
+    result = CliRunner().invoke(app, ["batch", str(manifest), "--workers", "1"])
+    assert result.exit_code == 2
+    assert "broken.toml" in result.output

@@ -662,6 +662,13 @@ def run_trial(payload: dict) -> dict:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             solution = solve_config(to_solve, output=result)
+            if payload.get("report"):
+                try:
+                    from .report import report_command
+
+                    report_command(result)
+                except Exception as error:  # a figure problem must not fail the trial
+                    notes.append(f"report not written: {type(error).__name__}: {error}")
         notes += list(dict.fromkeys(str(w.message) for w in caught))
         effective = config.with_changes({"output": str(final)})
         (result / CONFIG_FILE).write_text(effective.to_json() + "\n", encoding="utf-8")
@@ -958,6 +965,7 @@ def solve_many(
     force: bool = False,
     progress: bool = True,
     console=None,
+    report: bool = False,
 ) -> BatchSummary:
     """Solve every trial of a manifest (or a list of TrialConfig / dicts / config files) on Dask.
 
@@ -998,6 +1006,7 @@ def solve_many(
                 console,
                 len(manifest.trials),
                 len(manifest.trials) - len(todo),
+                report,
             )
         except KeyboardInterrupt:
             interrupted = True
@@ -1036,6 +1045,7 @@ def _run(
     console,
     total,
     done_before,
+    report=False,
 ) -> None:
     """Solve ``todo``, filling ``rows`` (trial name -> row) as trials finish."""
     from distributed import as_completed
@@ -1068,9 +1078,11 @@ def _run(
 
     def submit_next() -> None:
         trial = pending.pop(0)
+        payload = trial.payload()
+        payload["report"] = report
         future = client.submit(
             run_trial,
-            trial.payload(),
+            payload,
             retries=0,
             pure=False,
             key=f"mrs-trial-{trial.name}-{time.time_ns()}",
@@ -1129,6 +1141,7 @@ def batch_command(
     output_root=None,
     *,
     console=None,
+    report: bool = True,
 ) -> int:
     """``mrs batch MANIFEST``: solve, print the progress and summary; returns the exit code:
     0 if every trial converged (now or earlier), 1 if any failed, 2 if the manifest is invalid
@@ -1147,6 +1160,7 @@ def batch_command(
             force=force,
             progress=True,
             console=console,
+            report=report,
         )
     except TrialInputError as error:
         console.print(f"[bold red]error:[/bold red] {escape(str(error))}", soft_wrap=True)

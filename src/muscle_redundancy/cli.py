@@ -393,6 +393,38 @@ def _inspect_table(table, all_rows: bool) -> None:
         console.print(f"... {len(table.labels) - len(labels)} more (use --all)")
 
 
+@app.command("batch")
+def batch_cli(
+    manifest: Path = typer.Argument(..., help="the manifest (.toml or .csv) listing the trials"),
+    workers: int = typer.Option(2, "--workers", "-w", min=1, help="local worker processes"),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="address of an existing Dask scheduler (tcp://host:8786)"
+    ),
+    force: bool = typer.Option(False, "--force", help="solve every trial again"),
+    output_root: Path | None = typer.Option(
+        None, "--output-root", help="folder for the results (default: the manifest's)"
+    ),
+    report: bool = typer.Option(
+        True, "--report/--no-report", help="write report.pdf and PNGs for every solved trial"
+    ),
+) -> None:
+    """Solve many trials in parallel on Dask; finished trials are skipped on a rerun.
+
+    Exit status: 0 all converged, 1 some failed, 2 bad manifest or scheduler, 130 interrupted.
+    """
+    from .batch import batch_command
+
+    code = batch_command(
+        manifest,
+        workers=workers,
+        scheduler=scheduler,
+        force=force,
+        output_root=output_root,
+        console=console,
+    )
+    raise typer.Exit(code)
+
+
 @app.command("report")
 def report_cli(
     results: Path = typer.Argument(..., help="a results folder (or a reference .sto)"),
