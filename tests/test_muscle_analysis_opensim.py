@@ -323,3 +323,25 @@ def test_worker_version_matches():
     from muscle_redundancy.io import opensim_worker
 
     assert ma.WORKER_VERSION == opensim_worker.WORKER_VERSION
+
+
+def test_motion_without_indegrees_line_in_degrees(shared_dir, tmp_path):
+    """The ultrasound example's IK files have no inDegrees line though they are in degrees:
+    refused with a message saying what to do, and read right with motion_in_degrees=True."""
+    from muscle_redundancy.io.muscle_analysis import MuscleAnalysisError, compute_muscle_geometry
+
+    d = shared_dir / "data" / "gait2392_ultrasound"
+    kwargs = dict(
+        coordinates=["ankle_angle_r"],
+        muscles=["soleus_r"],
+        time_window_s=(2.39, 2.6),
+        cache_dir=tmp_path,
+    )
+    with pytest.raises(MuscleAnalysisError, match="motion_in_degrees"):
+        compute_muscle_geometry(d / "model.osim", d / "trial_1_IK.mot", **kwargs)
+    geometry = compute_muscle_geometry(
+        d / "model.osim", d / "trial_1_IK.mot", motion_in_degrees=True, **kwargs
+    )
+    # soleus length of a scaled adult: tens of centimetres, moment arm a few centimetres
+    assert 0.2 < geometry.lengths_m.min() < geometry.lengths_m.max() < 0.4
+    assert -0.07 < geometry.moment_arms_m.min() < -0.02

@@ -130,6 +130,7 @@ def _geometry(config: TrialConfig, model) -> tuple[MuscleGeometry, str]:
             muscles=None,
             function_based_paths=config.function_based_paths,
             cache_dir=config.cache_dir,
+            motion_in_degrees=config.motion_in_degrees,
         )
     except FileNotFoundError as error:
         raise TrialInputError(str(error)) from None

@@ -132,6 +132,11 @@ class TrialConfig(BaseModel):
         None, description="FunctionBasedPathSet .xml replacing the model's muscle paths"
     )
     cache_dir: Path | None = Field(None, description="cache of OpenSim muscle analyses")
+    motion_in_degrees: bool | None = Field(
+        None,
+        description="whether the motion's angles are degrees; None: its inDegrees header "
+        "(needed for files without one, such as the ultrasound example's IK files)",
+    )
     coordinates: list[str] = Field(min_length=1, description="the coordinates (DOFs) to solve")
     muscles: list[str] | None = Field(
         None, description="muscles to use; None: every muscle spanning a chosen coordinate"

@@ -31,7 +31,7 @@ from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 
 #: Bump when the worker's numbers change; part of the cache key.
 #: (Kept equal to ``opensim_worker.WORKER_VERSION``; not imported to keep this module light.)
-WORKER_VERSION = "mrs-opensim-worker-1"
+WORKER_VERSION = "mrs-opensim-worker-2"
 
 _INSTALL_HINT = (
     'install it with `pip install "muscle-redundancy[opensim]"` (or `pip install opensim`), '
@@ -89,6 +89,7 @@ def _cache_key(
     muscles: list[str] | None,
     window: tuple[float, float] | None,
     stride: int,
+    in_degrees: bool | None = None,
 ) -> str:
     payload = {
         "worker": WORKER_VERSION,
@@ -99,6 +100,7 @@ def _cache_key(
         "muscles": muscles,
         "window": [repr(float(w)) for w in window] if window is not None else None,
         "stride": stride,
+        **({"in_degrees": in_degrees} if in_degrees is not None else {}),
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
@@ -126,6 +128,7 @@ def _run_worker(
     window: tuple[float, float] | None,
     stride: int,
     output: Path,
+    in_degrees: bool | None = None,
 ) -> None:
     python = opensim_python()
     cmd = [python, str(WORKER_SCRIPT)]
@@ -140,6 +143,8 @@ def _run_worker(
         cmd += [f"--t0={window[0]!r}", f"--t1={window[1]!r}"]
     if stride != 1:
         cmd += ["--stride", str(stride)]
+    if in_degrees is not None:
+        cmd += ["--in-degrees", "yes" if in_degrees else "no"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
     except OSError as exc:
@@ -171,6 +176,7 @@ def compute_muscle_geometry(
     *,
     stride: int = 1,
     use_cache: bool = True,
+    motion_in_degrees: bool | None = None,
 ) -> MuscleGeometry:
     """Muscle-tendon lengths and moment arms of ``muscles`` about ``coordinates`` along a motion.
 
@@ -190,6 +196,9 @@ def compute_muscle_geometry(
     cache_dir: cache folder (default ``$MRS_CACHE_DIR`` or ``~/.cache/muscle-redundancy/...``).
     stride: use every ``stride``-th frame of the window.
     use_cache: read/write the disk cache.
+    motion_in_degrees: override the motion's ``inDegrees`` header (None: the header). A file
+        without an ``inDegrees`` line whose rotational values exceed 2 pi is refused, since
+        reading degrees as radians gives wrong lengths silently.
 
     Raises
     ------
@@ -226,7 +235,7 @@ def compute_muscle_geometry(
     cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
     cached = None
     if use_cache:
-        key = _cache_key(model, motion, fbp, coords, mus, window, stride)
+        key = _cache_key(model, motion, fbp, coords, mus, window, stride, motion_in_degrees)
         cached = cache / f"{key}.npz"
         if cached.is_file():
             try:
@@ -236,7 +245,7 @@ def compute_muscle_geometry(
 
     with tempfile.TemporaryDirectory(prefix="mrs-muscle-analysis-") as tmp:
         out = Path(tmp) / "result.npz"
-        _run_worker(model, motion, fbp, coords, mus, window, stride, out)
+        _run_worker(model, motion, fbp, coords, mus, window, stride, out, motion_in_degrees)
         geometry = _geometry_from_npz(out)
         if cached is not None:
             try:

@@ -59,7 +59,7 @@ import time as _time
 
 import numpy as np
 
-WORKER_VERSION = "mrs-opensim-worker-1"
+WORKER_VERSION = "mrs-opensim-worker-2"
 
 #: Position / velocity constraint error above which the fallbacks are used.
 _CONSTRAINT_TOL = 1e-8
@@ -83,7 +83,7 @@ def read_motion(path: str) -> tuple[list[str], np.ndarray, bool]:
     """
     if not os.path.isfile(path):
         raise WorkerError(f"motion file not found: {path}")
-    in_degrees = False
+    in_degrees = None  # not declared
     with open(path, encoding="utf-8", errors="replace") as f:
         lines = f.read().splitlines()
     header_end = None
@@ -218,6 +218,7 @@ def analyze(
     function_based_paths: str | None = None,
     time_window: tuple[float, float] | None = None,
     stride: int = 1,
+    in_degrees_override: bool | None = None,
 ) -> dict:
     """Lengths and moment arms for every (selected) frame; returns arrays for ``np.savez``."""
     osim = _import_opensim()
@@ -264,7 +265,8 @@ def analyze(
     paths = [all_muscles[n].getPath() for n in muscles]
 
     # ---- motion
-    labels, data, in_degrees = read_motion(motion_path)
+    labels, data, declared_degrees = read_motion(motion_path)
+    in_degrees = in_degrees_override if in_degrees_override is not None else bool(declared_degrees)
     times = data[:, 0]
     keep = np.ones(len(times), dtype=bool)
     keep[1:] = np.diff(times) > 0  # drop repeated time stamps (keep the first)
@@ -309,7 +311,20 @@ def analyze(
         if coord.getDefaultLocked():
             defaulted.append(name)
             continue
-        scale = math.pi / 180.0 if (in_degrees and coord.getMotionType() == rotational) else 1.0
+        is_rotation = coord.getMotionType() == rotational
+        if (
+            is_rotation
+            and declared_degrees is None
+            and in_degrees_override is None
+            and np.nanmax(np.abs(data[:, column_of[name]])) > 2 * math.pi
+        ):
+            raise WorkerError(
+                f"motion file {motion_path} has no inDegrees line, and rotational coordinate "
+                f"{name!r} reaches {np.nanmax(np.abs(data[:, column_of[name]])):.1f}: that looks "
+                "like degrees, not radians. Set motion_in_degrees = true (or false) in the "
+                "configuration, or add 'inDegrees=yes' to the file's header"
+            )
+        scale = math.pi / 180.0 if (in_degrees and is_rotation) else 1.0
         set_list.append((coord, column_of[name], scale))
     values = np.array([data[:, col] * scale for (_, col, scale) in set_list], dtype=float).reshape(
         len(set_list), len(times)
@@ -430,7 +445,7 @@ def analyze(
         "defaulted_coordinates": np.array(defaulted, dtype=str),
         "ignored_columns": np.array(ignored, dtype=str),
         "other_constraints": np.array(other_constraints, dtype=str),
-        "in_degrees": np.array(in_degrees),
+        "in_degrees": np.array(bool(in_degrees)),
         "n_assembled_frames": np.array(n_assembled),
         "n_finite_difference": np.array(n_fd),
         "worker_version": np.array(WORKER_VERSION),
@@ -465,6 +480,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--t0", type=float, help="window start (s)")
     p.add_argument("--t1", type=float, help="window end (s)")
     p.add_argument("--stride", type=int, default=1, help="use every n-th frame")
+    p.add_argument(
+        "--in-degrees", choices=["yes", "no"], help="override the motion header's inDegrees"
+    )
     p.add_argument("--output", required=True, help="output .npz")
     return p
 
@@ -486,6 +504,7 @@ def main(argv: list[str] | None = None) -> int:
             args.function_based_paths,
             window,
             args.stride,
+            None if args.in_degrees is None else args.in_degrees == "yes",
         )
         tmp = args.output + ".part.npz"
         np.savez(tmp, **result)
