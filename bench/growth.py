@@ -197,6 +197,7 @@ def main(argv=None) -> int:
                         help="comma-separated (default trapezoidal,radau; --quick: trapezoidal)")
     parser.add_argument("--only", choices=["all", "target", "muscles", "mesh"], default="all")
     parser.add_argument("--repeats", type=int, default=2, help="runs of each target case")
+    parser.add_argument("--tag", default="", help="suffix of the results files")
     parser.add_argument("--sweep-transcriptions", default=None,
                         help="transcriptions of the sweeps (default: --transcriptions)")
     parser.add_argument("--copies", default=None, help="muscle copies, e.g. 1,2,4")
@@ -312,7 +313,7 @@ def main(argv=None) -> int:
                md_table(["sweep", "slope of total time", "slope of time per iteration"],
                         [[k, v["total"], v["per_iteration"]]
                          for k, v in data["slopes"].items()])]
-    write_results("growth", "\n".join(md), data)
+    write_results("growth" + (f"_{args.tag}" if args.tag else ""), "\n".join(md), data)
     print("targets:")
     print_targets(targets)
     return 0
