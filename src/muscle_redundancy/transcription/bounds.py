@@ -65,12 +65,13 @@ def state_bounds(
     lts = params.tendon_slack_length_m
     if formulation.state_is_tendon_force:
         # l~M >= low  <=>  lT <= lT(low)  <=>  F~T <= ft(lT(low)/lTs), and alike for the upper
-        force_at_short_fiber = curves.tendon(
-            _tendon_length_for_fiber_length_m(params, lMT, fl_low) / lts, kT
-        )
-        force_at_long_fiber = curves.tendon(
-            _tendon_length_for_fiber_length_m(params, lMT, fl_high) / lts, kT
-        )
+        with np.errstate(over="ignore"):  # a stiff tendon's ft overflows; clipped below
+            force_at_short_fiber = curves.tendon(
+                _tendon_length_for_fiber_length_m(params, lMT, fl_low) / lts, kT
+            )
+            force_at_long_fiber = curves.tendon(
+                _tendon_length_for_fiber_length_m(params, lMT, fl_high) / lts, kT
+            )
         lower.append(np.clip(force_at_long_fiber, ft_low, ft_high))
         upper.append(np.clip(force_at_short_fiber, ft_low, ft_high))
     elif formulation.state_is_fiber_length:
