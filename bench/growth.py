@@ -10,7 +10,8 @@ Case: gait2392 walking, right leg, 5 DOFs, 43 muscles, precomputed MuscleAnalysi
 0.516-1.95 s, fiber-length bounds [0.2, 1.8] (see README), formulation F3. The target runs start
 from the arbitrary guess (the paper's case with the hardest start); the sweeps from
 ``--sweep-guess`` (default: the static-optimization hot start, the package default), with an
-IPOPT wall-time limit per solve (``--time-limit``; a capped run makes the slope a lower bound). Every figure is the wall time of
+IPOPT wall-time limit per solve (``--time-limit``; a capped run makes the slope a lower bound).
+Every figure is the wall time of
 ``solve(trial, settings)``: NLP build, initial guess, IPOPT, collecting the solution (the trial is
 loaded once before; its load time is reported separately).
 
@@ -280,7 +281,8 @@ def main(argv=None) -> int:
           f"from the arbitrary guess, the sweeps from the {args.sweep_guess} guess. "
           "Times are wall seconds of `solve()` (build + guess + IPOPT + solution); "
           f"loading the trial took {load_s:.2f} s.", "", "## Targets", "", targets_md(targets)]
-    header = ["muscles", "transcription", "guess", "intervals", "converged", "iterations", "objective",
+    header = ["muscles", "transcription", "guess", "intervals", "converged", "iterations",
+              "objective",
               "total s", "IPOPT s", "build+guess s", "ms/iteration", "NLP vars", "load"]
 
     def rows_of(rows):

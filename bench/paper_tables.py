@@ -61,8 +61,8 @@ PAPER_NOTES = {
 
 def load_case(case: str):
     from muscle_redundancy.io.config import TrialConfig
-    from muscle_redundancy.workflow import fiber_length_warnings, load_trial
     from muscle_redundancy.problem.settings import Settings
+    from muscle_redundancy.workflow import fiber_length_warnings, load_trial
 
     cfg = simple_config() if case == "simple" else complex_config()
     started = time.perf_counter()

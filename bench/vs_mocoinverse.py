@@ -1,6 +1,6 @@
 """MocoInverse (OpenSim 4.6) against our solver, run alternately on the same machine.
 
-    python bench/vs_mocoinverse.py                          # 3D and 2D, rigid and compliant, 1 repeat
+    python bench/vs_mocoinverse.py            # 3D and 2D, rigid and compliant, 1 repeat
     python bench/vs_mocoinverse.py --case 3d --variant compliant --repeats 2
     python bench/vs_mocoinverse.py --transcriptions trapezoidal
 
@@ -344,7 +344,8 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
         print(f"[{case}/{variant}] {t}: Moco {moco['solve_wall_s']:.1f} s / ours cold "
               f"{best_cold:.2f} s = {s['ratio_solve_vs_cold']:.1f}x (warm "
               f"{fmt(s['ratio_solve_vs_warm'])}x, solve-only "
-              f"{s['ratio_solve_vs_solve_only']:.1f}x); activations RMS median {a.get('rms_median', float('nan')):.3f} max "
+              f"{s['ratio_solve_vs_solve_only']:.1f}x); activations RMS median "
+              f"{a.get('rms_median', float('nan')):.3f} max "
               f"{a.get('rms_max', float('nan')):.3f}, max |diff| "
               f"{a.get('max_abs_difference', float('nan')):.3f}; memory "
               f"{s['peak_memory_mb']:.0f} MB", flush=True)

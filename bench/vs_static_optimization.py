@@ -92,7 +92,8 @@ def cases(tmp: Path) -> dict:
                      "model": str(r / "subject_walk_scaled.osim"),
                      "external_loads": str(r / "grf_walk.xml"),
                      "weld_joints": ["mtp_r", "mtp_l"],
-                     "function_based_paths": str(r / "subject_walk_scaled_FunctionBasedPathSet.xml"),
+                     "function_based_paths":
+                         str(r / "subject_walk_scaled_FunctionBasedPathSet.xml"),
                      "kinematics": str(r / "coordinates_assembled.sto"), "t0": 0.48, "t1": 1.61},
             "ours_config": rajagopal_config(),
             "times": "trial",
@@ -165,8 +166,9 @@ def main(argv=None) -> int:
                 peer = run_json_subprocess(PEER, spec["peer"], python=python_for_opensim())
                 peer["loadavg"] = loadavg()
                 runs["peer"].append(peer)
-                print(f"  OpenSim: ok={peer.get('ok')} run {peer.get('run_wall_s', float('nan')):.2f}"
-                      f" s, process {peer['process_wall_s']:.2f} s, frames {peer.get('frames')}",
+                print(f"  OpenSim: ok={peer.get('ok')} run "
+                      f"{peer.get('run_wall_s', float('nan')):.2f} s, process "
+                      f"{peer['process_wall_s']:.2f} s, frames {peer.get('frames')}",
                       flush=True)
                 if not peer.get("ok"):
                     print(peer.get("stderr_tail", ""))
