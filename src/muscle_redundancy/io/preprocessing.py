@@ -19,7 +19,6 @@ from dataclasses import fields
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.signal import butter, sosfiltfilt
 
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 from muscle_redundancy.problem.muscles import Muscle
@@ -88,6 +87,8 @@ def lowpass(
             f"Nyquist frequency {nyquist:g} Hz of the data (sampled at {fs:g} Hz); lower the "
             "cutoff or switch the filter off"
         )
+    from scipy.signal import butter, sosfiltfilt  # imported here: 0.4-1.3 s at import time
+
     sos = butter(order, cutoff_hz / nyquist, btype="low", output="sos")
     padlen = 3 * (2 * len(sos) + 1)
     if time.size <= padlen:
