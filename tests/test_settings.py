@@ -243,3 +243,18 @@ def test_values_that_would_break_the_model_are_refused(changes, message):
 def test_a_mesh_interval_giving_too_many_intervals_is_refused():
     with pytest.raises(ValueError, match="more than 100000"):
         Settings(mesh_interval_s=1e-7).number_of_intervals(1.2)
+
+
+def test_formulation_names_are_case_insensitive():
+    assert Settings(formulation="Rigid").formulation is Formulation.RIGID_TENDON
+    assert Settings(formulation="rigid_tendon").formulation is Formulation.RIGID_TENDON
+
+
+def test_muscle_parameters_accept_numpy_numbers_and_refuse_booleans():
+    import numpy as np
+
+    from muscle_redundancy.problem.muscles import Muscle
+
+    assert Muscle("m", np.float32(100.0), 0.1, 0.2).max_isometric_force_N == 100.0
+    with pytest.raises(ValueError, match="muscle 'm': max_isometric_force_N"):
+        Muscle("m", True, 0.1, 0.2)

@@ -6,6 +6,7 @@ Everything here is in SI units, named with the unit; normalized quantities are m
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, replace
 
 
@@ -40,7 +41,12 @@ class Muscle:
             ("optimal_fiber_length_m", self.optimal_fiber_length_m),
             ("tendon_slack_length_m", self.tendon_slack_length_m),
         ):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not (
+                isinstance(value, numbers.Real)
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and value > 0
+            ):
                 problems.append(f"{field} must be a positive finite number, got {value!r}")
         alpha = self.pennation_angle_at_optimal_rad
         if not (math.isfinite(alpha) and 0 <= alpha < math.pi / 2):

@@ -142,8 +142,9 @@ class Settings(BaseModel):
                 "f2": "F2",
                 "f3": "F3",
                 "f4": "F4",
+                "rigid": "rigid",
                 "rigid-tendon": "rigid",
-                "RIGID": "rigid",
+                "rigid_tendon": "rigid",
             }
             key = aliases.get(key, aliases.get(key.lower(), key))
             valid = [f.value for f in Formulation]
