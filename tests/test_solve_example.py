@@ -217,3 +217,19 @@ def test_other_state_bounds_hold_at_the_solution(solutions, formulation):
     assert forces.max() <= settings.tendon_force_bounds.upper + 1e-6
     assert lengths.min() >= settings.fiber_length_bounds.lower - 1e-6
     assert lengths.max() <= settings.fiber_length_bounds.upper + 1e-6
+
+
+def test_static_optimization_newton_equals_ipopt(example, monkeypatch):
+    """The vectorized dual Newton method and IPOPT on the stacked QP give the same optimum."""
+    import muscle_redundancy.solving.static_optimization as so
+
+    settings = Settings()
+    newton = so.solve_static_optimization(example.trial, settings)
+    monkeypatch.setattr(so, "_solve_frames_newton", lambda *a, **k: (None, None, False, "", 0))
+    ipopt = so.solve_static_optimization(example.trial, settings)
+    assert newton.converged and ipopt.converged
+    np.testing.assert_allclose(newton.activations, ipopt.activations, atol=2e-4)
+    np.testing.assert_allclose(newton.objective, ipopt.objective, rtol=1e-5)
+    # the torque constraint holds and the bounds are respected
+    assert newton.activations.min() >= 0 and newton.activations.max() <= 1
+    assert np.abs(newton.reserve_controls).max() <= 1

@@ -1,4 +1,4 @@
-"""Static optimization with a rigid tendon, all time samples in one convex QP.
+"""Static optimization with a rigid tendon: every time sample's convex QP, all at once.
 
 At every time t (independently):  minimize  sum_m a_m^2 + w sum_k eT_k^2
 subject to  sum_m d_mk FM0_m (A_m a_m + P_m) + Tmax eT_k = T_ID,k,  0 <= a <= 1, -1 <= eT <= 1,
@@ -7,7 +7,8 @@ dynamic formulation has too (a departure from the paper's lsqlin problem, where 
 negative passive curve can push: without it the static-optimization limit is not reached),
 where A = fact(l~M) fv(v~M) cos(alpha) and P = fpas(l~M) cos(alpha) follow from rigid-tendon
 kinematics (lT = lTs). This is the paper's static-optimization comparison and our hot start.
-All samples are stacked into one sparse QP and solved by IPOPT in a single call.
+All frames are solved at once by a vectorized semismooth Newton method on the dual of each
+frame's QP (a few NumPy iterations); IPOPT on the stacked sparse QP is the fallback.
 """
 
 from __future__ import annotations
@@ -67,7 +68,6 @@ def solve_static_optimization(
         t = trial.time_s if time_s is None else np.asarray(time_s, dtype=float)
         inputs = trial.splines().evaluate(t)
     t = inputs.time_s
-    n, M, K = len(t), len(trial.muscles), len(trial.coordinate_names)
     active, passive, l_m, v_m = mt.rigid_tendon_force_coefficients(
         curves, params, inputs.lengths_m, inputs.velocities_m_per_s
     )
@@ -77,30 +77,107 @@ def solve_static_optimization(
     #   sum_m d[i,m,k] FM0_m A[i,m] a[i,m] + Tmax eT[i,k] = T_ID[i,k] - sum_m d FM0 P
     coeff = inputs.moment_arms_m * (fm0 * active)[:, :, None]  # (n, M, K)
     rhs = inputs.moments_Nm - np.einsum("nmk,nm->nk", inputs.moment_arms_m, fm0 * passive)
-    rows = (np.arange(n)[:, None, None] * K + np.arange(K)[None, None, :]) * np.ones((1, M, 1))
-    cols = (np.arange(n)[:, None, None] * M + np.arange(M)[None, :, None]) * np.ones((1, 1, K))
-    A_muscle = sparse.csr_matrix(
-        (coeff.ravel(), (rows.ravel().astype(int), cols.ravel().astype(int))), shape=(n * K, n * M)
-    )
-    A_reserve = sparse.identity(n * K, format="csr") * Tmax
-    A = sparse.hstack([A_muscle, A_reserve], format="csc")
-    n_var = n * (M + K)
-    H = sparse.diags(
-        np.r_[np.full(n * M, 2.0), np.full(n * K, 2.0 * settings.reserve_weight)], format="csc"
-    )
     # the tendon only pulls: A a + P >= tendon_force_bounds.lower, i.e. a bound on a
     # (the paper's passive curve is slightly negative below optimal length)
     with np.errstate(divide="ignore", invalid="ignore"):
         needed = (settings.tendon_force_bounds.lower - passive) / active
     a_lower = np.where(active > 1e-9, np.clip(needed, 0.0, 1.0), 0.0)
-    lbx = np.r_[a_lower.ravel(), -np.ones(n * K)]
-    ubx = np.r_[np.ones(n * M), np.ones(n * K)]
 
     started = _time.perf_counter()
-    x = ca.MX.sym("x", n_var)
-    Hdm = _to_dm(H)
-    Adm = _to_dm(A)
-    nlp = {"x": x, "f": 0.5 * ca.bilin(Hdm, x, x), "g": ca.mtimes(Adm, x)}
+    a, eT, converged, status, iterations = _solve_frames_newton(
+        coeff, rhs, Tmax, settings.reserve_weight, a_lower
+    )
+    if not converged:  # the general solver, all frames in one sparse QP
+        a, eT, converged, status, iterations = _solve_stacked_ipopt(
+            coeff, rhs, Tmax, settings, a_lower
+        )
+    wall = _time.perf_counter() - started
+    objective = float(np.sum(a**2) + settings.reserve_weight * np.sum(eT**2))
+    result = StaticOptimizationResult(
+        time_s=t,
+        activations=a,
+        reserve_controls=eT,
+        tendon_forces_normalized=active * a + passive,
+        fiber_lengths_normalized=l_m,
+        fiber_velocities_normalized=v_m,
+        objective=objective,
+        converged=converged,
+        status=status,
+        iterations=iterations,
+        wall_time_s=wall,
+        muscle_names=trial.muscle_names,
+        coordinate_names=trial.coordinate_names,
+    )
+    result._reserve_scale_Nm = Tmax
+    return result
+
+
+def _solve_frames_newton(
+    coeff, rhs, reserve_scale, reserve_weight, a_lower, tol=1e-10, max_iterations=60
+):
+    """Every frame's QP at once by a semismooth Newton method on its dual (NumPy, vectorized).
+
+    Frame i: minimize a.a + w eT.eT  subject to  C_i^T a + Tmax eT = r_i,  a_lower <= a <= 1,
+    -1 <= eT <= 1. With H = diag(2, 2w), x(lam) = clip(H^-1 G lam) for G = [C; Tmax I] maximizes
+    the concave dual; Newton steps solve (G^T D G) dlam = r - G^T x(lam), D the inverse Hessian on
+    the unclipped variables, with a backtracking line search on the dual. Returns
+    (a (n, M), eT (n, K), converged, status, iterations).
+    """
+    n, M, K = coeff.shape
+    G = np.concatenate([coeff, np.broadcast_to(reserve_scale * np.eye(K), (n, K, K))], axis=1)
+    h_inv = np.r_[np.full(M, 0.5), np.full(K, 0.5 / reserve_weight)]
+    lower = np.concatenate([a_lower, np.full((n, K), -1.0)], axis=1)
+    upper = np.ones((n, M + K))
+    scale = 1.0 + np.abs(rhs).max(axis=1, keepdims=True)
+
+    def primal(lam):
+        return np.clip(h_inv * np.einsum("nvk,nk->nv", G, lam), lower, upper)
+
+    def dual(lam, x):
+        residual = rhs - np.einsum("nvk,nv->nk", G, x)
+        return 0.5 * np.sum(x**2 / h_inv, axis=1) + np.sum(lam * residual, axis=1), residual
+
+    lam = np.zeros((n, K))
+    x = primal(lam)
+    value, residual = dual(lam, x)
+    for iteration in range(1, max_iterations + 1):
+        if np.all(np.abs(residual) <= tol * scale):
+            return x[:, :M], x[:, M:], True, "Solve_Succeeded", iteration - 1
+        free = ((x > lower) & (x < upper)) * h_inv
+        system = np.einsum("nvk,nv,nvj->nkj", G, free, G) + 1e-12 * np.eye(K)
+        step = np.linalg.solve(system, residual[..., None])[..., 0]
+        slope = np.sum(residual * step, axis=1)
+        t = np.ones((n, 1))
+        for _ in range(30):
+            trial_lam = lam + t * step
+            trial_x = primal(trial_lam)
+            trial_value, trial_residual = dual(trial_lam, trial_x)
+            # the dual is concave: accept a sufficient increase (the active set may change)
+            ok = trial_value >= value + 1e-4 * t[:, 0] * slope - 1e-12 * np.abs(value)
+            if np.all(ok):
+                break
+            t = np.where(ok[:, None], t, 0.5 * t)
+        lam, x, value, residual = trial_lam, trial_x, trial_value, trial_residual
+    converged = bool(np.all(np.abs(residual) <= 1e-6 * scale))
+    status = "Solve_Succeeded" if converged else "Maximum_Iterations_Exceeded"
+    return x[:, :M], x[:, M:], converged, status, max_iterations
+
+
+def _solve_stacked_ipopt(coeff, rhs, reserve_scale, settings, a_lower):
+    """All frames stacked into one sparse QP for IPOPT (fallback of the Newton method)."""
+    n, M, K = coeff.shape
+    rows = (np.arange(n)[:, None, None] * K + np.arange(K)[None, None, :]) * np.ones((1, M, 1))
+    cols = (np.arange(n)[:, None, None] * M + np.arange(M)[None, :, None]) * np.ones((1, 1, K))
+    A_muscle = sparse.csr_matrix(
+        (coeff.ravel(), (rows.ravel().astype(int), cols.ravel().astype(int))), shape=(n * K, n * M)
+    )
+    A_reserve = sparse.identity(n * K, format="csr") * reserve_scale
+    A = sparse.hstack([A_muscle, A_reserve], format="csc")
+    H = sparse.diags(
+        np.r_[np.full(n * M, 2.0), np.full(n * K, 2.0 * settings.reserve_weight)], format="csc"
+    )
+    x = ca.MX.sym("x", n * (M + K))
+    nlp = {"x": x, "f": 0.5 * ca.bilin(_to_dm(H), x, x), "g": ca.mtimes(_to_dm(A), x)}
     options = {
         "print_time": False,
         "ipopt": {
@@ -117,30 +194,22 @@ def solve_static_optimization(
     }
     solver = ca.nlpsol("static_optimization", "ipopt", nlp, options)
     b = rhs.ravel()
-    x0 = np.r_[np.full(n * M, 0.1), np.zeros(n * K)]
-    solution = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=b, ubg=b)
-    stats = solver.stats()
-    wall = _time.perf_counter() - started
-    values = np.array(solution["x"]).ravel()
-    a = values[: n * M].reshape(n, M)
-    eT = values[n * M :].reshape(n, K)
-    result = StaticOptimizationResult(
-        time_s=t,
-        activations=a,
-        reserve_controls=eT,
-        tendon_forces_normalized=active * a + passive,
-        fiber_lengths_normalized=l_m,
-        fiber_velocities_normalized=v_m,
-        objective=float(solution["f"]),
-        converged=bool(stats["success"]),
-        status=str(stats["return_status"]),
-        iterations=int(stats["iter_count"]),
-        wall_time_s=wall,
-        muscle_names=trial.muscle_names,
-        coordinate_names=trial.coordinate_names,
+    solution = solver(
+        x0=np.r_[np.full(n * M, 0.1), np.zeros(n * K)],
+        lbx=np.r_[a_lower.ravel(), -np.ones(n * K)],
+        ubx=np.ones(n * (M + K)),
+        lbg=b,
+        ubg=b,
     )
-    result._reserve_scale_Nm = Tmax
-    return result
+    stats = solver.stats()
+    values = np.array(solution["x"]).ravel()
+    return (
+        values[: n * M].reshape(n, M),
+        values[n * M :].reshape(n, K),
+        bool(stats["success"]),
+        str(stats["return_status"]),
+        int(stats["iter_count"]),
+    )
 
 
 def _to_dm(matrix) -> ca.DM:
