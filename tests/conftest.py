@@ -26,3 +26,21 @@ def shared_dir() -> Path:
             pytest.fail(reason)
         pytest.skip(reason)
     return path
+
+
+def _skip_or_fail(reason: str) -> None:
+    if os.environ.get("CI", "").lower() == "true":
+        pytest.fail(reason)
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="session")
+def opensim_required() -> None:
+    """Skips the test when the OpenSim worker cannot import opensim (a failure under CI=true)."""
+    from muscle_redundancy.io.muscle_analysis import opensim_available, opensim_python
+
+    if not opensim_available():
+        _skip_or_fail(
+            f"opensim cannot be imported by {opensim_python()} (needed for muscle analysis; "
+            'pip install "muscle-redundancy[opensim]" or set MRS_OPENSIM_PYTHON)'
+        )

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -11,7 +10,6 @@ import numpy as np
 import pytest
 
 from muscle_redundancy.io.config import TrialConfig
-from muscle_redundancy.io.muscle_analysis import opensim_available, opensim_python
 from muscle_redundancy.workflow import load_trial, solve_config
 
 pytestmark = [pytest.mark.slow, pytest.mark.opensim]
@@ -30,12 +28,7 @@ RIGHT = {
 
 
 @pytest.fixture(scope="module")
-def cfg(shared_dir: Path, tmp_path_factory) -> TrialConfig:
-    if not opensim_available():
-        reason = f"opensim cannot be imported by {opensim_python()} (needed for muscle analysis)"
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(reason)
-        pytest.skip(reason)
+def cfg(shared_dir: Path, tmp_path_factory, opensim_required) -> TrialConfig:
     d = shared_dir / "data" / "gait10dof18musc_walking"
     folder = tmp_path_factory.mktemp("gait10dof")
     path = folder / "walk2d.toml"

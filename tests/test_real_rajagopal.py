@@ -25,7 +25,6 @@ import numpy as np
 import pytest
 
 from muscle_redundancy.io.config import TrialConfig
-from muscle_redundancy.io.muscle_analysis import opensim_available, opensim_python
 from muscle_redundancy.io.storage import read_storage
 from muscle_redundancy.problem.settings import Settings
 from muscle_redundancy.solving.solve import solve
@@ -78,14 +77,7 @@ SETTINGS = dict(
 
 
 @pytest.fixture(scope="module")
-def trial(shared_dir: Path, tmp_path_factory):
-    if not opensim_available():
-        import os
-
-        reason = f"opensim cannot be imported by {opensim_python()} (needed for muscle analysis)"
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(reason)
-        pytest.skip(reason)
+def trial(shared_dir: Path, tmp_path_factory, opensim_required):
     d = shared_dir / "data" / "rajagopal_walking_3d"
     path = tmp_path_factory.mktemp("rajagopal") / "walk3d.toml"
     path.write_text(

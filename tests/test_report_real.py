@@ -81,15 +81,7 @@ def test_gait2392_dynamic_and_static_optimization(shared_dir, tmp_path):
     assert len(list((tmp_path / "png").glob("*.png"))) == len(pages)
 
 
-def test_rajagopal_with_the_mocoinverse_reference(shared_dir, tmp_path):
-    from muscle_redundancy.io.muscle_analysis import opensim_available
-
-    if not opensim_available():
-        import os
-
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("opensim is needed for the Rajagopal muscle analysis")
-        pytest.skip("opensim is needed for the Rajagopal muscle analysis")
+def test_rajagopal_with_the_mocoinverse_reference(shared_dir, tmp_path, opensim_required):
     d = shared_dir / "data" / "rajagopal_walking_3d"
     coordinates = [
         f"{c}_{s}"
