@@ -233,3 +233,20 @@ def test_static_optimization_newton_equals_ipopt(example, monkeypatch):
     # the torque constraint holds and the bounds are respected
     assert newton.activations.min() >= 0 and newton.activations.max() <= 1
     assert np.abs(newton.reserve_controls).max() <= 1
+
+
+def test_reserve_control_limit_bounds_the_reserves(example):
+    """With 1 N m reserves (MocoInverse's) the reserves are capped at +-limit N m."""
+    from muscle_redundancy.solving.static_optimization import solve_static_optimization
+
+    tight = Settings(
+        reserve_scale_Nm=1.0, reserve_weight=1.0, transcription="trapezoidal", mesh_intervals=30
+    )
+    loose = tight.with_changes(reserve_control_limit=1000.0)
+    for settings, limit in ((tight, 1.0), (loose, 1000.0)):
+        static = solve_static_optimization(example.trial, settings)
+        assert static.converged
+        assert np.abs(static.reserve_torques_Nm).max() <= limit + 1e-9
+        dynamic = solve(example.trial, settings)
+        assert dynamic.max_reserve_torque_Nm <= limit + 1e-6
+        assert "ipopt_time_s" in dynamic.info and dynamic.info["ipopt_time_s"]

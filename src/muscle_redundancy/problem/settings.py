@@ -113,6 +113,12 @@ class Settings(BaseModel):
 
     reserve_scale_Nm: float = Field(150.0, gt=0, description="Tmax: reserve torque = eT Tmax")
     reserve_weight: float = Field(1000.0, ge=0, description="w of eq. 8 on eT^2")
+    reserve_control_limit: float = Field(
+        1.0,
+        gt=0,
+        description="eT in [-limit, limit] (paper: 1, i.e. reserves within +-Tmax); raise it "
+        "with reserve_scale_Nm = 1 to match MocoInverse's unbounded 1 N m reserves",
+    )
     extra_control_weight: float = Field(
         0.0, ge=0, description="weight on uF^2 or uv^2 (authors' v2.1 solver: 0.01; paper: 0)"
     )

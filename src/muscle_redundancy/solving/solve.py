@@ -127,6 +127,11 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     solution = collect_solution(
         problem, w, stats, float(result["f"]), wall, cpu, prepared.build_time_s + build_s, log
     )
+    solution.info["ipopt_time_s"] = {
+        key[len("t_wall_") :]: float(value)
+        for key, value in stats.items()
+        if key.startswith("t_wall_") and float(value) > 0
+    }
     if prepared.static_optimization is not None:
         solution.info["static_optimization_time_s"] = prepared.static_optimization.wall_time_s
     if raise_on_failure:

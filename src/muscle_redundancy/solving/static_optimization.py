@@ -85,7 +85,7 @@ def solve_static_optimization(
 
     started = _time.perf_counter()
     a, eT, converged, status, iterations = _solve_frames_newton(
-        coeff, rhs, Tmax, settings.reserve_weight, a_lower
+        coeff, rhs, Tmax, settings.reserve_weight, a_lower, settings.reserve_control_limit
     )
     if not converged:  # the general solver, all frames in one sparse QP
         a, eT, converged, status, iterations = _solve_stacked_ipopt(
@@ -113,21 +113,28 @@ def solve_static_optimization(
 
 
 def _solve_frames_newton(
-    coeff, rhs, reserve_scale, reserve_weight, a_lower, tol=1e-10, max_iterations=60
+    coeff,
+    rhs,
+    reserve_scale,
+    reserve_weight,
+    a_lower,
+    reserve_limit=1.0,
+    tol=1e-10,
+    max_iterations=60,
 ):
     """Every frame's QP at once by a semismooth Newton method on its dual (NumPy, vectorized).
 
     Frame i: minimize a.a + w eT.eT  subject to  C_i^T a + Tmax eT = r_i,  a_lower <= a <= 1,
-    -1 <= eT <= 1. With H = diag(2, 2w), x(lam) = clip(H^-1 G lam) for G = [C; Tmax I] maximizes
-    the concave dual; Newton steps solve (G^T D G) dlam = r - G^T x(lam), D the inverse Hessian on
+    |eT| <= reserve_limit. With H = diag(2, 2w), x(lam) = clip(H^-1 G lam), G = [C; Tmax I],
+    maximizes the concave dual; Newton steps solve (G^T D G) dlam = r - G^T x(lam), D the inverse Hessian on
     the unclipped variables, with a backtracking line search on the dual. Returns
     (a (n, M), eT (n, K), converged, status, iterations).
     """
     n, M, K = coeff.shape
     G = np.concatenate([coeff, np.broadcast_to(reserve_scale * np.eye(K), (n, K, K))], axis=1)
     h_inv = np.r_[np.full(M, 0.5), np.full(K, 0.5 / reserve_weight)]
-    lower = np.concatenate([a_lower, np.full((n, K), -1.0)], axis=1)
-    upper = np.ones((n, M + K))
+    lower = np.concatenate([a_lower, np.full((n, K), -reserve_limit)], axis=1)
+    upper = np.concatenate([np.ones((n, M)), np.full((n, K), reserve_limit)], axis=1)
     scale = 1.0 + np.abs(rhs).max(axis=1, keepdims=True)
 
     def primal(lam):
@@ -196,8 +203,8 @@ def _solve_stacked_ipopt(coeff, rhs, reserve_scale, settings, a_lower):
     b = rhs.ravel()
     solution = solver(
         x0=np.r_[np.full(n * M, 0.1), np.zeros(n * K)],
-        lbx=np.r_[a_lower.ravel(), -np.ones(n * K)],
-        ubx=np.ones(n * (M + K)),
+        lbx=np.r_[a_lower.ravel(), np.full(n * K, -settings.reserve_control_limit)],
+        ubx=np.r_[np.ones(n * M), np.full(n * K, settings.reserve_control_limit)],
         lbg=b,
         ubg=b,
     )

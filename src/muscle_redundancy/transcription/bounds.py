@@ -114,6 +114,6 @@ def control_bounds(formulation: Formulation, settings: Settings, M: int, K: int)
     elif formulation is Formulation.FIBER_LENGTH_IMPLICIT:
         lower.append(np.full(M, settings.fiber_velocity_bounds.lower))
         upper.append(np.full(M, settings.fiber_velocity_bounds.upper))
-    lower.append(-np.ones(K))
-    upper.append(np.ones(K))
+    lower.append(np.full(K, -settings.reserve_control_limit))
+    upper.append(np.full(K, settings.reserve_control_limit))
     return np.concatenate(lower), np.concatenate(upper)
