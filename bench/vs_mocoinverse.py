@@ -77,7 +77,7 @@ REFERENCE_SOLUTIONS = {
 }
 MATCHED = dict(curve_set="opensim", ignore_passive_fiber_force=True,
                active_force_width_scale=1.5, mesh_interval_s=0.02, padding_samples=0,
-               reserve_scale_Nm=1.0, reserve_weight=1.0)
+               reserve_scale_Nm=1.0, reserve_weight=1.0, reserve_control_limit=1000.0)
 
 
 def case_specs(tmp: Path) -> dict:

@@ -57,7 +57,8 @@ from _common import (  # noqa: E402
 OURS = BENCH / "_ours_worker.py"
 PEER = BENCH / "_opensim_worker.py"
 MATCHED = dict(curve_set="opensim", ignore_passive_fiber_force=True,
-               active_force_width_scale=1.5, reserve_scale_Nm=1.0, reserve_weight=1.0)
+               active_force_width_scale=1.5, reserve_scale_Nm=1.0, reserve_weight=1.0,
+               reserve_control_limit=1000.0)
 REF_SO = {"3d": "walk3d_SO_dgf_step1_StaticOptimization_activation.sto",
           "2d": "walk2d_SO_dgf_step1_StaticOptimization_activation.sto"}
 

@@ -72,6 +72,7 @@ SETTINGS = dict(
     padding_samples=0,
     reserve_scale_Nm=1.0,
     reserve_weight=1.0,
+    reserve_control_limit=1000.0,  # Moco's reserves are unbounded
     transcription="trapezoidal",
 )
 

@@ -110,6 +110,7 @@ def test_rajagopal_with_the_mocoinverse_reference(shared_dir, tmp_path, opensim_
                 "padding_samples": 0,
                 "reserve_scale_Nm": 1.0,
                 "reserve_weight": 1.0,
+                "reserve_control_limit": 1000.0,
             },
         }
     )
