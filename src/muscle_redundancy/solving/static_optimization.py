@@ -44,12 +44,11 @@ class StaticOptimizationResult:
     wall_time_s: float
     muscle_names: tuple[str, ...]
     coordinate_names: tuple[str, ...]
+    reserve_scale_Nm: float
 
     @property
     def reserve_torques_Nm(self) -> np.ndarray:
-        return self.reserve_controls * self._reserve_scale_Nm
-
-    _reserve_scale_Nm: float = 150.0
+        return self.reserve_controls * self.reserve_scale_Nm
 
 
 def solve_static_optimization(
@@ -107,8 +106,8 @@ def solve_static_optimization(
         wall_time_s=wall,
         muscle_names=trial.muscle_names,
         coordinate_names=trial.coordinate_names,
+        reserve_scale_Nm=Tmax,
     )
-    result._reserve_scale_Nm = Tmax
     return result
 
 
@@ -126,8 +125,9 @@ def _solve_frames_newton(
 
     Frame i: minimize a.a + w eT.eT  subject to  C_i^T a + Tmax eT = r_i,  a_lower <= a <= 1,
     |eT| <= reserve_limit. With H = diag(2, 2w), x(lam) = clip(H^-1 G lam), G = [C; Tmax I],
-    maximizes the concave dual; Newton steps solve (G^T D G) dlam = r - G^T x(lam), D the inverse Hessian on
-    the unclipped variables, with a backtracking line search on the dual. Returns
+    maximizes the concave dual; Newton steps solve (G^T D G) dlam = r - G^T x(lam), D the
+    inverse Hessian on the unclipped variables, with a backtracking line search on the dual.
+    Returns
     (a (n, M), eT (n, K), converged, status, iterations).
     """
     n, M, K = coeff.shape
@@ -184,7 +184,7 @@ def _solve_stacked_ipopt(coeff, rhs, reserve_scale, settings, a_lower):
         np.r_[np.full(n * M, 2.0), np.full(n * K, 2.0 * settings.reserve_weight)], format="csc"
     )
     x = ca.MX.sym("x", n * (M + K))
-    nlp = {"x": x, "f": 0.5 * ca.bilin(_to_dm(H), x, x), "g": ca.mtimes(_to_dm(A), x)}
+    nlp = {"x": x, "f": 0.5 * ca.bilin(ca.DM(H), x, x), "g": ca.mtimes(ca.DM(A), x)}
     options = {
         "print_time": False,
         "ipopt": {
@@ -217,12 +217,6 @@ def _solve_stacked_ipopt(coeff, rhs, reserve_scale, settings, a_lower):
         str(stats["return_status"]),
         int(stats["iter_count"]),
     )
-
-
-def _to_dm(matrix) -> ca.DM:
-    coo = sparse.csc_matrix(matrix)
-    sp = ca.Sparsity(coo.shape[0], coo.shape[1], coo.indptr.tolist(), coo.indices.tolist())
-    return ca.DM(sp, coo.data.tolist())
 
 
 def static_optimization_solution(trial: Trial, settings: Settings | None = None) -> Solution:

@@ -359,7 +359,7 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     U = ca.reshape(w[n_state_values:], nu, nc)
     offset = nx * n_defects
     lam_defects = ca.reshape(lam_g[:offset], nx, n_defects)
-    mu_all = ca.mtimes(lam_defects, ca.DM(_dm_sparse(grid.derivative_matrix)))
+    mu_all = ca.mtimes(lam_defects, ca.DM(grid.derivative_matrix))
     lam_eq_all = ca.reshape(lam_g[offset : offset + n_eq * nc], n_eq, nc)
     offset += n_eq * nc
     lam_mom_all = ca.reshape(lam_g[offset : offset + K * nc], K, nc)
@@ -382,11 +382,3 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
         ["x", "p", "lam_f", "lam_g"],
         ["triu_hess_gamma_x_x"],
     )
-
-
-def _dm_sparse(matrix):
-    from scipy import sparse
-
-    csc = sparse.csc_matrix(matrix)
-    sp = ca.Sparsity(csc.shape[0], csc.shape[1], csc.indptr.tolist(), csc.indices.tolist())
-    return ca.DM(sp, csc.data.tolist())
