@@ -12,9 +12,9 @@ file's first sample), fiber-length bounds 0.2-1.8. Presets:
 * ``radau100``: 7 muscles, Radau (degree 3), 100 mesh intervals (~5 s solves);
 * ``all_muscles``: the 23 muscles spanning the two joints, Radau, 50 intervals (~13 s solves).
 
-The strides' IK files have no ``inDegrees`` header line although their angles are in degrees;
-copies with ``inDegrees=yes`` are written to a temporary folder (outside the project), where the
-OpenSim muscle geometry is also cached and computed once before timing, so the timings are of
+The strides' IK files have no ``inDegrees`` header line although their angles are in degrees, so
+the configurations say ``motion_in_degrees``. The OpenSim muscle geometry is cached in a
+temporary folder (outside the project) and computed once before timing, so the timings are of
 the batch (cluster start-up, shipping configurations, building and solving) and not of OpenSim.
 The wall time of a run is from calling ``solve_many`` (which starts the cluster) to its return
 (cluster closed). Writes ``bench/results/batch_throughput.md`` and ``.json``.
@@ -56,21 +56,14 @@ PRESETS = {
 }
 
 
-def degree_copies(folder: Path) -> dict[int, tuple[Path, float]]:
-    """IK copies with ``inDegrees=yes``: {stride: (path, first time)}."""
-    out = {}
-    for n in STRIDES:
-        lines = (DATA / f"trial_{n}_IK.mot").read_text(encoding="utf-8").splitlines()
-        fixed, first = [], None
-        for i, line in enumerate(lines):
-            if line.strip().lower() == "endheader":
-                fixed.append("inDegrees=yes")
-                first = float(lines[i + 2].split()[0])
-            fixed.append(line)
-        path = folder / f"trial_{n}_IK.mot"
-        path.write_text("\n".join(fixed) + "\n", encoding="utf-8")
-        out[n] = (path, first)
-    return out
+def stride_motions() -> dict[int, tuple[Path, float]]:
+    """The shared IK files: {stride: (path, first time)}."""
+    from muscle_redundancy.io.storage import read_storage
+
+    return {
+        n: (DATA / f"trial_{n}_IK.mot", float(read_storage(DATA / f"trial_{n}_IK.mot").time_s[0]))
+        for n in STRIDES
+    }
 
 
 def configs(preset: str, motions: dict, cache: Path) -> list[dict]:
@@ -85,6 +78,7 @@ def configs(preset: str, motions: dict, cache: Path) -> list[dict]:
                 "motion": str(motion),
                 "moments": str(DATA / f"trial_{n}_ID.mot"),
                 "cache_dir": str(cache),
+                "motion_in_degrees": True,  # the files have no inDegrees line
                 "coordinates": ["ankle_angle_r", "knee_angle_r"],
                 "muscles": spec["muscles"],
                 "window_s": [round(first + 0.6, 3), round(first + 1.0, 3)],
@@ -205,7 +199,7 @@ def main(argv=None) -> int:
 
     with tempfile.TemporaryDirectory(prefix="mrs-bench-batch-") as tmp:
         tmp = Path(tmp)
-        motions = degree_copies(tmp)
+        motions = stride_motions()
         cache = tmp / "cache"
         warm = warm_cache(configs(args.preset[0], motions, cache))
         load_start = os.getloadavg()[0]

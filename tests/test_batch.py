@@ -4,7 +4,7 @@ The slow tests solve the five treadmill strides of ``gait2392_ultrasound`` (ankl
 muscles, trapezoidal, 40 intervals, 0.4 s of stance each) on a local cluster of 2 workers, with
 the muscle geometry computed by OpenSim in a subprocess. The strides' IK files have no
 ``inDegrees`` header line although their angles are in degrees (and read as radians they give
-nonsense geometry), so the fixture writes copies with ``inDegrees=yes`` to a temporary folder.
+nonsense geometry), so the base configuration says ``motion_in_degrees = true``.
 """
 
 from __future__ import annotations
@@ -41,40 +41,19 @@ STRIDES = (1, 2, 3, 4, 5)
 
 
 # ----------------------------------------------------------------------------- fixtures
-def _need_opensim():
-    from muscle_redundancy.io.muscle_analysis import opensim_available, opensim_python
-
-    if not opensim_available():
-        reason = f"opensim cannot be imported by {opensim_python()} (needed for muscle analysis)"
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(reason)
-        pytest.skip(reason)
-
-
-def _with_degrees_header(source: Path, target: Path) -> float:
-    """Copy an IK file adding ``inDegrees=yes`` before ``endheader``; returns its first time."""
-    lines = source.read_text(encoding="utf-8").splitlines()
-    out, first = [], None
-    for i, line in enumerate(lines):
-        if line.strip().lower() == "endheader":
-            out.append("inDegrees=yes")
-            first = float(lines[i + 2].split()[0])
-        out.append(line)
-    target.write_text("\n".join(out) + "\n", encoding="utf-8")
-    return first
-
-
 @pytest.fixture(scope="module")
-def strides(shared_dir: Path, tmp_path_factory) -> dict:
-    """Degree-labelled IK copies, the shared files, a geometry cache shared by the tests."""
-    _need_opensim()
+def strides(shared_dir: Path, tmp_path_factory, opensim_required) -> dict:
+    """The shared stride files (their IK has no inDegrees line: motion_in_degrees = true in the
+    base configuration), a stance window per stride, a geometry cache shared by the tests."""
+    from muscle_redundancy.io.storage import read_storage
+
     data = shared_dir / "data" / "gait2392_ultrasound"
     folder = tmp_path_factory.mktemp("ultrasound")
     trials = {}
     for n in STRIDES:
-        start = _with_degrees_header(data / f"trial_{n}_IK.mot", folder / f"trial_{n}_IK.mot")
+        start = float(read_storage(data / f"trial_{n}_IK.mot").time_s[0])
         trials[n] = {
-            "motion": str(folder / f"trial_{n}_IK.mot"),
+            "motion": str(data / f"trial_{n}_IK.mot"),
             "moments": str(data / f"trial_{n}_ID.mot"),
             "window_s": [round(start + 0.6, 3), round(start + 1.0, 3)],
         }
@@ -92,6 +71,7 @@ def _base_toml(strides: dict, mesh_intervals: int = 40) -> str:
         "[base]\n"
         f"model = '{strides['model']}'\n"
         f"cache_dir = '{strides['cache']}'\n"
+        "motion_in_degrees = true\n"
         "coordinates = ['ankle_angle_r', 'knee_angle_r']\n"
         f"muscles = {MUSCLES!r}\n"
         "settings.transcription = 'trapezoidal'\n"
