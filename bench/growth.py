@@ -142,7 +142,8 @@ def profiled_solve(trial, transcription: str, intervals: int) -> dict:
     """The same NLP and IPOPT options as ``solve``, with CasADi's per-callback wall times."""
     import casadi as ca
 
-    from muscle_redundancy.solving.solve import hessian_of_lagrangian, ipopt_options, prepare
+    from muscle_redundancy.solving.solve import ipopt_options, prepare
+    from muscle_redundancy.transcription.derivatives import derivative_options
 
     settings = settings_for(transcription, intervals)
     t0 = time.perf_counter()
@@ -150,7 +151,7 @@ def profiled_solve(trial, transcription: str, intervals: int) -> dict:
     t1 = time.perf_counter()
     problem = prepared.nlp
     options = ipopt_options(settings, None)
-    options["hess_lag"] = hessian_of_lagrangian(problem)
+    options.update(derivative_options(problem))
     solver = ca.nlpsol("profile", "ipopt", problem.nlp, options)
     t2 = time.perf_counter()
     solver(x0=prepared.initial_guess, lbx=problem.lbw, ubx=problem.ubw, lbg=problem.lbg,

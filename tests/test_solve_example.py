@@ -133,7 +133,8 @@ def test_node_hessian_equals_casadis_own(example, formulation, transcription):
     from the whole NLP, at a random point with random multipliers."""
     import casadi as ca
 
-    from muscle_redundancy.transcription.nlp import build_nlp, hessian_of_lagrangian
+    from muscle_redundancy.transcription.derivatives import hessian_of_lagrangian
+    from muscle_redundancy.transcription.nlp import build_nlp
 
     settings = Settings(formulation=formulation, transcription=transcription, mesh_intervals=8)
     problem = build_nlp(example.trial, settings)
@@ -149,6 +150,45 @@ def test_node_hessian_equals_casadis_own(example, formulation, transcription):
     b = np.array(ca.DM(theirs(w, [], 0.7, lam_g)).full())
     assert a.shape == b.shape
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
+
+
+@pytest.mark.parametrize("formulation", ["F1", "F2", "F3", "F4", "rigid"])
+@pytest.mark.parametrize("transcription", ["radau", "trapezoidal"])
+@pytest.mark.parametrize("initial_activation", ["free", "equals-excitation"])
+def test_node_jacobian_and_gradient_equal_casadis_own(
+    example, formulation, transcription, initial_activation
+):
+    """The constraint Jacobian and cost gradient assembled from one node equal CasADi's own
+    derivatives of the whole NLP (values and g, f alongside)."""
+    import casadi as ca
+
+    from muscle_redundancy.transcription.derivatives import (
+        gradient_of_cost,
+        jacobian_of_constraints,
+    )
+    from muscle_redundancy.transcription.nlp import build_nlp
+
+    settings = Settings(
+        formulation=formulation,
+        transcription=transcription,
+        mesh_intervals=8,
+        initial_activation=initial_activation,
+    )
+    problem = build_nlp(example.trial, settings)
+    assert problem.initial_activation_fixed == (initial_activation == "equals-excitation")
+    solver = ca.nlpsol("reference", "ipopt", problem.nlp, {"print_time": False})
+    rng = np.random.default_rng(3)
+    lower, upper = np.maximum(problem.lbw, -1), np.minimum(problem.ubw, 1.5)
+    w = lower + (upper - lower) * rng.uniform(0.3, 0.7, len(lower))
+    g_ours, jac_ours = jacobian_of_constraints(problem)(w, [])
+    g_theirs, jac_theirs = solver.get_function("nlp_jac_g")(w, [])
+    jac_ours, jac_theirs = (np.array(ca.DM(j).full()) for j in (jac_ours, jac_theirs))
+    np.testing.assert_allclose(jac_ours, jac_theirs, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.array(g_ours), np.array(g_theirs), rtol=1e-12, atol=1e-12)
+    f_ours, grad_ours = gradient_of_cost(problem)(w, [])
+    f_theirs, grad_theirs = solver.get_function("nlp_grad_f")(w, [])
+    assert float(f_ours) == pytest.approx(float(f_theirs), rel=1e-12)
+    np.testing.assert_allclose(np.array(grad_ours), np.array(grad_theirs), rtol=1e-12, atol=1e-12)
 
 
 def test_initial_activation_is_tied_to_excitation_when_the_data_leave_no_padding(example):
@@ -175,7 +215,8 @@ def test_initial_activation_is_tied_to_excitation_when_the_data_leave_no_padding
 def test_node_hessian_with_tied_initial_activation(example):
     import casadi as ca
 
-    from muscle_redundancy.transcription.nlp import build_nlp, hessian_of_lagrangian
+    from muscle_redundancy.transcription.derivatives import hessian_of_lagrangian
+    from muscle_redundancy.transcription.nlp import build_nlp
 
     settings = Settings(mesh_intervals=6, initial_activation="equals-excitation")
     problem = build_nlp(example.trial, settings)

@@ -15,7 +15,8 @@ import pandas as pd
 from ..problem.formulation import Formulation
 from ..problem.settings import Settings
 from ..problem.trial import Trial
-from ..transcription.nlp import MuscleRedundancyNLP, build_nlp, hessian_of_lagrangian
+from ..transcription.derivatives import derivative_options
+from ..transcription.nlp import MuscleRedundancyNLP, build_nlp
 from .initial_guess import arbitrary_guess, static_optimization_guess
 from .solution import Solution
 
@@ -104,8 +105,7 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     with tempfile.TemporaryDirectory() as tmp:
         log_path = os.path.join(tmp, "ipopt.log")
         options = ipopt_options(settings, log_path)
-        if settings.solver.hessian == "exact" and problem.is_as_built():
-            options["hess_lag"] = hessian_of_lagrangian(problem)
+        options.update(derivative_options(problem, settings.solver.hessian == "exact"))
         solver = ca.nlpsol("muscle_redundancy", "ipopt", problem.nlp, options)
         build_s = _time.perf_counter() - build_started
         wall0, cpu0 = _time.perf_counter(), _time.process_time()

@@ -88,6 +88,8 @@ class PointModel:
     """
 
     dynamics: ca.Function  # (x, u, data) -> (xdot, equilibrium, moments, integrand)
+    constraints: ca.Function  # (x, u, data) -> (xdot, equilibrium, moments)
+    integrand: ca.Function  # (x, u, data) -> cost integrand
     outputs: ca.Function  # (x, u, data) -> (F~T, l~M, v~M)
     n_muscles: int
     n_coordinates: int
@@ -148,6 +150,16 @@ def build_point_model(
         ["x", "u", "data"],
         ["xdot", "equilibrium", "moments", "integrand"],
     )
+    constraints = ca.Function(
+        "point_constraints",
+        [x, u, data],
+        [xdot, equilibrium, moments],
+        ["x", "u", "data"],
+        ["xdot", "equilibrium", "moments"],
+    )
+    integrand_function = ca.Function(
+        "point_integrand", [x, u, data], [integrand], ["x", "u", "data"], ["integrand"]
+    )
     outputs = ca.Function(
         "point_outputs",
         [x, u, data],
@@ -159,7 +171,9 @@ def build_point_model(
         ["x", "u", "data"],
         ["tendon_force", "fiber_length", "fiber_velocity"],
     )
-    return PointModel(dynamics, outputs, M, K, n_states, n_controls, n_extra)
+    return PointModel(
+        dynamics, constraints, integrand_function, outputs, M, K, n_states, n_controls, n_extra
+    )
 
 
 def pack_data(inputs: TrialInputs) -> np.ndarray:
@@ -196,7 +210,7 @@ class MuscleRedundancyNLP:
 
     def is_as_built(self) -> bool:
         """False once the CasADi problem's cost or constraints were replaced (the escape
-        hatch): the block-wise Hessian then no longer applies."""
+        hatch): the node-wise derivatives then no longer apply."""
         return self.nlp["f"] is self._built[0] and self.nlp["g"] is self._built[1]
 
     def __post_init__(self) -> None:
@@ -252,10 +266,12 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     M, K = model.n_muscles, model.n_coordinates
     X = ca.MX.sym("X", model.n_states, grid.n_nodes)
     U = ca.MX.sym("U", model.n_controls, grid.n_collocated)
-    mapped = model.dynamics.map(grid.n_collocated)
-    xdot, equilibrium, moments, integrand = mapped(
-        X[:, grid.collocated], U, ca.DM(data[:, grid.collocated])
+    # cost and constraints mapped separately: IPOPT evaluates them separately
+    collocated_data = ca.DM(data[:, grid.collocated])
+    xdot, equilibrium, moments = model.constraints.map(grid.n_collocated)(
+        X[:, grid.collocated], U, collocated_data
     )
+    integrand = model.integrand.map(grid.n_collocated)(X[:, grid.collocated], U, collocated_data)
     defects = ca.mtimes(X, ca.DM(grid.state_matrix.T)) - ca.mtimes(
         xdot, ca.DM(grid.derivative_matrix.T)
     )
@@ -291,94 +307,4 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
         ubg=ubg,
         padded_window_s=(start, end),
         initial_activation_fixed=fix_initial,
-    )
-
-
-def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
-    """The Hessian of the Lagrangian, built from one collocated node and mapped over all.
-
-    Only the point model is nonlinear, and each collocated node j owns its variables
-    z_j = (states at that node, controls u_j) alone (the defects are linear, and the first
-    Radau node carries no nonlinear term). So the Hessian is block diagonal in the z_j: it is
-    the mapped Hessian of one node's Lagrangian
-
-        L_j = sigma w_j integrand_j - mu_j . xdot_j + lam_eq_j . eq_j + lam_mom_j . mom_j
-              (with mu = Lambda_defects @ derivative_matrix),
-
-    its nonzeros reordered into the NLP's upper-triangular pattern. This avoids expanding the
-    whole NLP into scalar expressions (seconds for a few muscles, minutes for many) and keeps
-    each evaluation a tight loop over the nodes. Signature as IPOPT's ``nlp_hess_l``:
-    (x, p, lam_f, lam_g) -> upper triangle of the Hessian.
-    """
-    model, grid = problem.model, problem.grid
-    nx, nu, nc = model.n_states, model.n_controls, grid.n_collocated
-    n_eq = model.n_extra
-    K = model.n_coordinates
-    if not problem.is_as_built():
-        raise ValueError(
-            "the NLP's cost or constraints were changed after build_nlp; "
-            "the block-wise Hessian does not apply (let CasADi derive it)"
-        )
-    n_data = problem.node_data.shape[0]
-
-    z = ca.SX.sym("z", nx + nu)
-    data = ca.SX.sym("data", n_data)
-    sigma_w = ca.SX.sym("sigma_w")
-    mu = ca.SX.sym("mu", nx)
-    lam_eq = ca.SX.sym("lam_eq", n_eq)
-    lam_mom = ca.SX.sym("lam_mom", K)
-    xdot, eq, mom, integrand = model.dynamics(z[:nx], z[nx:], data)
-    lagrangian = sigma_w * integrand - ca.dot(mu, xdot) + ca.dot(lam_mom, mom)
-    if n_eq:
-        lagrangian += ca.dot(lam_eq, eq)
-    block = ca.triu(ca.hessian(lagrangian, z)[0])
-    node_hessian = ca.Function("node_hessian", [z, data, sigma_w, mu, lam_eq, lam_mom], [block])
-    pattern = block.sparsity()
-    rows_local, cols_local = (np.array(v) for v in pattern.get_triplet())
-
-    # global indices of z_j: its states (node collocated[j]) then its controls
-    n_state_values = nx * grid.n_nodes
-    n_w = n_state_values + nu * nc
-    index = np.hstack(
-        [
-            (grid.collocated[:, None] * nx + np.arange(nx)[None, :]),
-            n_state_values + np.arange(nc)[:, None] * nu + np.arange(nu)[None, :],
-        ]
-    )  # (nc, nx + nu)
-    rows = index[:, rows_local].ravel()
-    cols = index[:, cols_local].ravel()
-    order = np.lexsort((rows, cols))  # CSC order: by column, then row
-    global_pattern = ca.Sparsity.triplet(n_w, n_w, rows[order].tolist(), cols[order].tolist())
-
-    w = ca.MX.sym("x", n_w)
-    p = ca.MX.sym("p", 0)
-    lam_f = ca.MX.sym("lam_f")
-    lam_g = ca.MX.sym("lam_g", problem.nlp["g"].shape[0])
-    n_defects = grid.state_matrix.shape[0]
-    X = ca.reshape(w[:n_state_values], nx, grid.n_nodes)
-    U = ca.reshape(w[n_state_values:], nu, nc)
-    offset = nx * n_defects
-    lam_defects = ca.reshape(lam_g[:offset], nx, n_defects)
-    mu_all = ca.mtimes(lam_defects, ca.DM(grid.derivative_matrix))
-    lam_eq_all = ca.reshape(lam_g[offset : offset + n_eq * nc], n_eq, nc)
-    offset += n_eq * nc
-    lam_mom_all = ca.reshape(lam_g[offset : offset + K * nc], K, nc)
-    Z = ca.vertcat(X[:, grid.collocated], U)
-    sigma_w_all = lam_f * ca.DM(grid.quadrature_weights_s).T
-    blocks = node_hessian.map(nc)(
-        Z,
-        ca.DM(problem.node_data[:, grid.collocated]),
-        sigma_w_all,
-        mu_all,
-        lam_eq_all,
-        lam_mom_all,
-    )
-    nonzeros = blocks.nz[:]  # block after block, each in its own CSC order
-    hessian = ca.MX(global_pattern, nonzeros[order.tolist()])
-    return ca.Function(
-        "nlp_hess_l",
-        [w, p, lam_f, lam_g],
-        [hessian],
-        ["x", "p", "lam_f", "lam_g"],
-        ["triu_hess_gamma_x_x"],
     )
