@@ -29,7 +29,7 @@ def test_parts_are_the_legs(trials):
     np.testing.assert_array_equal(parts[1].moments_Nm, np.asarray(two.moments_Nm)[:, 3:])
 
 
-@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize("workers", [1, 2, "auto"])
 def test_split_solution_equals_the_whole(trials, workers):
     _, two = trials
     settings = Settings(transcription="trapezoidal", mesh_intervals=50)
@@ -42,3 +42,16 @@ def test_split_solution_equals_the_whole(trials, workers):
     assert abs(split.objective - whole.objective) / whole.objective < 0.01
     difference = split.excitations.to_numpy() - whole.excitations.to_numpy()
     assert np.sqrt(np.mean(difference**2)) < 0.02
+
+
+def test_number_of_workers():
+    from muscle_redundancy.parallelism import available_cpus
+    from muscle_redundancy.solving.independent_parts import number_of_workers
+
+    assert number_of_workers(1, 2) == 1
+    assert number_of_workers(8, 2) == 2  # never more processes than parts
+    assert number_of_workers("auto", 2) == min(2, available_cpus())
+    assert number_of_workers("auto", 1) == 1
+    assert Settings().parallel_workers == "auto"
+    with pytest.raises(ValueError, match="parallel_workers"):
+        Settings(parallel_workers=0)

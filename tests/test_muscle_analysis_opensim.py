@@ -242,6 +242,27 @@ def test_rajagopal_function_based_paths(osim_python, data, cache):
     assert not np.array_equal(fbp.lengths_m, wrap.lengths_m)
 
 
+@pytest.mark.parametrize("processes", [2, 3])
+def test_workers_on_chunks_of_frames_equal_one_worker(osim_python, data, processes):
+    """Several OpenSim workers at once, each on a contiguous chunk of the frames (spanning
+    probed on the whole window), give exactly one worker's result, frames in order."""
+    folder = data / "rajagopal_walking_3d"
+    args = (folder / "subject_walk_scaled.osim", folder / "coordinates_assembled.sto", RAJ_COORDS)
+    kwargs = dict(
+        muscles=RAJ_MUSCLES,
+        function_based_paths=folder / "subject_walk_scaled_FunctionBasedPathSet.xml",
+        time_window_s=(0.5, 0.62),
+        use_cache=False,
+    )
+    one = compute_muscle_geometry(*args, processes=1, **kwargs)
+    several = compute_muscle_geometry(*args, processes=processes, **kwargs)
+    assert len(one.time_s) > 2 * processes
+    np.testing.assert_array_equal(several.time_s, one.time_s)
+    np.testing.assert_array_equal(several.lengths_m, one.lengths_m)
+    np.testing.assert_array_equal(several.moment_arms_m, one.moment_arms_m)
+    assert several.muscle_names == one.muscle_names
+
+
 def test_cache_hit_does_not_start_opensim(osim_python, data, cache, tmp_path, monkeypatch):
     folder = data / "gait10dof18musc_walking"
     model = folder / "subject01.osim"
@@ -254,7 +275,7 @@ def test_cache_hit_does_not_start_opensim(osim_python, data, cache, tmp_path, mo
     def no_subprocess(*a, **k):
         raise AssertionError("OpenSim was started although the result is cached")
 
-    monkeypatch.setattr(ma.subprocess, "run", no_subprocess)
+    monkeypatch.setattr(ma.subprocess, "Popen", no_subprocess)
     # the key is the file contents, not its name
     moved = tmp_path / "renamed.mot"
     motion.rename(moved)

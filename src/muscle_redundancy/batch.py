@@ -89,6 +89,7 @@ from pathlib import Path
 from typing import Any
 
 from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
+from .parallelism import in_daemonic_process
 
 try:  # Python >= 3.11
     import tomllib
@@ -615,12 +616,6 @@ def _row(name: str, status: str, output=None, **values) -> dict:
     return row
 
 
-def _daemonic() -> bool:
-    import multiprocessing
-
-    return bool(multiprocessing.current_process().daemon)
-
-
 def run_trial(payload: dict) -> dict:
     """Solve one trial on a worker: build it from the JSON configuration, solve, write the
     results folder atomically; returns a small JSON-ready dict (never raises for a bad trial)."""
@@ -650,7 +645,8 @@ def run_trial(payload: dict) -> dict:
         )
         result = staging / "result"
         to_solve = config
-        if getattr(config.settings, "parallel_workers", 1) > 1 and _daemonic():
+        requested = getattr(config.settings, "parallel_workers", 1)
+        if requested not in (1, "auto") and in_daemonic_process():
             # A daemonic worker process cannot start processes; the parts give the same result
             # one after the other (the batch already runs trials in parallel).
             to_solve = config.with_changes({"settings.parallel_workers": 1})

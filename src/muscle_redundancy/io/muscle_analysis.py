@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from muscle_redundancy.parallelism import available_cpus, in_daemonic_process
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 
 #: Bump when the worker's numbers change; part of the cache key.
@@ -119,7 +120,7 @@ def _geometry_from_npz(path: Path) -> MuscleGeometry:
         )
 
 
-def _run_worker(
+def _worker_command(
     model: Path,
     motion: Path,
     fbp: Path | None,
@@ -128,10 +129,10 @@ def _run_worker(
     window: tuple[float, float] | None,
     stride: int,
     output: Path,
-    in_degrees: bool | None = None,
-) -> None:
-    python = opensim_python()
-    cmd = [python, str(WORKER_SCRIPT)]
+    in_degrees: bool | None,
+    part: tuple[int, int],
+) -> list[str]:
+    cmd = [opensim_python(), str(WORKER_SCRIPT)]
     cmd += ["--model", str(model), "--motion", str(motion), "--output", str(output)]
     for c in coordinates:
         cmd += ["--coordinate", c]
@@ -145,24 +146,100 @@ def _run_worker(
         cmd += ["--stride", str(stride)]
     if in_degrees is not None:
         cmd += ["--in-degrees", "yes" if in_degrees else "no"]
+    if part[1] > 1:
+        cmd += ["--part", f"{part[0] + 1}/{part[1]}"]
+    return cmd
+
+
+def _run_worker(
+    model: Path,
+    motion: Path,
+    fbp: Path | None,
+    coordinates: list[str],
+    muscles: list[str] | None,
+    window: tuple[float, float] | None,
+    stride: int,
+    output: Path,
+    in_degrees: bool | None = None,
+    processes: int = 1,
+) -> None:
+    """Run the OpenSim worker; with ``processes`` > 1, that many workers at once, each on a
+    contiguous chunk of the frames, and their results joined into ``output``."""
+    python = opensim_python()
+    outputs = (
+        [output]
+        if processes <= 1
+        else [output.with_name(f"{output.stem}.part{i}.npz") for i in range(processes)]
+    )
+    running = []
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        for i, out in enumerate(outputs):
+            cmd = _worker_command(
+                model,
+                motion,
+                fbp,
+                coordinates,
+                muscles,
+                window,
+                stride,
+                out,
+                in_degrees,
+                (i, len(outputs)),
+            )
+            running.append(
+                subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            )
     except OSError as exc:
+        for proc in running:
+            proc.kill()
         raise MuscleAnalysisError(
             f"cannot start the OpenSim worker with Python {python!r} ({exc}); {_INSTALL_HINT}"
         ) from exc
-    if proc.returncode != 0:
-        stderr = proc.stderr.strip()
+    finished = [(proc, *proc.communicate()) for proc in running]
+    for proc, stdout, stderr in finished:
+        if proc.returncode == 0:
+            continue
+        stderr = stderr.strip()
         if "cannot import opensim" in stderr or "No module named 'opensim'" in stderr:
             raise MuscleAnalysisError(
                 f"opensim is not importable in {python}: {_INSTALL_HINT}.\nworker stderr:\n{stderr}"
             )
         raise MuscleAnalysisError(
             f"muscle analysis of {motion} with model {model} failed "
-            f"(worker exit status {proc.returncode}):\n{stderr or proc.stdout.strip()}"
+            f"(worker exit status {proc.returncode}):\n{stderr or stdout.strip()}"
         )
-    if not output.is_file():
-        raise MuscleAnalysisError(f"the OpenSim worker wrote no result file {output}")
+    for out in outputs:
+        if not out.is_file():
+            raise MuscleAnalysisError(f"the OpenSim worker wrote no result file {out}")
+    if len(outputs) > 1:
+        _join_parts(outputs, output)
+
+
+_PER_FRAME = ("time", "lengths", "moment_arms")
+_COUNTS = ("n_assembled_frames", "n_finite_difference")
+
+
+def _join_parts(parts: list[Path], output: Path) -> None:
+    """One result file from the workers' chunks (frames in order; counts added up)."""
+    loaded = []
+    for part in parts:
+        with np.load(part, allow_pickle=False) as d:
+            loaded.append({key: d[key] for key in d.files})
+    joined = dict(loaded[0])
+    for key in _PER_FRAME:
+        joined[key] = np.concatenate([d[key] for d in loaded], axis=0)
+    for key in _COUNTS:
+        if key in joined:
+            joined[key] = np.array(sum(int(d[key]) for d in loaded))
+    np.savez(output, **joined)
+
+
+def analysis_processes() -> int:
+    """Workers to run at once for one muscle analysis: one per available CPU (at most 4; one
+    inside a daemonic process such as a Dask worker, where the CPUs already run trials)."""
+    if in_daemonic_process():
+        return 1
+    return max(1, min(4, available_cpus()))
 
 
 def compute_muscle_geometry(
@@ -177,6 +254,7 @@ def compute_muscle_geometry(
     stride: int = 1,
     use_cache: bool = True,
     motion_in_degrees: bool | None = None,
+    processes: int | str = "auto",
 ) -> MuscleGeometry:
     """Muscle-tendon lengths and moment arms of ``muscles`` about ``coordinates`` along a motion.
 
@@ -199,6 +277,8 @@ def compute_muscle_geometry(
     motion_in_degrees: override the motion's ``inDegrees`` header (None: the header). A file
         without an ``inDegrees`` line whose rotational values exceed 2 pi is refused, since
         reading degrees as radians gives wrong lengths silently.
+    processes: OpenSim workers run at once, each on a contiguous chunk of the frames (the
+        joined result equals one worker's); 'auto': ``analysis_processes()``.
 
     Raises
     ------
@@ -245,7 +325,18 @@ def compute_muscle_geometry(
 
     with tempfile.TemporaryDirectory(prefix="mrs-muscle-analysis-") as tmp:
         out = Path(tmp) / "result.npz"
-        _run_worker(model, motion, fbp, coords, mus, window, stride, out, motion_in_degrees)
+        _run_worker(
+            model,
+            motion,
+            fbp,
+            coords,
+            mus,
+            window,
+            stride,
+            out,
+            motion_in_degrees,
+            analysis_processes() if processes == "auto" else int(processes),
+        )
         geometry = _geometry_from_npz(out)
         if cached is not None:
             try:

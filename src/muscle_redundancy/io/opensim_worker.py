@@ -219,8 +219,13 @@ def analyze(
     time_window: tuple[float, float] | None = None,
     stride: int = 1,
     in_degrees_override: bool | None = None,
+    part: tuple[int, int] = (0, 1),
 ) -> dict:
-    """Lengths and moment arms for every (selected) frame; returns arrays for ``np.savez``."""
+    """Lengths and moment arms for every (selected) frame; returns arrays for ``np.savez``.
+
+    ``part = (i, n)``: only the i-th of n contiguous chunks of the selected frames (spanning is
+    still probed on the whole selection, so the n parts put together equal one whole run).
+    """
     osim = _import_opensim()
     t_start = _time.perf_counter()
     model, state = _load_model(osim, model_path, function_based_paths)
@@ -419,8 +424,10 @@ def analyze(
             spans[:, c] |= np.abs(v) > _SPAN_TOL
     spanning = [list(np.flatnonzero(spans[:, c])) for c in range(n_c)]
 
-    # ---- all frames
-    for k in range(n_t):
+    # ---- all frames (of this part)
+    index, count = part
+    first, stop = n_t * index // count, n_t * (index + 1) // count
+    for k in range(first, stop):
         if pose(k):
             n_assembled += 1
         lengths[k] = [p.getLength(state) for p in paths]
@@ -436,9 +443,9 @@ def analyze(
     t_done = _time.perf_counter()
 
     return {
-        "time": times,
-        "lengths": lengths,
-        "moment_arms": moment_arms,
+        "time": times[first:stop],
+        "lengths": lengths[first:stop],
+        "moment_arms": moment_arms[first:stop],
         "muscle_names": np.array(muscles, dtype=str),
         "coordinate_names": np.array(coordinates, dtype=str),
         "spans": spans,
@@ -483,6 +490,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--in-degrees", choices=["yes", "no"], help="override the motion header's inDegrees"
     )
+    p.add_argument(
+        "--part", default="1/1", help="I/N: only the I-th of N contiguous chunks of the frames"
+    )
     p.add_argument("--output", required=True, help="output .npz")
     return p
 
@@ -496,6 +506,13 @@ def main(argv: list[str] | None = None) -> int:
             args.t1 if args.t1 is not None else math.inf,
         )
     try:
+        index, count = (int(v) for v in args.part.split("/"))
+        if not 1 <= index <= count:
+            raise ValueError
+    except ValueError:
+        print(f"muscle analysis failed: --part {args.part!r} is not I/N", file=sys.stderr)
+        return 2
+    try:
         result = analyze(
             args.model,
             args.motion,
@@ -505,6 +522,7 @@ def main(argv: list[str] | None = None) -> int:
             window,
             args.stride,
             None if args.in_degrees is None else args.in_degrees == "yes",
+            (index - 1, count),
         )
         tmp = args.output + ".part.npz"
         np.savez(tmp, **result)

@@ -129,10 +129,20 @@ class Settings(BaseModel):
         description="solve groups of muscles that share no coordinate (e.g. the two legs) as "
         "separate NLPs; the optimum is the same",
     )
-    parallel_workers: int = Field(
-        1, ge=1, le=64, description="processes for independent parts (1: one after the other)"
+    parallel_workers: int | Literal["auto"] = Field(
+        "auto",
+        description="processes for independent parts: 'auto' = one per part up to the CPUs "
+        "this process may use (one after the other inside a daemonic process, e.g. a Dask "
+        "worker); 1 = one after the other",
     )
     solver: SolverSettings = Field(default_factory=SolverSettings)
+
+    @field_validator("parallel_workers")
+    @classmethod
+    def _workers_in_range(cls, value):
+        if value != "auto" and not 1 <= value <= 64:
+            raise ValueError("parallel_workers must be 'auto' or a number of processes, 1 to 64")
+        return value
 
     @field_validator("formulation", mode="before")
     @classmethod

@@ -15,6 +15,7 @@ from multiprocessing import get_context
 
 import pandas as pd
 
+from ..parallelism import available_cpus, in_daemonic_process
 from ..problem.settings import Settings
 from ..problem.trial import Trial
 from .solution import Solution
@@ -38,15 +39,27 @@ def _solve_part(trial: Trial, settings: Settings) -> Solution:
     return prepare(trial, settings).solve(raise_on_failure=False)
 
 
-def solve_parts(parts: list[Trial], settings: Settings, workers: int = 1) -> list[Solution]:
-    """Solve each part, in ``workers`` processes (1: here, one after the other)."""
-    if workers <= 1 or len(parts) == 1:
+def number_of_workers(setting: int | str, n_parts: int) -> int:
+    """Processes for ``n_parts`` parts: ``setting`` ('auto': one per part up to the available
+    CPUs; 1 inside a daemonic process, which may not start processes)."""
+    if setting == "auto":
+        if in_daemonic_process():
+            return 1
+        return max(1, min(n_parts, available_cpus()))
+    return max(1, min(int(setting), n_parts))
+
+
+def solve_parts(parts: list[Trial], settings: Settings, workers: int | str = 1) -> list[Solution]:
+    """Solve each part, in ``workers`` processes (1: here, one after the other; 'auto':
+    see ``number_of_workers``)."""
+    workers = number_of_workers(workers, len(parts))
+    if workers <= 1:
         return [_solve_part(part, settings) for part in parts]
     # fork where available: no re-import of the caller's script (spawn would need the
     # 'if __name__ == "__main__"' guard); CasADi holds no threads at this point
     methods = multiprocessing.get_all_start_methods()
     context = get_context("fork" if "fork" in methods else "spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(parts)), mp_context=context) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         return list(pool.map(_solve_part, parts, [settings] * len(parts)))
 
 
@@ -102,7 +115,7 @@ def merge_solutions(trial: Trial, parts: list[Solution], wall_time_s: float) -> 
 
 
 def solve_independent_parts(
-    trial: Trial, parts: list[Trial], settings: Settings, workers: int = 1
+    trial: Trial, parts: list[Trial], settings: Settings, workers: int | str = 1
 ) -> Solution:
     started = _time.perf_counter()
     solutions = solve_parts(parts, settings, workers)
