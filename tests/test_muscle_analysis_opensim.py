@@ -19,6 +19,7 @@ from muscle_redundancy.io.muscle_analysis import (
     MuscleAnalysisError,
     compute_muscle_geometry,
     opensim_available,
+    start_muscle_analysis,
 )
 
 pytestmark = pytest.mark.opensim
@@ -261,6 +262,53 @@ def test_workers_on_chunks_of_frames_equal_one_worker(osim_python, data, process
     np.testing.assert_array_equal(several.lengths_m, one.lengths_m)
     np.testing.assert_array_equal(several.moment_arms_m, one.moment_arms_m)
     assert several.muscle_names == one.muscle_names
+
+
+def test_pending_analysis_returns_at_once_and_can_be_cancelled(osim_python, data, tmp_path):
+    folder = data / "rajagopal_walking_3d"
+    args = (folder / "subject_walk_scaled.osim", folder / "coordinates_assembled.sto", RAJ_COORDS)
+    pending = start_muscle_analysis(*args, RAJ_MUSCLES, cache_dir=tmp_path, processes=2)
+    assert not pending.from_cache
+    workers = [proc for proc, _ in pending._running]
+    scratch = pending._folder
+    assert len(workers) == 2 and all(proc.poll() is None for proc in workers)  # still running
+    pending.cancel()
+    assert all(proc.poll() is not None for proc in workers)
+    assert not scratch.exists()
+    assert not list(tmp_path.glob("*.npz"))  # nothing half-done reached the cache
+
+
+def test_bad_motion_column_stops_the_running_analysis(osim_python, data, tmp_path, monkeypatch):
+    """load_trial starts OpenSim before reading the other inputs; an error found meanwhile
+    stops the workers and is reported as usual."""
+    from muscle_redundancy.io.config import TrialConfig, TrialInputError
+    from muscle_redundancy.io.muscle_analysis import PendingMuscleAnalysis
+    from muscle_redundancy.workflow import load_trial
+
+    cancelled = []
+    original = PendingMuscleAnalysis.cancel
+
+    def recording_cancel(self):
+        cancelled.append(bool(self._running))
+        original(self)
+
+    monkeypatch.setattr(PendingMuscleAnalysis, "cancel", recording_cancel)
+    folder = data / "gait10dof18musc_walking"
+    moments = tmp_path / "id_without_knee.sto"
+    text = (folder / "subject01_walk_ID.sto").read_text()
+    moments.write_text(text.replace("knee_angle_r_moment", "knee_renamed_moment"))
+    config = TrialConfig.from_dict(
+        {
+            "model": str(folder / "subject01.osim"),
+            "motion": str(folder / "subject01_walk_IK.mot"),
+            "moments": str(moments),
+            "coordinates": GAIT10_COORDS,
+            "cache_dir": str(tmp_path / "cache"),
+        }
+    )
+    with pytest.raises(TrialInputError, match="knee_angle_r"):
+        load_trial(config)
+    assert cancelled == [True]
 
 
 def test_cache_hit_does_not_start_opensim(osim_python, data, cache, tmp_path, monkeypatch):

@@ -101,7 +101,15 @@ def _moment_columns(table, coordinates, path) -> np.ndarray:
     return np.column_stack(columns)
 
 
-def _geometry(config: TrialConfig, model) -> tuple[MuscleGeometry, str]:
+def _start_geometry(config: TrialConfig):
+    """(pending, where): the muscle geometry, read at once from a MuscleAnalysis folder, or
+    computed by OpenSim worker processes that run while the caller reads the other inputs."""
+    from .io.muscle_analysis import (
+        MuscleAnalysisError,
+        PendingMuscleAnalysis,
+        start_muscle_analysis,
+    )
+
     coords = list(config.coordinates)
     if config.muscle_analysis is not None:
         from .io.muscle_analysis_folder import (
@@ -117,13 +125,11 @@ def _geometry(config: TrialConfig, model) -> tuple[MuscleGeometry, str]:
             )
         except (MuscleAnalysisFolderError, StorageError) as error:
             raise TrialInputError(str(error)) from None
-        return geometry, where
-
-    from .io.muscle_analysis import MuscleAnalysisError, compute_muscle_geometry
+        return PendingMuscleAnalysis(geometry=geometry), where
 
     where = f"muscle analysis (OpenSim) of {str(config.motion)!r}"
     try:
-        geometry = compute_muscle_geometry(
+        pending = start_muscle_analysis(
             config.model,
             config.motion,
             coords,
@@ -135,11 +141,24 @@ def _geometry(config: TrialConfig, model) -> tuple[MuscleGeometry, str]:
     except FileNotFoundError as error:
         raise TrialInputError(str(error)) from None
     except MuscleAnalysisError as error:
-        raise TrialInputError(
-            f"the OpenSim muscle analysis failed: {error}\nAlternatively give a precomputed "
-            "MuscleAnalysis folder as 'muscle_analysis' in the configuration."
-        ) from None
-    return geometry, where
+        raise _analysis_failed(error) from None
+    return pending, where
+
+
+def _finish_geometry(pending) -> MuscleGeometry:
+    from .io.muscle_analysis import MuscleAnalysisError
+
+    try:
+        return pending.result()
+    except MuscleAnalysisError as error:
+        raise _analysis_failed(error) from None
+
+
+def _analysis_failed(error: Exception) -> TrialInputError:
+    return TrialInputError(
+        f"the OpenSim muscle analysis failed: {error}\nAlternatively give a precomputed "
+        "MuscleAnalysis folder as 'muscle_analysis' in the configuration."
+    )
 
 
 def _check_finite(geometry: MuscleGeometry, where: str) -> None:
@@ -213,18 +232,32 @@ def load_trial(config: TrialConfig | str | Path) -> Trial:
                 + f". Its muscles are: {', '.join(model.muscle_names)}."
             )
 
-    motion = _read_table(config.motion, "motion (inverse kinematics)", "motion")
-    absent = [c for c in coords if not motion.has_column(c)]
-    if absent:
-        raise TrialInputError(
-            f"motion file {str(config.motion)!r} has no column for coordinate(s) "
-            + ", ".join(f"{c!r}{_close(c, motion.short_labels)}" for c in absent)
-            + f". Its columns are: {', '.join(motion.labels)}."
+    # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
+    pending, where = _start_geometry(config)
+    try:
+        motion = _read_table(config.motion, "motion (inverse kinematics)", "motion")
+        absent = [c for c in coords if not motion.has_column(c)]
+        if absent:
+            raise TrialInputError(
+                f"motion file {str(config.motion)!r} has no column for coordinate(s) "
+                + ", ".join(f"{c!r}{_close(c, motion.short_labels)}" for c in absent)
+                + f". Its columns are: {', '.join(motion.labels)}."
+            )
+        id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
+        moments = _moment_columns(id_table, coords, config.moments)
+        moments = lowpass(
+            id_table.time_s,
+            moments,
+            config.filter.cutoff("moments"),
+            config.filter.order,
+            what="inverse-dynamics moments",
         )
-    id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
-    moments = _moment_columns(id_table, coords, config.moments)
+        import scipy.interpolate  # noqa: F401  (resampling below; loads while OpenSim runs)
 
-    geometry, where = _geometry(config, model)
+        geometry = _finish_geometry(pending)
+    except BaseException:
+        pending.cancel()
+        raise
     _check_finite(geometry, where)
     if len(geometry.time_s) < 4 or np.any(np.diff(geometry.time_s) <= 0):
         raise TrialInputError(f"{where}: the time stamps must be at least 4 and increasing")
@@ -265,13 +298,6 @@ def load_trial(config: TrialConfig | str | Path) -> Trial:
     order = config.filter.order
     geometry = filter_geometry(
         geometry, config.filter.cutoff("lengths"), config.filter.cutoff("moment_arms"), order
-    )
-    moments = lowpass(
-        id_table.time_s,
-        moments,
-        config.filter.cutoff("moments"),
-        order,
-        what="inverse-dynamics moments",
     )
 
     # Common times: the geometry's samples inside the moments' time range.

@@ -20,6 +20,7 @@ import functools
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -151,7 +152,7 @@ def _worker_command(
     return cmd
 
 
-def _run_worker(
+def _start_workers(
     model: Path,
     motion: Path,
     fbp: Path | None,
@@ -160,12 +161,11 @@ def _run_worker(
     window: tuple[float, float] | None,
     stride: int,
     output: Path,
-    in_degrees: bool | None = None,
-    processes: int = 1,
-) -> None:
-    """Run the OpenSim worker; with ``processes`` > 1, that many workers at once, each on a
-    contiguous chunk of the frames, and their results joined into ``output``."""
-    python = opensim_python()
+    in_degrees: bool | None,
+    processes: int,
+) -> list[tuple[subprocess.Popen, Path]]:
+    """Start the OpenSim worker; with ``processes`` > 1, that many at once, each on a
+    contiguous chunk of the frames (joined into ``output`` by ``_finish_workers``)."""
     outputs = (
         [output]
         if processes <= 1
@@ -186,16 +186,30 @@ def _run_worker(
                 in_degrees,
                 (i, len(outputs)),
             )
-            running.append(
-                subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            )
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            running.append((proc, out))
     except OSError as exc:
-        for proc in running:
-            proc.kill()
+        _stop(running)
         raise MuscleAnalysisError(
-            f"cannot start the OpenSim worker with Python {python!r} ({exc}); {_INSTALL_HINT}"
+            f"cannot start the OpenSim worker with Python {opensim_python()!r} ({exc}); "
+            f"{_INSTALL_HINT}"
         ) from exc
-    finished = [(proc, *proc.communicate()) for proc in running]
+    return running
+
+
+def _stop(running: list[tuple[subprocess.Popen, Path]]) -> None:
+    for proc, _ in running:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
+
+
+def _finish_workers(
+    running: list[tuple[subprocess.Popen, Path]], output: Path, model: Path, motion: Path
+) -> None:
+    """Wait for the workers, raise with their stderr if one failed, join the chunks."""
+    python = opensim_python()
+    finished = [(proc, *proc.communicate()) for proc, _ in running]
     for proc, stdout, stderr in finished:
         if proc.returncode == 0:
             continue
@@ -208,6 +222,7 @@ def _run_worker(
             f"muscle analysis of {motion} with model {model} failed "
             f"(worker exit status {proc.returncode}):\n{stderr or stdout.strip()}"
         )
+    outputs = [out for _, out in running]
     for out in outputs:
         if not out.is_file():
             raise MuscleAnalysisError(f"the OpenSim worker wrote no result file {out}")
@@ -242,7 +257,7 @@ def analysis_processes() -> int:
     return max(1, min(4, available_cpus()))
 
 
-def compute_muscle_geometry(
+def start_muscle_analysis(
     model_path,
     motion_path,
     coordinates,
@@ -255,8 +270,10 @@ def compute_muscle_geometry(
     use_cache: bool = True,
     motion_in_degrees: bool | None = None,
     processes: int | str = "auto",
-) -> MuscleGeometry:
-    """Muscle-tendon lengths and moment arms of ``muscles`` about ``coordinates`` along a motion.
+) -> PendingMuscleAnalysis:
+    """Start the muscle analysis of ``compute_muscle_geometry`` and return at once (the OpenSim
+    workers run meanwhile); ``.result()`` waits for the geometry. A cached result is ready
+    immediately. Checks the arguments and raises as ``compute_muscle_geometry`` does.
 
     Parameters
     ----------
@@ -317,15 +334,17 @@ def compute_muscle_geometry(
     if use_cache:
         key = _cache_key(model, motion, fbp, coords, mus, window, stride, motion_in_degrees)
         cached = cache / f"{key}.npz"
-        if cached.is_file():
-            try:
-                return _geometry_from_npz(cached)
-            except Exception:  # a corrupt entry: recompute
-                pass
-
-    with tempfile.TemporaryDirectory(prefix="mrs-muscle-analysis-") as tmp:
-        out = Path(tmp) / "result.npz"
-        _run_worker(
+    if cached is not None and cached.is_file():
+        try:
+            return PendingMuscleAnalysis(geometry=_geometry_from_npz(cached))
+        except Exception:  # a corrupt entry: recompute
+            pass
+    if processes == "auto":
+        processes = analysis_processes()
+    tmp = Path(tempfile.mkdtemp(prefix="mrs-muscle-analysis-"))
+    output = tmp / "result.npz"
+    try:
+        running = _start_workers(
             model,
             motion,
             fbp,
@@ -333,19 +352,83 @@ def compute_muscle_geometry(
             mus,
             window,
             stride,
-            out,
+            output,
             motion_in_degrees,
-            analysis_processes() if processes == "auto" else int(processes),
+            int(processes),
         )
-        geometry = _geometry_from_npz(out)
-        if cached is not None:
-            try:
-                cache.mkdir(parents=True, exist_ok=True)
-                fd, part = tempfile.mkstemp(dir=cache, prefix=".part-", suffix=".npz")
-                os.close(fd)
-                with open(out, "rb") as src, open(part, "wb") as dst:
-                    dst.write(src.read())
-                os.replace(part, cached)
-            except OSError:
-                pass  # a read-only cache is not an error
-    return geometry
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return PendingMuscleAnalysis(
+        running=running, output=output, folder=tmp, cache_file=cached, model=model, motion=motion
+    )
+
+
+def compute_muscle_geometry(*args, **kwargs) -> MuscleGeometry:
+    """Muscle-tendon lengths and moment arms of ``muscles`` about ``coordinates`` along a motion.
+
+    Same arguments as ``start_muscle_analysis``; waits for the result.
+    """
+    return start_muscle_analysis(*args, **kwargs).result()
+
+
+class PendingMuscleAnalysis:
+    """A muscle analysis running in OpenSim worker processes, or already known (the cache).
+
+    ``result()`` waits, checks, stores the result in the cache and returns the geometry;
+    ``cancel()`` stops the workers (e.g. when other input turned out wrong meanwhile).
+    """
+
+    def __init__(
+        self,
+        geometry: MuscleGeometry | None = None,
+        running: list | None = None,
+        output: Path | None = None,
+        folder: Path | None = None,
+        cache_file: Path | None = None,
+        model: Path | None = None,
+        motion: Path | None = None,
+    ) -> None:
+        self._geometry = geometry
+        self._running = running or []
+        self._output, self._folder, self._cache_file = output, folder, cache_file
+        self._model, self._motion = model, motion
+
+    @property
+    def from_cache(self) -> bool:
+        return self._geometry is not None and not self._running
+
+    def result(self) -> MuscleGeometry:
+        if self._geometry is not None:
+            return self._geometry
+        try:
+            _finish_workers(self._running, self._output, self._model, self._motion)
+            geometry = _geometry_from_npz(self._output)
+            if self._cache_file is not None:
+                _store(self._output, self._cache_file)
+        finally:
+            self._cleanup()
+        self._geometry = geometry
+        return geometry
+
+    def cancel(self) -> None:
+        if self._geometry is None:
+            _stop(self._running)
+            self._cleanup()
+
+    def _cleanup(self) -> None:
+        if self._folder is not None:
+            shutil.rmtree(self._folder, ignore_errors=True)
+            self._folder = None
+
+
+def _store(result: Path, cached: Path) -> None:
+    """Copy a result into the cache atomically (a read-only cache is not an error)."""
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        fd, part = tempfile.mkstemp(dir=cached.parent, prefix=".part-", suffix=".npz")
+        os.close(fd)
+        shutil.copyfile(result, part)
+        os.replace(part, cached)
+    except OSError:
+        pass

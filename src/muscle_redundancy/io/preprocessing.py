@@ -18,7 +18,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import fields
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 from muscle_redundancy.problem.muscles import Muscle
@@ -77,6 +76,8 @@ def lowpass(
         grid = np.linspace(
             time[0], time[-1], int(round((time[-1] - time[0]) / np.median(np.diff(time)))) + 1
         )
+        from scipy.interpolate import CubicSpline  # imported when used (0.4 s)
+
         filtered = lowpass(grid, CubicSpline(time, data, axis=0)(grid), cutoff_hz, order, what=what)
         return CubicSpline(grid, filtered, axis=0)(time)
     fs = 1.0 / float(np.median(np.diff(time)))
@@ -116,6 +117,8 @@ def resample(
             f"cannot resample the {what} onto {new[0]:g}-{new[-1]:g} s: its data cover only "
             f"{time[0]:g}-{time[-1]:g} s"
         )
+    from scipy.interpolate import CubicSpline  # imported when used (0.4 s)
+
     return CubicSpline(time, np.asarray(values, dtype=float), axis=0)(
         np.clip(new, time[0], time[-1])
     )

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from .muscle_geometry import MuscleGeometry
 from .muscles import Muscle
@@ -185,6 +184,8 @@ class TrialSplines:
 
     def __init__(self, trial: Trial) -> None:
         time = trial.time_s
+        from scipy.interpolate import CubicSpline  # imported when used (0.4 s)
+
         self._lengths = CubicSpline(time, trial.geometry.lengths_m, axis=0)
         self._velocities = self._lengths.derivative()
         self._moment_arms = CubicSpline(time, trial.geometry.moment_arms_m, axis=0)
