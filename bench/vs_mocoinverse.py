@@ -165,7 +165,9 @@ def main(argv=None) -> int:
     warm_transcriptions = (transcriptions if args.warm_transcriptions is None else
                            [] if args.warm_transcriptions == "none" else
                            args.warm_transcriptions.split(","))
-    stem = "vs_mocoinverse" + (f"_{args.tag}" if args.tag else "")
+    # one file per case (and variant) run, so a later run of another case keeps this one
+    stem = "_".join(["vs_mocoinverse"] + [v for v in (args.case, args.variant, args.tag)
+                                          if v and v != "all"])
     info = machine_info()
     print(f"vs_mocoinverse.py {info['date']}, load {info['loadavg_at_start']}", flush=True)
     data = {"machine": info, "results": {}}
