@@ -448,6 +448,10 @@ def test_check_results(fake_trial, tmp_path):
     # The output folder and the geometry cache do not matter.
     moved = trial.config.with_changes({"output": "/elsewhere", "cache_dir": "/tmp/c"})
     assert check_results(folder, moved)[0]
+    # Nor how many processes solved the independent parts (same results).
+    for workers in (1, 2, "auto"):
+        scheduled = trial.config.with_changes({"settings.parallel_workers": workers})
+        assert check_results(folder, scheduled)[0]
     changed = trial.config.with_changes({"settings.mesh_intervals": 33})
     assert check_results(folder, changed) == (False, "configuration changed (settings)")
     (tmp_path / "a_ID.mot").write_text("edited")

@@ -44,14 +44,53 @@ def test_split_solution_equals_the_whole(trials, workers):
     assert np.sqrt(np.mean(difference**2)) < 0.02
 
 
-def test_number_of_workers():
+def test_number_of_workers(monkeypatch):
     from muscle_redundancy.parallelism import available_cpus
+    from muscle_redundancy.solving import independent_parts
     from muscle_redundancy.solving.independent_parts import number_of_workers
+
+    monkeypatch.setattr(independent_parts, "_fork_is_safe", lambda: True)
 
     assert number_of_workers(1, 2) == 1
     assert number_of_workers(8, 2) == 2  # never more processes than parts
     assert number_of_workers("auto", 2) == min(2, available_cpus())
     assert number_of_workers("auto", 1) == 1
     assert Settings().parallel_workers == "auto"
-    with pytest.raises(ValueError, match="parallel_workers"):
-        Settings(parallel_workers=0)
+    for bad in (0, 65, True, 2.5):
+        with pytest.raises(ValueError, match="parallel_workers"):
+            Settings(parallel_workers=bad)
+    assert Settings(parallel_workers="3").parallel_workers == 3  # from the command line
+
+
+def _warning_part(trial, settings):
+    import warnings
+
+    warnings.warn(f"part {trial} warned", UserWarning, stacklevel=1)
+    return f"solved {trial}"
+
+
+def test_warnings_of_parts_solved_in_processes_reach_the_caller(monkeypatch):
+    from muscle_redundancy.solving import independent_parts
+
+    monkeypatch.setattr(independent_parts, "_solve_part", _warning_part)
+    monkeypatch.setattr(independent_parts, "_fork_is_safe", lambda: True)
+    with pytest.warns(UserWarning) as caught:
+        results = independent_parts.solve_parts(["a", "b"], Settings(), workers=2)
+    assert results == ["solved a", "solved b"]
+    assert sorted(str(w.message) for w in caught) == ["part a warned", "part b warned"]
+
+
+def test_auto_workers_stay_in_process_when_forking_is_unsafe():
+    import threading
+
+    from muscle_redundancy.solving.independent_parts import number_of_workers
+
+    release = threading.Event()
+    helper = threading.Thread(target=release.wait)
+    helper.start()  # a threaded caller (Jupyter, a server): fork would copy one thread only
+    try:
+        assert number_of_workers("auto", 2) == 1
+        assert number_of_workers(2, 2) == 2  # an explicit number is the user's choice
+    finally:
+        release.set()
+        helper.join()

@@ -268,7 +268,7 @@ def test_pending_analysis_returns_at_once_and_can_be_cancelled(osim_python, data
     folder = data / "rajagopal_walking_3d"
     args = (folder / "subject_walk_scaled.osim", folder / "coordinates_assembled.sto", RAJ_COORDS)
     pending = start_muscle_analysis(*args, RAJ_MUSCLES, cache_dir=tmp_path, processes=2)
-    assert not pending.from_cache
+    assert not pending.ready
     workers = [proc for proc, _ in pending._running]
     scratch = pending._folder
     assert len(workers) == 2 and all(proc.poll() is None for proc in workers)  # still running
@@ -278,7 +278,28 @@ def test_pending_analysis_returns_at_once_and_can_be_cancelled(osim_python, data
     assert not list(tmp_path.glob("*.npz"))  # nothing half-done reached the cache
 
 
-def test_bad_motion_column_stops_the_running_analysis(osim_python, data, tmp_path, monkeypatch):
+def test_interrupted_result_stops_the_workers(osim_python, data, tmp_path, monkeypatch):
+    """An interrupt while waiting (Ctrl-C, a Jupyter interrupt) kills the OpenSim workers and
+    removes the scratch folder; a later result() raises the same error again."""
+    folder = data / "rajagopal_walking_3d"
+    args = (folder / "subject_walk_scaled.osim", folder / "coordinates_assembled.sto", RAJ_COORDS)
+    pending = start_muscle_analysis(*args, RAJ_MUSCLES, cache_dir=tmp_path, processes=2)
+    workers = [proc for proc, _ in pending._running]
+    scratch = pending._folder
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ma, "_finish_workers", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        pending.result()
+    assert all(proc.poll() is not None for proc in workers)
+    assert not scratch.exists()
+    with pytest.raises(KeyboardInterrupt):
+        pending.result()
+
+
+def test_bad_moments_column_stops_the_running_analysis(osim_python, data, tmp_path, monkeypatch):
     """load_trial starts OpenSim before reading the other inputs; an error found meanwhile
     stops the workers and is reported as usual."""
     from muscle_redundancy.io.config import TrialConfig, TrialInputError

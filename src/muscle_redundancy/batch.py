@@ -548,6 +548,9 @@ def _comparable(config: TrialConfig) -> dict:
     data = config.model_dump(mode="json")
     for key in _IGNORED_FOR_RESUME:
         data.pop(key, None)
+    # how many processes solved the independent parts does not change the results
+    if isinstance(data.get("settings"), dict):
+        data["settings"].pop("parallel_workers", None)
     return data
 
 

@@ -232,17 +232,17 @@ def load_trial(config: TrialConfig | str | Path) -> Trial:
                 + f". Its muscles are: {', '.join(model.muscle_names)}."
             )
 
+    motion = _read_table(config.motion, "motion (inverse kinematics)", "motion")
+    absent = [c for c in coords if not motion.has_column(c)]
+    if absent:
+        raise TrialInputError(
+            f"motion file {str(config.motion)!r} has no column for coordinate(s) "
+            + ", ".join(f"{c!r}{_close(c, motion.short_labels)}" for c in absent)
+            + f". Its columns are: {', '.join(motion.labels)}."
+        )
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
     pending, where = _start_geometry(config)
     try:
-        motion = _read_table(config.motion, "motion (inverse kinematics)", "motion")
-        absent = [c for c in coords if not motion.has_column(c)]
-        if absent:
-            raise TrialInputError(
-                f"motion file {str(config.motion)!r} has no column for coordinate(s) "
-                + ", ".join(f"{c!r}{_close(c, motion.short_labels)}" for c in absent)
-                + f". Its columns are: {', '.join(motion.labels)}."
-            )
         id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
         moments = _moment_columns(id_table, coords, config.moments)
         moments = lowpass(

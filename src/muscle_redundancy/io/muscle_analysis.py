@@ -16,6 +16,7 @@ worker version, so editing a file invalidates the entry while moving it does not
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
@@ -24,6 +25,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -194,14 +196,19 @@ def _start_workers(
             f"cannot start the OpenSim worker with Python {opensim_python()!r} ({exc}); "
             f"{_INSTALL_HINT}"
         ) from exc
+    except BaseException:  # e.g. KeyboardInterrupt between two starts
+        _stop(running)
+        raise
     return running
 
 
 def _stop(running: list[tuple[subprocess.Popen, Path]]) -> None:
+    """Kill the workers still running and reap them (finished ones are left as they are)."""
     for proc, _ in running:
-        if proc.poll() is None:
+        if proc.returncode is None:
             proc.kill()
-        proc.communicate()
+            with contextlib.suppress(OSError, ValueError):
+                proc.communicate()
 
 
 def _finish_workers(
@@ -295,7 +302,11 @@ def start_muscle_analysis(
         without an ``inDegrees`` line whose rotational values exceed 2 pi is refused, since
         reading degrees as radians gives wrong lengths silently.
     processes: OpenSim workers run at once, each on a contiguous chunk of the frames (the
-        joined result equals one worker's); 'auto': ``analysis_processes()``.
+        joined result equals one worker's, tested bit for bit on gait2392, gait10dof18musc and
+        Rajagopal with and without function-based paths; for models whose frames need a full
+        assembly (closed-loop constraints), each chunk's first assembly starts from the
+        default pose instead of the previous frame, so results may differ within the assembly
+        tolerance); 'auto': ``analysis_processes()``.
 
     Raises
     ------
@@ -373,10 +384,13 @@ def compute_muscle_geometry(*args, **kwargs) -> MuscleGeometry:
 
 
 class PendingMuscleAnalysis:
-    """A muscle analysis running in OpenSim worker processes, or already known (the cache).
+    """A muscle analysis running in OpenSim worker processes, or an already known geometry
+    (from the cache or a MuscleAnalysis folder).
 
-    ``result()`` waits, checks, stores the result in the cache and returns the geometry;
-    ``cancel()`` stops the workers (e.g. when other input turned out wrong meanwhile).
+    ``result()`` waits, checks, stores the result in the cache and returns the geometry (a
+    failure is raised again by later calls); ``cancel()`` stops the workers (e.g. when other
+    input turned out wrong meanwhile). An interrupted ``result()``, and a pending analysis
+    dropped without either call, stop the workers and remove the scratch folder too.
     """
 
     def __init__(
@@ -390,40 +404,50 @@ class PendingMuscleAnalysis:
         motion: Path | None = None,
     ) -> None:
         self._geometry = geometry
+        self._error: BaseException | None = None
         self._running = running or []
         self._output, self._folder, self._cache_file = output, folder, cache_file
         self._model, self._motion = model, motion
+        # a pending analysis dropped without result() or cancel(): stop and clean up
+        self._finalizer = weakref.finalize(self, _abandon, self._running, folder)
 
     @property
-    def from_cache(self) -> bool:
-        return self._geometry is not None and not self._running
+    def ready(self) -> bool:
+        """Whether the geometry was known at once (no OpenSim worker was started)."""
+        return not self._running
 
     def result(self) -> MuscleGeometry:
         if self._geometry is not None:
             return self._geometry
+        if self._error is not None:
+            raise self._error
         try:
             _finish_workers(self._running, self._output, self._model, self._motion)
             geometry = _geometry_from_npz(self._output)
             if self._cache_file is not None:
                 _store(self._output, self._cache_file)
+        except BaseException as error:
+            self._error = error
+            raise
         finally:
-            self._cleanup()
+            self._finalizer()  # stops workers still running (interrupted), removes the folder
         self._geometry = geometry
         return geometry
 
     def cancel(self) -> None:
         if self._geometry is None:
-            _stop(self._running)
-            self._cleanup()
+            self._finalizer()
 
-    def _cleanup(self) -> None:
-        if self._folder is not None:
-            shutil.rmtree(self._folder, ignore_errors=True)
-            self._folder = None
+
+def _abandon(running: list, folder: Path | None) -> None:
+    _stop(running)
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _store(result: Path, cached: Path) -> None:
     """Copy a result into the cache atomically (a read-only cache is not an error)."""
+    part = None
     try:
         cached.parent.mkdir(parents=True, exist_ok=True)
         fd, part = tempfile.mkstemp(dir=cached.parent, prefix=".part-", suffix=".npz")
@@ -431,4 +455,6 @@ def _store(result: Path, cached: Path) -> None:
         shutil.copyfile(result, part)
         os.replace(part, cached)
     except OSError:
-        pass
+        if part is not None:
+            with contextlib.suppress(OSError):
+                os.remove(part)

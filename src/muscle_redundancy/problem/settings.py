@@ -132,16 +132,23 @@ class Settings(BaseModel):
     parallel_workers: int | Literal["auto"] = Field(
         "auto",
         description="processes for independent parts: 'auto' = one per part up to the CPUs "
-        "this process may use (one after the other inside a daemonic process, e.g. a Dask "
-        "worker); 1 = one after the other",
+        "this process may use, where forking is safe (Linux, no non-daemon threads, not a "
+        "daemonic process such as a Dask worker), else one after the other; 1 = one after "
+        "the other",
     )
     solver: SolverSettings = Field(default_factory=SolverSettings)
 
-    @field_validator("parallel_workers")
+    @field_validator("parallel_workers", mode="before")
     @classmethod
     def _workers_in_range(cls, value):
-        if value != "auto" and not 1 <= value <= 64:
-            raise ValueError("parallel_workers must be 'auto' or a number of processes, 1 to 64")
+        if value == "auto":
+            return value
+        if isinstance(value, str) and value.strip().isdigit():
+            value = int(value)  # e.g. from the command line
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 64:
+            raise ValueError(
+                f"parallel_workers must be 'auto' or a number of processes, 1 to 64 (got {value!r})"
+            )
         return value
 
     @field_validator("formulation", mode="before")

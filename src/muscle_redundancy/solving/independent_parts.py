@@ -9,7 +9,10 @@ problem; only the trial and settings are shipped).
 from __future__ import annotations
 
 import multiprocessing
+import sys
+import threading
 import time as _time
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
@@ -39,11 +42,36 @@ def _solve_part(trial: Trial, settings: Settings) -> Solution:
     return prepare(trial, settings).solve(raise_on_failure=False)
 
 
+def _solve_part_in_worker(trial: Trial, settings: Settings) -> tuple[Solution, list]:
+    """``_solve_part`` in a worker process, with the warnings it raised (re-emitted by the
+    parent: a forked child's warnings would otherwise be lost with its copy of the caller's
+    ``catch_warnings`` list)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        solution = _solve_part(trial, settings)
+    return solution, [(str(w.message), w.category) for w in caught]
+
+
+def _fork_is_safe() -> bool:
+    """Forking copies only the calling thread. Done by default only on Linux and when every
+    other thread is a daemon helper (a progress spinner, a kernel heartbeat), not from a
+    process running worker threads of its own, nor on macOS, where system frameworks and
+    Accelerate make fork unsafe. The child only solves and returns; it prints nothing."""
+    if (
+        not sys.platform.startswith("linux")
+        or "fork" not in multiprocessing.get_all_start_methods()
+    ):
+        return False
+    main = threading.main_thread()
+    return all(t.daemon for t in threading.enumerate() if t is not main)
+
+
 def number_of_workers(setting: int | str, n_parts: int) -> int:
     """Processes for ``n_parts`` parts: ``setting`` ('auto': one per part up to the available
-    CPUs; 1 inside a daemonic process, which may not start processes)."""
+    CPUs, where forking is safe and the process may start processes (not daemonic, e.g. a Dask
+    worker); otherwise 1)."""
     if setting == "auto":
-        if in_daemonic_process():
+        if in_daemonic_process() or not _fork_is_safe():
             return 1
         return max(1, min(n_parts, available_cpus()))
     return max(1, min(int(setting), n_parts))
@@ -60,7 +88,11 @@ def solve_parts(parts: list[Trial], settings: Settings, workers: int | str = 1) 
     methods = multiprocessing.get_all_start_methods()
     context = get_context("fork" if "fork" in methods else "spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        return list(pool.map(_solve_part, parts, [settings] * len(parts)))
+        results = list(pool.map(_solve_part_in_worker, parts, [settings] * len(parts)))
+    for _, caught in results:
+        for message, category in caught:
+            warnings.warn(message, category, stacklevel=3)
+    return [solution for solution, _ in results]
 
 
 def merge_solutions(trial: Trial, parts: list[Solution], wall_time_s: float) -> Solution:
