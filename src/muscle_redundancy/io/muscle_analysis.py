@@ -131,12 +131,10 @@ def _worker_command(
     muscles: list[str] | None,
     window: tuple[float, float] | None,
     stride: int,
-    output: Path,
     in_degrees: bool | None,
-    part: tuple[int, int],
 ) -> list[str]:
-    cmd = [opensim_python(), str(WORKER_SCRIPT)]
-    cmd += ["--model", str(model), "--motion", str(motion), "--output", str(output)]
+    """The OpenSim worker's command line, without its ``--output`` and ``--part``."""
+    cmd = [opensim_python(), str(WORKER_SCRIPT), "--model", str(model), "--motion", str(motion)]
     for c in coordinates:
         cmd += ["--coordinate", c]
     for m in muscles or []:
@@ -149,25 +147,14 @@ def _worker_command(
         cmd += ["--stride", str(stride)]
     if in_degrees is not None:
         cmd += ["--in-degrees", "yes" if in_degrees else "no"]
-    if part[1] > 1:
-        cmd += ["--part", f"{part[0] + 1}/{part[1]}"]
     return cmd
 
 
 def _start_workers(
-    model: Path,
-    motion: Path,
-    fbp: Path | None,
-    coordinates: list[str],
-    muscles: list[str] | None,
-    window: tuple[float, float] | None,
-    stride: int,
-    output: Path,
-    in_degrees: bool | None,
-    processes: int,
+    command: list[str], output: Path, processes: int
 ) -> list[tuple[subprocess.Popen, Path]]:
-    """Start the OpenSim worker; with ``processes`` > 1, that many at once, each on a
-    contiguous chunk of the frames (joined into ``output`` by ``_finish_workers``)."""
+    """Start the OpenSim worker ``command``; with ``processes`` > 1, that many at once, each on
+    a contiguous chunk of the frames (joined into ``output`` by ``_finish_workers``)."""
     outputs = (
         [output]
         if processes <= 1
@@ -176,18 +163,9 @@ def _start_workers(
     running = []
     try:
         for i, out in enumerate(outputs):
-            cmd = _worker_command(
-                model,
-                motion,
-                fbp,
-                coordinates,
-                muscles,
-                window,
-                stride,
-                out,
-                in_degrees,
-                (i, len(outputs)),
-            )
+            cmd = [*command, "--output", str(out)]
+            if len(outputs) > 1:
+                cmd += ["--part", f"{i + 1}/{len(outputs)}"]
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             running.append((proc, out))
     except OSError as exc:
@@ -355,18 +333,10 @@ def start_muscle_analysis(
     tmp = Path(tempfile.mkdtemp(prefix="mrs-muscle-analysis-"))
     output = tmp / "result.npz"
     try:
-        running = _start_workers(
-            model,
-            motion,
-            fbp,
-            coords,
-            mus,
-            window,
-            stride,
-            output,
-            motion_in_degrees,
-            int(processes),
+        command = _worker_command(
+            model, motion, fbp, coords, mus, window, stride, motion_in_degrees
         )
+        running = _start_workers(command, output, int(processes))
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
