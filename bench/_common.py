@@ -90,6 +90,13 @@ def rajagopal_config(cache_dir: str | None = None, **extra) -> dict:
     return cfg
 
 
+OURS_WORKER = BENCH / "_ours_worker.py"
+PEER_WORKER = BENCH / "_opensim_worker.py"
+#: our settings matched to the peers' muscle model and cost (see README: matched settings)
+MATCHED_MUSCLE_MODEL = dict(curve_set="opensim", ignore_passive_fiber_force=True,
+                            active_force_width_scale=1.5, reserve_scale_Nm=1.0,
+                            reserve_weight=1.0, reserve_control_limit=1000.0)
+
 # --------------------------------------------------------------------------- measuring
 def machine_info() -> dict:
     try:

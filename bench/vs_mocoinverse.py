@@ -42,9 +42,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 from _common import (  # noqa: E402
-    BENCH,
     DATA,
     GAIT10_COORDS_BOTH,
+    MATCHED_MUSCLE_MODEL,
+    OURS_WORKER,
+    PEER_WORKER,
     REFERENCE,
     fmt,
     loadavg,
@@ -61,8 +63,6 @@ from _common import (  # noqa: E402
 )
 from vs_static_optimization import dedup_kinematics  # noqa: E402
 
-OURS = BENCH / "_ours_worker.py"
-PEER = BENCH / "_opensim_worker.py"
 MAIN_3D = [f"{m}_{s}" for s in ("r", "l") for m in
            ("soleus", "gasmed", "gaslat", "tibant", "vaslat", "vasmed", "vasint", "recfem",
             "bflh", "semimem", "glmax1", "glmax2", "glmed1", "glmed2", "iliacus", "psoas")]
@@ -75,9 +75,7 @@ REFERENCE_SOLUTIONS = {
     ("2d", "rigid"): "walk2d_rigid_rra_mesh0.02",
     ("2d", "compliant"): "walk2d_compliant_all_rra_mesh0.02",
 }
-MATCHED = dict(curve_set="opensim", ignore_passive_fiber_force=True,
-               active_force_width_scale=1.5, mesh_interval_s=0.02, padding_samples=0,
-               reserve_scale_Nm=1.0, reserve_weight=1.0, reserve_control_limit=1000.0)
+MATCHED = dict(MATCHED_MUSCLE_MODEL, mesh_interval_s=0.02, padding_samples=0)
 
 
 def case_specs(tmp: Path) -> dict:
@@ -186,7 +184,7 @@ def main(argv=None) -> int:
                     job = dict(spec["peer"], mode="mocoinverse", variant=variant,
                                mesh_interval=args.mesh_interval, name=f"{case}_{variant}")
                     print(f"[{key}] repeat {rep + 1}: MocoInverse ...", flush=True)
-                    peer = run_json_subprocess(PEER, job, python=python_for_opensim())
+                    peer = run_json_subprocess(PEER_WORKER, job, python=python_for_opensim())
                     peer["loadavg"] = loadavg()
                     runs["moco"].append(peer)
                     print(f"  Moco: ok={peer.get('ok')} success={peer.get('success')} "
@@ -202,7 +200,7 @@ def main(argv=None) -> int:
                             config = dict(spec["ours"], settings=our_settings(variant, t))
                             job = {"mode": "solve_config", "config": config,
                                    "output": str(tmp / f"out_{case}_{variant}_{t}_{warmth}")}
-                            ours = run_json_subprocess(OURS, job,
+                            ours = run_json_subprocess(OURS_WORKER, job,
                                                        env={"MRS_CACHE_DIR": str(caches[t])})
                             ours["loadavg"] = loadavg()
                             runs[f"{t}/{warmth}"].append(ours)

@@ -37,9 +37,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 from _common import (  # noqa: E402
-    BENCH,
     DATA,
     GAIT10_COORDS_BOTH,
+    MATCHED_MUSCLE_MODEL,
+    OURS_WORKER,
+    PEER_WORKER,
     REFERENCE,
     loadavg,
     machine_info,
@@ -54,11 +56,7 @@ from _common import (  # noqa: E402
     write_results,
 )
 
-OURS = BENCH / "_ours_worker.py"
-PEER = BENCH / "_opensim_worker.py"
-MATCHED = dict(curve_set="opensim", ignore_passive_fiber_force=True,
-               active_force_width_scale=1.5, reserve_scale_Nm=1.0, reserve_weight=1.0,
-               reserve_control_limit=1000.0)
+MATCHED = MATCHED_MUSCLE_MODEL
 REF_SO = {"3d": "walk3d_SO_dgf_step1_StaticOptimization_activation.sto",
           "2d": "walk2d_SO_dgf_step1_StaticOptimization_activation.sto"}
 
@@ -164,7 +162,7 @@ def main(argv=None) -> int:
             runs = {"peer": [], "ours_cold": [], "ours_warm": []}
             for rep in range(args.repeats):
                 print(f"[{case}] repeat {rep + 1}: OpenSim Static Optimization ...", flush=True)
-                peer = run_json_subprocess(PEER, spec["peer"], python=python_for_opensim())
+                peer = run_json_subprocess(PEER_WORKER, spec["peer"], python=python_for_opensim())
                 peer["loadavg"] = loadavg()
                 runs["peer"].append(peer)
                 print(f"  OpenSim: ok={peer.get('ok')} run "
@@ -177,7 +175,7 @@ def main(argv=None) -> int:
                 job = {"mode": "static_optimization", "config": spec["ours_config"],
                        "times": spec["times"], "settings": MATCHED}
                 for kind in ("ours_cold", "ours_warm"):
-                    ours = run_json_subprocess(OURS, job, env={"MRS_CACHE_DIR": str(cache)})
+                    ours = run_json_subprocess(OURS_WORKER, job, env={"MRS_CACHE_DIR": str(cache)})
                     ours["loadavg"] = loadavg()
                     runs[kind].append(ours)
                     print(f"  ours ({kind[5:]} cache): ok={ours.get('ok')} SO "
