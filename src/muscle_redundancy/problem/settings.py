@@ -52,6 +52,13 @@ class SolverSettings(BaseModel):
         "built-in example (all formulations, both guesses) and the gait2392 case",
     )
     print_level: int = Field(0, ge=0, le=12)
+    linear_algebra_threads: int = Field(
+        1,
+        ge=1,
+        le=64,
+        description="BLAS threads inside MUMPS (casadi's OpenBLAS); 1 was fastest on every "
+        "walking case measured (see muscle_redundancy.parallelism)",
+    )
     options: dict[str, float | int | str] = Field(
         default_factory=dict, description="further IPOPT options, passed as they are"
     )

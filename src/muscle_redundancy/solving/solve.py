@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 import pandas as pd
 
+from ..parallelism import set_linear_algebra_threads
 from ..problem.formulation import Formulation
 from ..problem.settings import Settings
 from ..problem.trial import Trial
@@ -106,6 +107,7 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         log_path = os.path.join(tmp, "ipopt.log")
         options = ipopt_options(settings, log_path)
         options.update(derivative_options(problem, settings.solver.hessian == "exact"))
+        set_linear_algebra_threads(settings.solver.linear_algebra_threads)
         solver = ca.nlpsol("muscle_redundancy", "ipopt", problem.nlp, options)
         build_s = _time.perf_counter() - build_started
         wall0, cpu0 = _time.perf_counter(), _time.process_time()

@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 from scipy import sparse
 
+from ..parallelism import set_linear_algebra_threads
 from ..physics import musculotendon as mt
 from ..problem.settings import Settings
 from ..problem.trial import Trial, TrialInputs
@@ -199,6 +200,7 @@ def _solve_stacked_ipopt(coeff, rhs, reserve_scale, settings, a_lower):
             "max_iter": 500,
         },
     }
+    set_linear_algebra_threads(settings.solver.linear_algebra_threads)
     solver = ca.nlpsol("static_optimization", "ipopt", nlp, options)
     b = rhs.ravel()
     solution = solver(
