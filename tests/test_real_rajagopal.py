@@ -77,23 +77,52 @@ SETTINGS = dict(
 )
 
 
-@pytest.fixture(scope="module")
-def trial(shared_dir: Path, tmp_path_factory, opensim_required):
+def _config(shared_dir: Path, folder: Path, extra: str = "") -> TrialConfig:
     d = shared_dir / "data" / "rajagopal_walking_3d"
-    path = tmp_path_factory.mktemp("rajagopal") / "walk3d.toml"
+    path = folder / "walk3d.toml"
     path.write_text(
         f"name = 'rajagopal_walk3d'\nmodel = '{d / 'subject_walk_scaled.osim'}'\n"
         f"motion = '{d / 'coordinates_assembled.sto'}'\nmoments = '{d / 'id_walk.sto'}'\n"
         f"function_based_paths = '{d / 'subject_walk_scaled_FunctionBasedPathSet.xml'}'\n"
-        f"coordinates = {COORDS}\nwindow_s = [0.48, 1.61]\n[filter]\nenabled = false\n"
+        f"coordinates = {COORDS}\nwindow_s = [0.48, 1.61]\ncache_dir = '{folder / 'cache'}'\n"
+        f"{extra}[filter]\nenabled = false\n"
     )
+    return TrialConfig.from_toml(path)
+
+
+def _load(config: TrialConfig):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return load_trial(TrialConfig.from_toml(path))
+        return load_trial(config)
+
+
+@pytest.fixture(scope="module")
+def trial(shared_dir: Path, tmp_path_factory, opensim_required):
+    return _load(_config(shared_dir, tmp_path_factory.mktemp("rajagopal")))
 
 
 def test_all_80_muscles_span_the_leg_coordinates(trial):
     assert len(trial.muscles) == 80
+
+
+def test_strided_windowed_analysis_equals_posing_every_frame(trial, shared_dir, tmp_path):
+    """The default analysis of this 1 kHz motion poses every 5th frame of the window (plus a
+    margin) and splines the rest; posing every frame gives the same geometry to well below a
+    micrometre. (Unfiltered, so neither poses the frames far outside the window.)"""
+    every = _load(_config(shared_dir, tmp_path, "muscle_analysis_max_rate_hz = false\n"))
+    assert trial.muscle_names == every.muscle_names
+    assert trial.window_s == every.window_s
+    ours, full = trial.geometry, every.geometry
+    assert np.diff(ours.time_s).max() == pytest.approx(0.001, abs=1e-9)  # every frame, splined
+    for geometry in (ours, full):  # both cover the window, neither the whole 0.45-1.799 s file
+        assert geometry.time_s[0] <= trial.window_s[0] and geometry.time_s[-1] >= trial.window_s[1]
+        assert geometry.time_s[-1] < 1.75
+    both, in_ours, in_full = np.intersect1d(
+        np.round(ours.time_s, 9), np.round(full.time_s, 9), return_indices=True
+    )
+    assert len(both) == len(full.time_s)  # ours spans at least every-frame's samples
+    assert np.abs(ours.lengths_m[in_ours] - full.lengths_m[in_full]).max() < 5e-7
+    assert np.abs(ours.moment_arms_m[in_ours] - full.moment_arms_m[in_full]).max() < 5e-7
 
 
 EDGE_S = 0.05

@@ -101,9 +101,42 @@ def _moment_columns(table, coordinates, path) -> np.ndarray:
     return np.column_stack(columns)
 
 
-def _start_geometry(config: TrialConfig):
-    """(pending, where): the muscle geometry, read at once from a MuscleAnalysis folder, or
-    computed by OpenSim worker processes that run while the caller reads the other inputs."""
+#: frames posed beyond the padded window on each side (room for the splines' ends)
+ANALYSIS_MARGIN_FRAMES = 10
+
+
+def analysis_frames(config: TrialConfig, motion_time_s: np.ndarray):
+    """(time window or None, stride) of the OpenSim muscle analysis of a motion.
+
+    Stride: every k-th frame of a motion sampled faster than
+    ``config.muscle_analysis_max_rate_hz`` (lengths and moment arms are smooth functions of
+    the coordinates; splines fill in the frames between). Window: only frames within the
+    configured window, its padding and ``ANALYSIS_MARGIN_FRAMES`` more on each side, when the
+    geometry is not low-pass filtered (filtering the whole record and filtering a part differ
+    near the part's ends: by 3e-6 m in lMT at 0.5 s from them, measured on Rajagopal's walk),
+    and the window lies inside the motion (otherwise the window checks report the whole file).
+    """
+    time = np.asarray(motion_time_s, dtype=float)
+    if len(time) < 2:
+        return None, 1
+    step_s = float(np.median(np.diff(time)))
+    stride = 1
+    if config.muscle_analysis_max_rate_hz is not None and step_s > 0:
+        stride = max(1, int(np.floor(1.0 / (step_s * config.muscle_analysis_max_rate_hz) + 1e-9)))
+    window = None
+    filtered = any(config.filter.cutoff(s) is not None for s in ("lengths", "moment_arms"))
+    if config.window_s is not None and not filtered:
+        margin_s = (config.settings.padding_samples + ANALYSIS_MARGIN_FRAMES) * step_s * stride
+        start, end = (float(w) for w in config.window_s)
+        if time[0] <= start and end <= time[-1]:
+            window = (max(time[0], start - margin_s), min(time[-1], end + margin_s))
+    return window, stride
+
+
+def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray):
+    """(pending, where, frame times): the muscle geometry, read at once from a MuscleAnalysis
+    folder, or computed by OpenSim worker processes that run while the caller reads the other
+    inputs; frame times: the motion frames to spline a strided analysis onto (or None)."""
     from .io.muscle_analysis import (
         MuscleAnalysisError,
         PendingMuscleAnalysis,
@@ -125,9 +158,10 @@ def _start_geometry(config: TrialConfig):
             )
         except (MuscleAnalysisFolderError, StorageError) as error:
             raise TrialInputError(str(error)) from None
-        return PendingMuscleAnalysis(geometry=geometry), where
+        return PendingMuscleAnalysis(geometry=geometry), where, None
 
     where = f"muscle analysis (OpenSim) of {str(config.motion)!r}"
+    window, stride = analysis_frames(config, motion_time_s)
     try:
         pending = start_muscle_analysis(
             config.model,
@@ -135,23 +169,31 @@ def _start_geometry(config: TrialConfig):
             coords,
             muscles=None,
             function_based_paths=config.function_based_paths,
+            time_window_s=window,
             cache_dir=config.cache_dir,
+            stride=stride,
             motion_in_degrees=config.motion_in_degrees,
         )
     except FileNotFoundError as error:
         raise TrialInputError(str(error)) from None
     except MuscleAnalysisError as error:
         raise _analysis_failed(error) from None
-    return pending, where
+    return pending, where, (motion_time_s if stride > 1 else None)
 
 
-def _finish_geometry(pending) -> MuscleGeometry:
+def _finish_geometry(pending, frame_times_s=None) -> MuscleGeometry:
     from .io.muscle_analysis import MuscleAnalysisError
 
     try:
-        return pending.result()
+        geometry = pending.result()
     except MuscleAnalysisError as error:
         raise _analysis_failed(error) from None
+    if frame_times_s is not None and len(geometry.time_s) >= 4:
+        first, last = geometry.time_s[0], geometry.time_s[-1]
+        frames = np.asarray(frame_times_s, dtype=float)
+        frames = np.unique(frames[(frames >= first - 1e-9) & (frames <= last + 1e-9)])
+        geometry = resample_geometry(geometry, np.clip(frames, first, last))
+    return geometry
 
 
 def _analysis_failed(error: Exception) -> TrialInputError:
@@ -241,7 +283,7 @@ def load_trial(config: TrialConfig | str | Path) -> Trial:
             + f". Its columns are: {', '.join(motion.labels)}."
         )
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
-    pending, where = _start_geometry(config)
+    pending, where, frame_times = _start_geometry(config, motion.time_s)
     try:
         id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
         moments = _moment_columns(id_table, coords, config.moments)
@@ -254,7 +296,7 @@ def load_trial(config: TrialConfig | str | Path) -> Trial:
         )
         import scipy.interpolate  # noqa: F401  (resampling below; loads while OpenSim runs)
 
-        geometry = _finish_geometry(pending)
+        geometry = _finish_geometry(pending, frame_times)
     except BaseException:
         pending.cancel()
         raise

@@ -132,6 +132,15 @@ class TrialConfig(BaseModel):
         None, description="FunctionBasedPathSet .xml replacing the model's muscle paths"
     )
     cache_dir: Path | None = Field(None, description="cache of OpenSim muscle analyses")
+    muscle_analysis_max_rate_hz: float | None = Field(
+        200.0,
+        gt=0,
+        description="Hz; OpenSim poses every k-th frame of a motion sampled faster than this "
+        "(the largest k keeping at least this rate, and always the last frame) and cubic "
+        "splines give the frames between (Rajagopal's 1 kHz walk, k = 5: lMT within 1e-7 m "
+        "and moment arms within 6e-8 m of posing every frame); false (TOML) or None: pose "
+        "every frame",
+    )
     motion_in_degrees: bool | None = Field(
         None,
         description="whether the motion's angles are degrees; None: its inDegrees header "
@@ -155,6 +164,16 @@ class TrialConfig(BaseModel):
     )
     output: Path | None = Field(None, description="results folder (default: <name>_results)")
     settings: Settings = Field(default_factory=Settings)
+
+    @field_validator("muscle_analysis_max_rate_hz", mode="before")
+    @classmethod
+    def _every_frame(cls, value):
+        if value is False or (isinstance(value, str) and value.strip().lower() in (
+                "off", "every-frame", "none")):
+            return None
+        if value is True:
+            raise ValueError("give a rate in Hz, or false to pose every frame")
+        return value
 
     @field_validator("coordinates", "muscles")
     @classmethod

@@ -35,7 +35,7 @@ from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 
 #: Bump when the worker's numbers change; part of the cache key.
 #: (Kept equal to ``opensim_worker.WORKER_VERSION``; not imported to keep this module light.)
-WORKER_VERSION = "mrs-opensim-worker-2"
+WORKER_VERSION = "mrs-opensim-worker-3"
 
 _INSTALL_HINT = (
     'install it with `pip install "muscle-redundancy[opensim]"` (or `pip install opensim`), '
@@ -274,7 +274,7 @@ def start_muscle_analysis(
         (as Moco's ``ModOpReplacePathsWithFunctionBasedPaths``).
     time_window_s: optional (t0, t1): only frames with t0 <= t <= t1.
     cache_dir: cache folder (default ``$MRS_CACHE_DIR`` or ``~/.cache/muscle-redundancy/...``).
-    stride: use every ``stride``-th frame of the window.
+    stride: use every ``stride``-th frame of the window, and its last frame.
     use_cache: read/write the disk cache.
     motion_in_degrees: override the motion's ``inDegrees`` header (None: the header). A file
         without an ``inDegrees`` line whose rotational values exceed 2 pi is refused, since

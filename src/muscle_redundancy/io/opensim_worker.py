@@ -59,7 +59,7 @@ import time as _time
 
 import numpy as np
 
-WORKER_VERSION = "mrs-opensim-worker-2"
+WORKER_VERSION = "mrs-opensim-worker-3"
 
 #: Position / velocity constraint error above which the fallbacks are used.
 _CONSTRAINT_TOL = 1e-8
@@ -223,6 +223,7 @@ def analyze(
 ) -> dict:
     """Lengths and moment arms for every (selected) frame; returns arrays for ``np.savez``.
 
+    Selected: the frames inside ``time_window``, every ``stride``-th of them and the last.
     ``part = (i, n)``: only the i-th of n contiguous chunks of the selected frames (spanning is
     still probed on the whole selection, so the n parts put together equal one whole run).
     """
@@ -286,7 +287,10 @@ def analyze(
                 f"no frames of {motion_path} (times {times[0]:g}..{times[-1]:g} s) lie in the "
                 f"time window [{t0:g}, {t1:g}] s"
             )
-    idx = np.flatnonzero(keep)[:: max(1, int(stride))]
+    selected = np.flatnonzero(keep)
+    idx = selected[:: max(1, int(stride))]
+    if idx[-1] != selected[-1]:
+        idx = np.r_[idx, selected[-1]]  # the last frame always: no extrapolation at the end
     data = data[idx]
     times = data[:, 0]
 
@@ -486,7 +490,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--function-based-paths", help="FunctionBasedPathSet .xml")
     p.add_argument("--t0", type=float, help="window start (s)")
     p.add_argument("--t1", type=float, help="window end (s)")
-    p.add_argument("--stride", type=int, default=1, help="use every n-th frame")
+    p.add_argument("--stride", type=int, default=1, help="use every n-th frame (and the last)")
     p.add_argument(
         "--in-degrees", choices=["yes", "no"], help="override the motion header's inDegrees"
     )
