@@ -103,6 +103,10 @@ def _moment_columns(table, coordinates, path) -> np.ndarray:
 
 #: frames posed beyond the padded window on each side (room for the splines' ends)
 ANALYSIS_MARGIN_FRAMES = 10
+#: frames per OpenSim worker: each worker first imports OpenSim and loads the model (about
+#: 0.55 s), then poses about 0.8 ms per frame (Rajagopal, function-based paths); a second worker
+#: paid off from about 500 frames (1161 frames: 1.45 -> 1.09 s; 451 frames: 0.83 -> 0.90 s)
+FRAMES_PER_ANALYSIS_WORKER = 500
 
 
 def analysis_frames(config: TrialConfig, motion_time_s: np.ndarray):
@@ -140,6 +144,7 @@ def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray):
     from .io.muscle_analysis import (
         MuscleAnalysisError,
         PendingMuscleAnalysis,
+        analysis_processes,
         start_muscle_analysis,
     )
 
@@ -162,6 +167,11 @@ def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray):
 
     where = f"muscle analysis (OpenSim) of {str(config.motion)!r}"
     window, stride = analysis_frames(config, motion_time_s)
+    time = np.asarray(motion_time_s, dtype=float)
+    if window is not None:
+        time = time[(time >= window[0] - 1e-9) & (time <= window[1] + 1e-9)]
+    frames = -(-len(time) // stride)
+    processes = min(analysis_processes(), max(1, -(-frames // FRAMES_PER_ANALYSIS_WORKER)))
     try:
         pending = start_muscle_analysis(
             config.model,
@@ -173,6 +183,7 @@ def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray):
             cache_dir=config.cache_dir,
             stride=stride,
             motion_in_degrees=config.motion_in_degrees,
+            processes=processes,
         )
     except FileNotFoundError as error:
         raise TrialInputError(str(error)) from None
@@ -253,8 +264,12 @@ def _window(
     return start, end
 
 
-def load_trial(config: TrialConfig | str | Path) -> Trial:
-    """Build the :class:`Trial` described by a configuration (or a .toml/.json file)."""
+def load_trial(config: TrialConfig | str | Path, meanwhile=None) -> Trial:
+    """Build the :class:`Trial` described by a configuration (or a .toml/.json file).
+
+    ``meanwhile``: an optional callable run while the OpenSim muscle analysis runs, after the
+    other inputs are read (``solve_config`` imports the solver there).
+    """
     config = _as_config(config)
     model = _read_model(config.model)
     coords = list(config.coordinates)
@@ -295,6 +310,9 @@ def load_trial(config: TrialConfig | str | Path) -> Trial:
             what="inverse-dynamics moments",
         )
         import scipy.interpolate  # noqa: F401  (resampling below; loads while OpenSim runs)
+
+        if meanwhile is not None:
+            meanwhile()
 
         geometry = _finish_geometry(pending, frame_times)
     except BaseException:
@@ -422,6 +440,11 @@ def _check_output(folder: Path, overwrite: bool) -> None:
         )
 
 
+def _import_solver() -> None:
+    import muscle_redundancy.solving.solve  # noqa: F401  (CasADi and the transcription, 0.2 s)
+    import muscle_redundancy.solving.static_optimization  # noqa: F401
+
+
 def solve_config(
     config,
     output=None,
@@ -438,13 +461,13 @@ def solve_config(
     rigid-tendon static optimization instead (every data sample of the window), the paper's
     comparison, written in the same format.
     """
-    from .solving.solve import solve
-    from .solving.static_optimization import static_optimization_solution
-
     config = _as_config(config)
     folder = Path(output) if output is not None else config.output_folder()
     _check_output(folder, overwrite)
-    trial = load_trial(config)
+    trial = load_trial(config, meanwhile=_import_solver)  # the solver loads while OpenSim runs
+    from .solving.solve import solve
+    from .solving.static_optimization import static_optimization_solution
+
     for note in fiber_length_warnings(trial, config.settings):
         warnings.warn(note, stacklevel=2)
         trial.metadata.setdefault("notes", []).append(note)
