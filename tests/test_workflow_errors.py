@@ -7,7 +7,10 @@ Bad files are modified copies of the shared gait2392 data written into pytest's 
 
 from __future__ import annotations
 
+import json
 import shutil
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
@@ -467,3 +470,29 @@ def test_cli_options_override_the_config(tmp_path, g2392):
     assert cfg.overrides == {"soleus_r": {"tendon_stiffness": 20.0}}
     summary = (out / "summary.json").read_text()
     assert '"window_s": [\n    0.9,\n    1.3\n  ]' in summary
+
+
+def _console_script(*args) -> subprocess.CompletedProcess:
+    """``mrs ARGS`` as the installed console script runs it (cli.main, its quick exit)."""
+    code = "import sys; from muscle_redundancy.cli import main; sys.argv[0] = 'mrs'; main()"
+    return subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_console_script_exit_codes_and_output_survive_the_quick_exit(tmp_path, g2392):
+    """cli.main leaves without the interpreter's teardown: the exit code, everything printed
+    (also into a pipe) and every results file must still be there."""
+    shown = _console_script("inspect", str(g2392 / "Walking_IK.mot"))
+    assert shown.returncode == 0, shown.stderr
+    assert "121 rows" in " ".join(shown.stdout.split())
+    bad = _console_script("solve", str(tmp_path / "missing.toml"))
+    assert bad.returncode == 2 and "does not exist" in bad.stdout + bad.stderr
+    assert _console_script().returncode == 2  # no command: the help, as typer exits
+    out = tmp_path / "ok"
+    solved = _console_script("solve", str(small_toml(tmp_path, g2392)), "--output", str(out))
+    assert solved.returncode == 0, solved.stdout + solved.stderr
+    assert "converged" in solved.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["converged"] is True
+    assert (out / "activations.sto").read_text().rstrip().endswith(tuple("0123456789"))

@@ -456,7 +456,32 @@ def report_cli(
 
 
 def main() -> None:  # pragma: no cover
-    app()
+    """The ``mrs`` console script: the app, then a quick exit.
+
+    Dismantling the interpreter's modules at exit (pandas, SciPy, CasADi) takes about 0.2 s,
+    10 % of a 3D walking solve. Once the command is done (every file written and closed, its
+    message printed) and no other non-daemon thread runs, the exit handlers run and the process
+    ends without that teardown. Errors (tracebacks) take the usual way out.
+    """
+    import atexit
+    import os
+    import sys
+    import threading
+
+    try:
+        app()
+        code = 0
+    except SystemExit as stop:
+        code = stop.code
+    if isinstance(code, str) or any(
+        t is not threading.main_thread() and t.is_alive() and not t.daemon
+        for t in threading.enumerate()
+    ):
+        sys.exit(code)  # a message to print, or threads to wait for: the usual exit
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    atexit._run_exitfuncs()
+    os._exit(int(code or 0))
 
 
 if __name__ == "__main__":  # pragma: no cover
