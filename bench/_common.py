@@ -168,6 +168,34 @@ def run_json_subprocess(script: str | Path, job: dict, env: dict | None = None,
         return result
 
 
+def results_folder_report(folder: str | Path) -> dict:
+    """What ``_ours_worker``'s solve_config mode reports, read from a results folder that
+    ``mrs solve`` wrote (summary.json, activations.sto); for the "cli" mode."""
+    from muscle_redundancy.io.storage import read_storage
+
+    folder = Path(folder)
+    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    acts = read_storage(folder / "activations.sto")
+    parts = summary.get("independent_parts")
+    wall, build = summary["wall_time_s"], summary["build_time_s"]
+    return {
+        "converged": summary["converged"], "status": summary["status"],
+        "iterations": summary["iterations"], "objective": summary["objective"],
+        "ipopt_wall_s": wall, "build_s": build,
+        # a trial solved in parts: wall_time_s is the elapsed time of all parts, builds included
+        "solve_only_s": wall if parts else wall + build,
+        "static_optimization_guess_s": summary.get("static_optimization_time_s"),
+        "max_reserve_torque_Nm": summary.get("max_reserve_torque_Nm"),
+        "max_moment_error_Nm": summary.get("max_moment_error_Nm"),
+        "nlp_variables": summary.get("nlp_variables"),
+        "mesh_intervals": summary.get("mesh_intervals"),
+        "n_muscles": len(summary.get("muscles", [])),
+        "import_s": None,
+        "activations": {"time": acts.time_s.tolist(),
+                        "columns": {label: acts.column(label).tolist() for label in acts.labels}},
+    }
+
+
 def rms_between(t_a, x_a, t_b, x_b, start=None, end=None) -> float:
     """RMS difference of two (n, M) trajectories, both interpolated onto common times (the union
     of their times inside the overlap, or inside [start, end])."""

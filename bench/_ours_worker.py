@@ -3,6 +3,9 @@
     python bench/_ours_worker.py job.json out.json
 
 job["mode"]:
+  "cli"                 the ``mrs`` command itself with job["args"] (``cli.main``, as the console
+                        script), e.g. ["solve", "config.json", "--output", "out"]; reports only
+                        the process (memory); the results are read from the output folder.
   "solve_config"        end to end: TrialConfig.from_dict(job["config"]) -> solve_config(...,
                         output=job["output"]) (muscle analysis through OpenSim in a subprocess
                         when the config has no MuscleAnalysis folder; cache per MRS_CACHE_DIR or
@@ -55,7 +58,9 @@ def run_solve_config(job: dict) -> dict:
         "solve_config_s": t_solve_config,
         "ipopt_wall_s": solution.wall_time_s,
         "build_s": solution.build_time_s,
-        "solve_only_s": solution.build_time_s + solution.wall_time_s,
+        # a trial solved in parts: wall_time_s is the elapsed time of all parts, builds included
+        "solve_only_s": solution.wall_time_s if "independent_parts" in solution.info
+        else solution.build_time_s + solution.wall_time_s,
         "static_optimization_guess_s": so_time,
         "converged": solution.converged,
         "status": solution.status,
@@ -121,11 +126,36 @@ def run_static_optimization(job: dict) -> dict:
     }
 
 
+def run_cli(job: dict, out_path: str) -> None:
+    """The ``mrs`` command as its console script runs it (``cli.main``: the command, then its
+    quick exit, which ends this process). The report is written by an exit handler, after the
+    command is done; the driver reads the results folder (``_common.results_folder_report``)."""
+    import atexit
+
+    def report() -> None:
+        out = {"ok": True, "mode": "cli", "args": job["args"],
+               "worker_wall_s": time.perf_counter() - STARTED,
+               "maxrss_self_mb": _maxrss_mb(resource.RUSAGE_SELF),
+               "maxrss_children_mb": _maxrss_mb(resource.RUSAGE_CHILDREN),
+               "opensim_imported": "opensim" in sys.modules}
+        with open(out_path, "w", encoding="utf-8") as handle:
+            json.dump(out, handle)
+
+    atexit.register(report)
+    sys.argv = ["mrs", *job["args"]]
+    from muscle_redundancy.cli import main as mrs
+
+    mrs()
+
+
 def main() -> int:
     job_path, out_path = sys.argv[1], sys.argv[2]
     with open(job_path, encoding="utf-8") as handle:
         job = json.load(handle)
     mode = job["mode"]
+    if mode == "cli":
+        run_cli(job, out_path)
+        return 0  # not reached: the command's quick exit ends the process
     if mode == "solve_config":
         out = run_solve_config(job)
     elif mode == "static_optimization":

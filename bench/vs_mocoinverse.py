@@ -14,10 +14,11 @@ kinematics without its repeated last row, in a temporary file) with extra column
 mesh interval 0.02 s. Timed: ``inverse.solve()`` (Moco's set-up included), and the process.
 
 Ours (its own process, ``_ours_worker.py``), end to end from the user's files to the written
-results folder with ``solve_config``: 3D from coordinates_assembled.sto + id_walk.sto +
-function-based paths (unfiltered, as Moco uses the kinematics as given), 10 leg DOFs, 80
-muscles; 2D from the 60 Hz IK + ID (default 6 Hz filter), 6 leg DOFs, 18 muscles. The muscle
-analysis runs in OpenSim (a subprocess of ours); "cold" runs point MRS_CACHE_DIR at a fresh
+results folder: the ``mrs solve CONFIG.json --output FOLDER`` command as its console script
+runs it (``cli.main``), timed from process start to exit; 3D from coordinates_assembled.sto +
+id_walk.sto + function-based paths (unfiltered, as Moco uses the kinematics as given), 10 leg
+DOFs, 80 muscles; 2D from the 60 Hz IK + ID (default 6 Hz filter), 6 leg DOFs, 18 muscles. The
+muscle analysis runs in OpenSim (a subprocess of ours); "cold" runs point MRS_CACHE_DIR at a fresh
 temporary folder, "warm" runs reuse it. Matched settings: curve_set='opensim',
 ignore_passive_fiber_force, active_force_width_scale=1.5, mesh_interval_s=0.02,
 padding_samples=0, reserve_scale_Nm=1 and reserve_weight=1 (Moco's weight-1 cost on 1 N m
@@ -34,6 +35,7 @@ our peak memory <= 500 MB on 3D.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 from pathlib import Path
@@ -55,6 +57,7 @@ from _common import (  # noqa: E402
     print_targets,
     python_for_opensim,
     rajagopal_config,
+    results_folder_report,
     run_json_subprocess,
     simple_config,
     target_line,
@@ -198,17 +201,23 @@ def main(argv=None) -> int:
                     for warmth in ("cold", "warm"):
                         for t in (transcriptions if warmth == "cold" else warm_transcriptions):
                             config = dict(spec["ours"], settings=our_settings(variant, t))
-                            job = {"mode": "solve_config", "config": config,
-                                   "output": str(tmp / f"out_{case}_{variant}_{t}_{warmth}")}
+                            config_path = tmp / f"config_{case}_{variant}_{t}.json"
+                            config_path.write_text(json.dumps(config), encoding="utf-8")
+                            output = tmp / f"out_{case}_{variant}_{t}_{warmth}"
+                            # the user's command: mrs solve CONFIG --output FOLDER
+                            job = {"mode": "cli", "args": ["solve", str(config_path), "--output",
+                                                           str(output), "--overwrite"]}
                             ours = run_json_subprocess(OURS_WORKER, job,
                                                        env={"MRS_CACHE_DIR": str(caches[t])})
+                            if ours.get("ok") and ours.get("returncode") == 0:
+                                ours.update(results_folder_report(output))
+                            else:
+                                ours["ok"] = False
                             ours["loadavg"] = loadavg()
                             runs[f"{t}/{warmth}"].append(ours)
                             print(f"  ours {t} {warmth}: ok={ours.get('ok')} converged="
                                   f"{ours.get('converged')} process "
-                                  f"{ours['process_wall_s']:.2f} s (import "
-                                  f"{ours.get('import_s', float('nan')):.2f}, solve_config "
-                                  f"{ours.get('solve_config_s', float('nan')):.2f}, solve-only "
+                                  f"{ours['process_wall_s']:.2f} s (solve-only "
                                   f"{ours.get('solve_only_s', float('nan')):.2f}), "
                                   f"{ours.get('iterations')} it, objective "
                                   f"{ours.get('objective')}, memory "
@@ -317,7 +326,6 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
             "cold_process_s": best_cold, "warm_process_s": best_warm, "solve_only_s": solve_only,
             "all_cold_process_s": [r["process_wall_s"] for r in cold],
             "all_warm_process_s": [r["process_wall_s"] for r in warm],
-            "import_s": min(r["import_s"] for r in cold + warm),
             "ipopt_wall_s": min(r["ipopt_wall_s"] for r in cold + warm),
             "build_s": min(r["build_s"] for r in cold + warm),
             "static_optimization_guess_s": first.get("static_optimization_guess_s"),

@@ -29,6 +29,11 @@ class Solution:
     excitations, activations (normalized), tendon_forces_normalized (F~T), tendon_forces_N,
     fiber_lengths_normalized (l~M), fiber_velocities_normalized (v~M), reserve_torques_Nm,
     plus ``moments_id_Nm`` (inverse dynamics) and ``muscle_moments_Nm`` (sum of d FT).
+
+    Times: ``wall_time_s`` / ``cpu_time_s`` of IPOPT, ``build_time_s`` of the NLP build and
+    initial guess; for a trial solved in independent parts (``info["independent_parts"]``),
+    ``wall_time_s`` is the elapsed time of solving all parts, their builds included, and the
+    other two are sums over the parts.
     """
 
     trial_name: str
