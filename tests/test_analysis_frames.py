@@ -3,6 +3,10 @@ thread count of the linear algebra inside IPOPT. No OpenSim needed."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pydantic import ValidationError
@@ -61,6 +65,24 @@ def test_filtered_or_outside_windows_analyse_the_whole_record():
     assert analysis_frames(outside, frames(100))[0] is None
 
 
+def test_short_motions_keep_at_least_ten_posed_frames():
+    assert analysis_frames(config(), frames(1000, 0.0, 0.010))[1] == 1  # 11 frames: all
+    assert analysis_frames(config(), frames(1000, 0.0, 0.030))[1] == 3  # 31 frames: 11
+    assert analysis_frames(config(), frames(1000, 0.0, 0.100))[1] == 5
+
+
+def test_repeated_time_stamps_do_not_change_the_stride():
+    doubled = np.repeat(frames(1000), 2)  # every stamp twice (the worker keeps the first)
+    assert analysis_frames(config(), doubled)[1] == 5
+
+
+def test_window_inside_the_motion_but_not_the_moments_poses_the_whole_record():
+    cfg = config(window_s=[1.0, 2.0], filter={"enabled": False})
+    motion, moments = frames(100, 0.0, 3.0), frames(100, 0.0, 1.5)
+    assert analysis_frames(cfg, motion, moments)[0] is None  # the window check reports it
+    assert analysis_frames(cfg, motion, frames(100, 0.0, 3.0))[0] is not None
+
+
 def test_cap_must_be_positive():
     with pytest.raises(TrialInputError, match="'muscle_analysis_max_rate_hz'.*greater than 0"):
         config(muscle_analysis_max_rate_hz=0)
@@ -82,3 +104,27 @@ def test_false_or_off_poses_every_frame(every_frame):
     cfg = config(muscle_analysis_max_rate_hz=every_frame)
     assert cfg.muscle_analysis_max_rate_hz is None
     assert analysis_frames(cfg, frames(1000))[1] == 1
+
+
+CHECK_ONE_OPENBLAS = """
+import casadi as ca
+from muscle_redundancy.parallelism import set_linear_algebra_threads
+x = ca.SX.sym("x")
+ca.nlpsol("s", "ipopt", {"x": x, "f": (x - 1) ** 2},
+          {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes"}})(x0=0)
+print(set_linear_algebra_threads(3))
+maps = open("/proc/self/maps").read().splitlines()
+print(sorted({line.split()[-1] for line in maps if "casadi-tp-openblas" in line}))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs Linux /proc")
+def test_threads_set_on_the_openblas_mumps_already_uses():
+    """IPOPT (and so MUMPS's OpenBLAS) loaded first, as in a session that solved before: the
+    setting reaches that copy, and no second copy of the library is mapped."""
+    run = subprocess.run([sys.executable, "-c", CHECK_ONE_OPENBLAS], capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    threads, maps = run.stdout.strip().splitlines()
+    assert threads == "3"
+    assert len(eval(maps)) == 1, maps  # one file mapped: the soname IPOPT links

@@ -24,23 +24,36 @@ def in_daemonic_process() -> bool:
     return bool(multiprocessing.current_process().daemon)
 
 
-@functools.lru_cache(maxsize=1)
-def _casadi_openblas():
-    """The OpenBLAS shipped inside the casadi wheel (MUMPS's BLAS), or None. Loading it by its
-    path gives the same library IPOPT/MUMPS load later (one copy per process); NumPy's own
-    OpenBLAS is a different library and is not touched."""
+def _casadi_openblas_files() -> list[str]:
+    """The OpenBLAS files of the casadi wheel, the one IPOPT/MUMPS link (the soname, ``.so.0``
+    on Linux) first: the wheel holds identical copies under several names, and loading another
+    name would map a second, separate OpenBLAS."""
     spec = importlib.util.find_spec("casadi")
     if spec is None or not spec.submodule_search_locations:
-        return None
+        return []
+    files = []
     for folder in spec.submodule_search_locations:
-        for path in sorted(glob.glob(os.path.join(folder, "libcasadi-tp-openblas*"))):
-            try:
-                library = ctypes.CDLL(path)
-                library.openblas_set_num_threads.argtypes = [ctypes.c_int]
-                library.openblas_get_num_threads.restype = ctypes.c_int
-                return library
-            except (OSError, AttributeError):
-                continue
+        files += glob.glob(os.path.join(folder, "libcasadi-tp-openblas*"))
+    return sorted(files, key=lambda f: (not f.endswith((".so.0", ".0.dylib")), f))
+
+
+@functools.lru_cache(maxsize=1)
+def _casadi_openblas():
+    """The OpenBLAS shipped inside the casadi wheel (MUMPS's BLAS), or None: the copy already
+    in the process if one is, else the linked file loaded now (the one IPOPT/MUMPS load
+    later). NumPy's own OpenBLAS is a different library and is not touched."""
+    files = _casadi_openblas_files()
+    no_load = getattr(os, "RTLD_NOLOAD", 0)
+    attempts = [(f, no_load) for f in files] if no_load else []
+    attempts += [(f, 0) for f in files[:1]]
+    for path, mode in attempts:
+        try:
+            library = ctypes.CDLL(path, mode=mode | ctypes.DEFAULT_MODE)
+            library.openblas_set_num_threads.argtypes = [ctypes.c_int]
+            library.openblas_get_num_threads.restype = ctypes.c_int
+            return library
+        except (OSError, AttributeError):
+            continue
     return None
 
 
