@@ -452,6 +452,8 @@ def test_check_results(fake_trial, tmp_path):
     for workers in (1, 2, "auto"):
         scheduled = trial.config.with_changes({"settings.parallel_workers": workers})
         assert check_results(folder, scheduled)[0]
+    threads = trial.config.with_changes({"settings.solver.linear_algebra_threads": 2})
+    assert check_results(folder, threads)[0]  # nor the BLAS threads inside MUMPS
     changed = trial.config.with_changes({"settings.mesh_intervals": 33})
     assert check_results(folder, changed) == (False, "configuration changed (settings)")
     (tmp_path / "a_ID.mot").write_text("edited")

@@ -456,7 +456,8 @@ def report_cli(
 
 
 def main() -> None:  # pragma: no cover
-    """The ``mrs`` console script: the app, then a quick exit.
+    """The ``mrs`` console script: the app, then a quick exit (ends the calling process: for
+    the console script only; call ``app`` from Python).
 
     Dismantling the interpreter's modules at exit (pandas, SciPy, CasADi) takes about 0.2 s,
     10 % of a 3D walking solve. Once the command is done (every file written and closed, its
@@ -473,15 +474,25 @@ def main() -> None:  # pragma: no cover
         code = 0
     except SystemExit as stop:
         code = stop.code
-    if isinstance(code, str) or any(
+    if not (code is None or isinstance(code, int)) or any(
         t is not threading.main_thread() and t.is_alive() and not t.daemon
         for t in threading.enumerate()
     ):
         sys.exit(code)  # a message to print, or threads to wait for: the usual exit
-    for stream in (sys.stdout, sys.stderr):
-        stream.flush()
+
+    def flush() -> bool:
+        try:
+            for stream in (sys.stdout, sys.stderr):
+                if stream is not None:
+                    stream.flush()
+            return True
+        except (OSError, ValueError):  # a closed pipe (mrs inspect ... | head): as Python does
+            return False
+
+    flushed = flush()
     atexit._run_exitfuncs()
-    os._exit(int(code or 0))
+    flushed = flush() and flushed
+    os._exit(int(code or 0) if flushed else 120)
 
 
 if __name__ == "__main__":  # pragma: no cover

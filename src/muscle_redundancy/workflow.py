@@ -6,6 +6,11 @@ them, puts them on common times, checks the window, selects the muscles and appl
 per-muscle overrides. ``solve_config(config)`` solves and writes the results with a copy of the
 effective configuration (``config.json``).
 
+OpenSim poses at most ``muscle_analysis_max_rate_hz`` frames per second of motion (every k-th
+frame of a faster file, and the last), splined back onto every frame, and, when lengths and
+moment arms are not filtered, only the window with its padding and a margin (see
+``analysis_frames``); it starts before the other inputs are read and runs meanwhile.
+
 Every problem with the inputs raises :class:`TrialInputError` (a ValueError) naming the file,
 column or muscle and saying what to do.
 
@@ -109,38 +114,52 @@ ANALYSIS_MARGIN_FRAMES = 10
 FRAMES_PER_ANALYSIS_WORKER = 500
 
 
-def analysis_frames(config: TrialConfig, motion_time_s: np.ndarray):
+def analysis_frames(config: TrialConfig, motion_time_s: np.ndarray, moments_time_s=None):
     """(time window or None, stride) of the OpenSim muscle analysis of a motion.
 
     Stride: every k-th frame of a motion sampled faster than
     ``config.muscle_analysis_max_rate_hz`` (lengths and moment arms are smooth functions of
-    the coordinates; splines fill in the frames between). Window: only frames within the
-    configured window, its padding and ``ANALYSIS_MARGIN_FRAMES`` more on each side, when the
-    geometry is not low-pass filtered (filtering the whole record and filtering a part differ
-    near the part's ends: by 3e-6 m in lMT at 0.5 s from them, measured on Rajagopal's walk),
-    and the window lies inside the motion (otherwise the window checks report the whole file).
+    the coordinates; splines fill in the frames between), never fewer than 10 frames posed.
+    Window: only frames within the configured window, its padding and
+    ``ANALYSIS_MARGIN_FRAMES`` posed frames more on each side, when the geometry is not
+    low-pass filtered (filtering the whole record and filtering a part differ near the part's
+    ends: by 3e-6 m in lMT at 0.5 s from them, measured on Rajagopal's walk) and the window lies
+    inside the motion and the moments (otherwise the window checks report on the whole files).
+    Muscles are then selected by their moment arms inside that window.
     """
-    time = np.asarray(motion_time_s, dtype=float)
+    time = np.unique(np.asarray(motion_time_s, dtype=float))
     if len(time) < 2:
         return None, 1
     step_s = float(np.median(np.diff(time)))
-    stride = 1
-    if config.muscle_analysis_max_rate_hz is not None and step_s > 0:
-        stride = max(1, int(np.floor(1.0 / (step_s * config.muscle_analysis_max_rate_hz) + 1e-9)))
     window = None
     filtered = any(config.filter.cutoff(s) is not None for s in ("lengths", "moment_arms"))
     if config.window_s is not None and not filtered:
-        margin_s = (config.settings.padding_samples + ANALYSIS_MARGIN_FRAMES) * step_s * stride
         start, end = (float(w) for w in config.window_s)
-        if time[0] <= start and end <= time[-1]:
-            window = (max(time[0], start - margin_s), min(time[-1], end + margin_s))
+        first, last = time[0], time[-1]
+        if moments_time_s is not None and len(moments_time_s):
+            first = max(first, float(np.min(moments_time_s)))
+            last = min(last, float(np.max(moments_time_s)))
+        if first <= start and end <= last:
+            window = (start, end)
+    stride = 1
+    if config.muscle_analysis_max_rate_hz is not None:
+        stride = max(1, int(np.floor(1.0 / (step_s * config.muscle_analysis_max_rate_hz) + 1e-9)))
+    if window is not None:
+        margin_s = (config.settings.padding_samples + ANALYSIS_MARGIN_FRAMES) * step_s * stride
+        window = (max(time[0], window[0] - margin_s), min(time[-1], window[1] + margin_s))
+        inside = int(np.count_nonzero((time >= window[0] - 1e-9) & (time <= window[1] + 1e-9)))
+    else:
+        inside = len(time)
+    stride = min(stride, max(1, (inside - 1) // 9))  # at least 10 frames
     return window, stride
 
 
-def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray):
-    """(pending, where, frame times): the muscle geometry, read at once from a MuscleAnalysis
-    folder, or computed by OpenSim worker processes that run while the caller reads the other
-    inputs; frame times: the motion frames to spline a strided analysis onto (or None)."""
+def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray, moments_time_s: np.ndarray):
+    """(pending, where, frame times, posed): the muscle geometry, read at once from a
+    MuscleAnalysis folder, or computed by OpenSim worker processes that run while the caller
+    reads the other inputs; frame times: the motion frames to spline a strided analysis onto
+    (or None); posed: which frames OpenSim poses (for the trial's metadata; None for a
+    folder)."""
     from .io.muscle_analysis import (
         MuscleAnalysisError,
         PendingMuscleAnalysis,
@@ -163,10 +182,10 @@ def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray):
             )
         except (MuscleAnalysisFolderError, StorageError) as error:
             raise TrialInputError(str(error)) from None
-        return PendingMuscleAnalysis(geometry=geometry), where, None
+        return PendingMuscleAnalysis(geometry=geometry), where, None, None
 
     where = f"muscle analysis (OpenSim) of {str(config.motion)!r}"
-    window, stride = analysis_frames(config, motion_time_s)
+    window, stride = analysis_frames(config, motion_time_s, moments_time_s)
     time = np.asarray(motion_time_s, dtype=float)
     if window is not None:
         time = time[(time >= window[0] - 1e-9) & (time <= window[1] + 1e-9)]
@@ -189,16 +208,18 @@ def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray):
         raise TrialInputError(str(error)) from None
     except MuscleAnalysisError as error:
         raise _analysis_failed(error) from None
-    return pending, where, (motion_time_s if stride > 1 else None)
+    posed = {"window_s": list(window) if window else None, "every_kth_frame": stride}
+    return pending, where, (motion_time_s if stride > 1 else None), posed
 
 
-def _finish_geometry(pending, frame_times_s=None) -> MuscleGeometry:
+def _finish_geometry(pending, where: str, frame_times_s=None) -> MuscleGeometry:
     from .io.muscle_analysis import MuscleAnalysisError
 
     try:
         geometry = pending.result()
     except MuscleAnalysisError as error:
         raise _analysis_failed(error) from None
+    _check_finite(geometry, where)  # before the splines, which refuse NaN
     if frame_times_s is not None and len(geometry.time_s) >= 4:
         first, last = geometry.time_s[0], geometry.time_s[-1]
         frames = np.asarray(frame_times_s, dtype=float)
@@ -298,9 +319,9 @@ def load_trial(config: TrialConfig | str | Path, meanwhile=None) -> Trial:
             + f". Its columns are: {', '.join(motion.labels)}."
         )
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
-    pending, where, frame_times = _start_geometry(config, motion.time_s)
+    id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
+    pending, where, frame_times, posed = _start_geometry(config, motion.time_s, id_table.time_s)
     try:
-        id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
         moments = _moment_columns(id_table, coords, config.moments)
         moments = lowpass(
             id_table.time_s,
@@ -314,7 +335,7 @@ def load_trial(config: TrialConfig | str | Path, meanwhile=None) -> Trial:
         if meanwhile is not None:
             meanwhile()
 
-        geometry = _finish_geometry(pending, frame_times)
+        geometry = _finish_geometry(pending, where, frame_times)
     except BaseException:
         pending.cancel()
         raise
@@ -396,6 +417,7 @@ def load_trial(config: TrialConfig | str | Path, meanwhile=None) -> Trial:
         "filter_hz": {s: config.filter.cutoff(s) for s in ("lengths", "moment_arms", "moments")},
         "filter_order": order,
         "window_requested_s": list(config.window_s) if config.window_s else None,
+        "muscle_analysis_posed": posed,
         "notes": notes,
     }
     try:
@@ -480,6 +502,7 @@ def solve_config(
             "selected_muscles": trial.metadata.get("selected_muscles"),
             "input_notes": trial.metadata.get("notes", []),
             "geometry_source": trial.metadata.get("geometry_source"),
+            "muscle_analysis_posed": trial.metadata.get("muscle_analysis_posed"),
             "filter_hz": trial.metadata.get("filter_hz"),
         }
     )
