@@ -16,12 +16,14 @@ actuator), then AnalyzeTool + StaticOptimization at every frame of the kinematic
 (3D: coordinates_assembled.sto, 2D: the RRA kinematics with its repeated last row dropped, in a
 temporary file). Timed: ``tool.run()``; the process wall (import, model processing) is also shown.
 
-Our side (its own process, ``_ours_worker.py``): ``load_trial`` from the user's files (3D:
-coordinates_assembled.sto + id_walk.sto; 2D: the 60 Hz IK + ID, muscle analysis by OpenSim in a
-subprocess), then ``solve_static_optimization`` at the same frame times, with matched settings
-(OpenSim curves, passive force ignored, width x1.5, reserves 1 N m with weight 1). Timed: the
-SO call alone, and the whole process with a cold muscle-analysis cache (fresh MRS_CACHE_DIR)
-and with a warm one.
+Our side (its own processes, ``_ours_worker.py``), with matched settings (OpenSim curves,
+passive force ignored, width x1.5, reserves 1 N m with weight 1), from the user's files (3D:
+coordinates_assembled.sto + id_walk.sto; 2D: the 60 Hz IK + ID; muscle analysis by OpenSim in a
+subprocess): the command ``mrs solve CONFIG --static-optimization`` (every data sample of the
+window: 3D the same 1131 frames as OpenSim, 2D the 60 Hz samples), timed from process start to
+exit with a cold muscle-analysis cache (fresh MRS_CACHE_DIR) and a warm one; then, in Python,
+``load_trial`` + ``solve_static_optimization`` at OpenSim's frame times (warm cache): the SO call
+alone, and the activations compared with OpenSim's.
 
 Runs alternate (OpenSim, ours cold, ours warm, OpenSim, ...). Target: 3D >= 50x faster.
 """
@@ -29,6 +31,7 @@ Runs alternate (OpenSim, ours cold, ours warm, OpenSim, ...). Target: 3D >= 50x 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 from pathlib import Path
@@ -55,6 +58,8 @@ from _common import (  # noqa: E402
     targets_md,
     write_results,
 )
+
+from muscle_redundancy.io.storage import read_storage  # noqa: E402  (NumPy only)
 
 MATCHED = MATCHED_MUSCLE_MODEL
 REF_SO = {"3d": "walk3d_SO_dgf_step1_StaticOptimization_activation.sto",
@@ -132,8 +137,6 @@ def compare_activations(ours: dict, theirs: dict) -> dict:
 
 
 def reference_activations(case: str) -> dict | None:
-    from muscle_redundancy.io.storage import read_storage
-
     path = REFERENCE / "opensim_static_optimization" / REF_SO[case]
     if not path.is_file():
         return None
@@ -159,7 +162,7 @@ def main(argv=None) -> int:
         all_cases = cases(tmp)
         for case in (["3d", "2d"] if args.case == "all" else [args.case]):
             spec = all_cases[case]
-            runs = {"peer": [], "ours_cold": [], "ours_warm": []}
+            runs = {"peer": [], "ours_cold": [], "ours_warm": [], "ours_call": []}
             for rep in range(args.repeats):
                 print(f"[{case}] repeat {rep + 1}: OpenSim Static Optimization ...", flush=True)
                 peer = run_json_subprocess(PEER_WORKER, spec["peer"], python=python_for_opensim())
@@ -172,56 +175,81 @@ def main(argv=None) -> int:
                 if not peer.get("ok"):
                     print(peer.get("stderr_tail", ""))
                 cache = tmp / f"cache_{case}_{rep}"
-                job = {"mode": "static_optimization", "config": spec["ours_config"],
-                       "times": spec["times"], "settings": MATCHED}
+                env = {"MRS_CACHE_DIR": str(cache)}
+                # the user's command, end to end: mrs solve CONFIG --static-optimization
+                config_path = tmp / f"config_{case}.json"
+                config_path.write_text(json.dumps(dict(spec["ours_config"], settings=MATCHED)),
+                                       encoding="utf-8")
+                output = tmp / f"out_{case}"
+                cli = {"mode": "cli", "args": ["solve", str(config_path), "--static-optimization",
+                                               "--output", str(output), "--overwrite"]}
                 for kind in ("ours_cold", "ours_warm"):
-                    ours = run_json_subprocess(OURS_WORKER, job, env={"MRS_CACHE_DIR": str(cache)})
+                    ours = run_json_subprocess(OURS_WORKER, cli, env=env)
+                    if ours.get("ok") and ours.get("returncode") == 0:
+                        summary_file = json.loads((output / "summary.json").read_text())
+                        ours["converged"] = summary_file["converged"]
+                        ours["frames"] = len(read_storage(output / "activations.sto").time_s)
+                    else:
+                        ours["ok"] = False
                     ours["loadavg"] = loadavg()
                     runs[kind].append(ours)
-                    print(f"  ours ({kind[5:]} cache): ok={ours.get('ok')} SO "
-                          f"{ours.get('so_call_s', float('nan')):.3f} s, load_trial "
-                          f"{ours.get('load_trial_s', float('nan')):.2f} s, process "
-                          f"{ours['process_wall_s']:.2f} s, frames {ours.get('frames')}, "
-                          f"peak memory {ours.get('maxrss_self_mb', float('nan')):.0f} MB",
-                          flush=True)
+                    print(f"  ours mrs solve --static-optimization ({kind[5:]} cache): ok="
+                          f"{ours.get('ok')} process {ours['process_wall_s']:.2f} s, frames "
+                          f"{ours.get('frames')}, peak memory "
+                          f"{ours.get('maxrss_self_mb', float('nan')):.0f} MB", flush=True)
                     if not ours.get("ok"):
                         print(ours.get("stderr_tail", ""))
+                # the SO call alone, at OpenSim's frames (warm cache), for the time and agreement
+                job = {"mode": "static_optimization", "config": spec["ours_config"],
+                       "times": spec["times"], "settings": MATCHED}
+                ours = run_json_subprocess(OURS_WORKER, job, env=env)
+                ours["loadavg"] = loadavg()
+                runs["ours_call"].append(ours)
+                print(f"  ours SO call at OpenSim's frames: ok={ours.get('ok')} SO "
+                      f"{ours.get('so_call_s', float('nan')):.3f} s, load_trial "
+                      f"{ours.get('load_trial_s', float('nan')):.2f} s, process "
+                      f"{ours['process_wall_s']:.2f} s, frames {ours.get('frames')}", flush=True)
+                if not ours.get("ok"):
+                    print(ours.get("stderr_tail", ""))
             ok_peer = [r for r in runs["peer"] if r.get("ok")]
             ok_cold = [r for r in runs["ours_cold"] if r.get("ok")]
             ok_warm = [r for r in runs["ours_warm"] if r.get("ok")]
+            ok_call = [r for r in runs["ours_call"] if r.get("ok")]
             summary = {}
-            if ok_peer and ok_cold and ok_warm:
+            if ok_peer and ok_cold and ok_warm and ok_call:
                 peer_run = min(r["run_wall_s"] for r in ok_peer)
                 peer_proc = min(r["process_wall_s"] for r in ok_peer)
-                so_call = min(r["so_call_s"] for r in ok_cold + ok_warm)
+                so_call = min(r["so_call_s"] for r in ok_call)
                 cold = min(r["process_wall_s"] for r in ok_cold)
                 warm = min(r["process_wall_s"] for r in ok_warm)
                 summary = {
                     "frames_opensim": ok_peer[0].get("frames"),
-                    "frames_ours": ok_cold[0]["frames"],
-                    "muscles_ours": ok_cold[0]["n_muscles"],
+                    "frames_ours": ok_call[0]["frames"],
+                    "frames_ours_command": ok_cold[0]["frames"],
+                    "muscles_ours": ok_call[0]["n_muscles"],
                     "opensim_run_s": peer_run, "opensim_process_s": peer_proc,
                     "ours_so_call_s": so_call, "ours_process_cold_s": cold,
                     "ours_process_warm_s": warm,
-                    "ours_load_trial_cold_s": min(r["load_trial_s"] for r in ok_cold),
-                    "ours_import_s": min(r["import_s"] for r in ok_cold + ok_warm),
+                    "ours_call_process_warm_s": min(r["process_wall_s"] for r in ok_call),
+                    "ours_load_trial_warm_s": min(r["load_trial_s"] for r in ok_call),
                     "ratio_run_vs_so_call": peer_run / so_call,
                     "ratio_process_vs_process_warm": peer_proc / warm,
                     "ratio_process_vs_process_cold": peer_proc / cold,
                     "ratio_run_vs_process_cold": peer_run / cold,
-                    "ours_converged": all(r["converged"] for r in ok_cold + ok_warm),
-                    "ours_iterations": ok_cold[0]["iterations"],
-                    "ours_max_abs_reserve_Nm": ok_cold[0]["max_abs_reserve_Nm"],
-                    "ours_peak_memory_mb": max(r["maxrss_self_mb"] for r in ok_cold + ok_warm),
+                    "ours_converged": all(r["converged"] for r in ok_cold + ok_warm + ok_call),
+                    "ours_iterations": ok_call[0]["iterations"],
+                    "ours_max_abs_reserve_Nm": ok_call[0]["max_abs_reserve_Nm"],
+                    "ours_peak_memory_mb": max(r["maxrss_self_mb"]
+                                               for r in ok_cold + ok_warm + ok_call),
                     "agreement_vs_this_opensim_run": compare_activations(
-                        ok_cold[0]["activations"], ok_peer[0]["activations"]),
+                        ok_call[0]["activations"], ok_peer[0]["activations"]),
                 }
                 ref = reference_activations(case)
                 if ref is not None:
                     summary["this_opensim_run_vs_shared_reference"] = compare_activations(
                         ok_peer[0]["activations"], ref)
                     summary["ours_vs_shared_reference"] = compare_activations(
-                        ok_cold[0]["activations"], ref)
+                        ok_call[0]["activations"], ref)
                 print(f"[{case}] OpenSim run {peer_run:.2f} s / our SO call {so_call:.3f} s = "
                       f"{summary['ratio_run_vs_so_call']:.0f}x; OpenSim process {peer_proc:.2f}"
                       f" s / our process warm {warm:.2f} s = "
@@ -253,17 +281,21 @@ def main(argv=None) -> int:
                 ref_check = summary.get("this_opensim_run_vs_shared_reference", {})
                 md += [f"## {case.upper()}", "", md_table(
                     ["quantity", "value"],
-                    [["frames (OpenSim / ours)",
-                      f"{summary['frames_opensim']} / {summary['frames_ours']}"],
+                    [["frames (OpenSim / our SO call / our command)",
+                      f"{summary['frames_opensim']} / {summary['frames_ours']} / "
+                      f"{summary['frames_ours_command']}"],
                      ["muscles (ours)", summary["muscles_ours"]],
                      ["OpenSim tool.run() s", summary["opensim_run_s"]],
                      ["OpenSim process s (import, model processing, run)",
                       summary["opensim_process_s"]],
                      ["ours: SO call s", summary["ours_so_call_s"]],
-                     ["ours: process s, warm cache", summary["ours_process_warm_s"]],
-                     ["ours: process s, cold cache (OpenSim muscle analysis inside)",
+                     ["ours: mrs solve --static-optimization process s, warm cache",
+                      summary["ours_process_warm_s"]],
+                     ["ours: the same, cold cache (OpenSim muscle analysis inside)",
                       summary["ours_process_cold_s"]],
-                     ["ours: load_trial s, cold cache", summary["ours_load_trial_cold_s"]],
+                     ["ours: SO-call process s (Python, warm cache) / its load_trial s",
+                      f"{summary['ours_call_process_warm_s']:.2f} / "
+                      f"{summary['ours_load_trial_warm_s']:.2f}"],
                      ["ratio tool.run() / SO call", summary["ratio_run_vs_so_call"]],
                      ["ratio process / process (warm)", summary["ratio_process_vs_process_warm"]],
                      ["ratio process / process (cold)", summary["ratio_process_vs_process_cold"]],
