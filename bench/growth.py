@@ -142,6 +142,7 @@ def profiled_solve(trial, transcription: str, intervals: int) -> dict:
     """The same NLP and IPOPT options as ``solve``, with CasADi's per-callback wall times."""
     import casadi as ca
 
+    from muscle_redundancy.parallelism import set_linear_algebra_threads
     from muscle_redundancy.solving.solve import ipopt_options, prepare
     from muscle_redundancy.transcription.derivatives import derivative_options
 
@@ -152,6 +153,7 @@ def profiled_solve(trial, transcription: str, intervals: int) -> dict:
     problem = prepared.nlp
     options = ipopt_options(settings, None)
     options.update(derivative_options(problem))
+    set_linear_algebra_threads(problem.settings.solver.linear_algebra_threads)  # as solve() does
     solver = ca.nlpsol("profile", "ipopt", problem.nlp, options)
     t2 = time.perf_counter()
     solver(x0=prepared.initial_guess, lbx=problem.lbw, ubx=problem.ubw, lbg=problem.lbg,

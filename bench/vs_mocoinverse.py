@@ -209,7 +209,9 @@ def main(argv=None) -> int:
                                                            str(output), "--overwrite"]}
                             ours = run_json_subprocess(OURS_WORKER, job,
                                                        env={"MRS_CACHE_DIR": str(caches[t])})
-                            if ours.get("ok") and ours.get("returncode") == 0:
+                            # exit 1: not converged, the folder still says so (and why)
+                            if (ours.get("ok") and ours.get("returncode") in (0, 1)
+                                    and (output / "summary.json").is_file()):
                                 ours.update(results_folder_report(output))
                             else:
                                 ours["ok"] = False

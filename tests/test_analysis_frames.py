@@ -128,3 +128,17 @@ def test_threads_set_on_the_openblas_mumps_already_uses():
     threads, maps = run.stdout.strip().splitlines()
     assert threads == "3"
     assert len(eval(maps)) == 1, maps  # one file mapped: the soname IPOPT links
+
+
+def test_nan_geometry_of_a_strided_analysis_is_reported_before_the_splines():
+    from muscle_redundancy.io.muscle_analysis import PendingMuscleAnalysis
+    from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
+    from muscle_redundancy.workflow import _finish_geometry
+
+    posed = frames(1000)[::5]
+    lengths = np.full((len(posed), 1), 0.3)
+    lengths[7, 0] = np.nan
+    geometry = MuscleGeometry(posed, ("soleus_r",), ("q",), lengths,
+                              np.full((len(posed), 1, 1), 0.05))
+    with pytest.raises(TrialInputError, match=r"'soleus_r' is NaN or infinite at time 0.035 s"):
+        _finish_geometry(PendingMuscleAnalysis(geometry=geometry), "analysis", frames(1000))

@@ -288,6 +288,8 @@ def analyze(
                 f"time window [{t0:g}, {t1:g}] s"
             )
     selected = np.flatnonzero(keep)
+    if not len(selected):
+        raise WorkerError(f"motion file {motion_path} has no frames")
     idx = selected[:: max(1, int(stride))]
     if idx[-1] != selected[-1]:
         idx = np.r_[idx, selected[-1]]  # the last frame always: no extrapolation at the end
