@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 from scipy import sparse
 
-from .nlp import MuscleRedundancyNLP
+from .nlp import MuscleRedundancyNLP, sparse_dm
 
 
 def _check_as_built(problem: MuscleRedundancyNLP) -> None:
@@ -142,7 +142,7 @@ def jacobian_of_constraints(problem: MuscleRedundancyNLP) -> ca.Function:
     p = ca.MX.sym("p", 0)
     Z = _node_values(problem, w)
     node_values, node_jacobians = node.map(nc)(Z, ca.DM(problem.node_data[:, grid.collocated]))
-    nonzeros = ca.mtimes(ca.DM(gather), node_jacobians.nz[:]) + ca.DM(constant)
+    nonzeros = ca.mtimes(sparse_dm(gather), node_jacobians.nz[:]) + ca.DM(constant)
     g = _assemble_constraints(problem, w, node_values)
     return ca.Function(
         "nlp_jac_g", [w, p], [g, ca.MX(pattern, nonzeros)], ["x", "p"], ["g", "jac_g_x"]
@@ -156,8 +156,8 @@ def _assemble_constraints(problem: MuscleRedundancyNLP, w: ca.MX, node_values: c
     n_state_values = nx * grid.n_nodes
     X = ca.reshape(w[:n_state_values], nx, grid.n_nodes)
     xdot = node_values[:nx, :]
-    defects = ca.mtimes(X, ca.DM(grid.state_matrix.T)) - ca.mtimes(
-        xdot, ca.DM(grid.derivative_matrix.T)
+    defects = ca.mtimes(X, sparse_dm(grid.state_matrix.T)) - ca.mtimes(
+        xdot, sparse_dm(grid.derivative_matrix.T)
     )
     parts = [
         ca.vec(defects),
@@ -239,7 +239,7 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     n_defects = grid.state_matrix.shape[0]
     offset = nx * n_defects
     lam_defects = ca.reshape(lam_g[:offset], nx, n_defects)
-    mu_all = ca.mtimes(lam_defects, ca.DM(grid.derivative_matrix))
+    mu_all = ca.mtimes(lam_defects, sparse_dm(grid.derivative_matrix))
     lam_eq_all = ca.reshape(lam_g[offset : offset + n_eq * nc], n_eq, nc)
     offset += n_eq * nc
     lam_mom_all = ca.reshape(lam_g[offset : offset + K * nc], K, nc)
