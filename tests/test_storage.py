@@ -283,6 +283,19 @@ def test_round_trip_dict(tmp_path):
     assert not list(tmp_path.glob(".*tmp"))  # no temporary file left behind
 
 
+def test_values_written_as_shortest_round_trip_reprs(tmp_path):
+    """The text of every value is repr(float): shortest digits that read back exactly."""
+    tricky = [0.1, 1 / 3, -0.0, 1e-5, 1.5e-7, 1e16, 2.5e300, 5e-324, 1.7976931348623157e308,
+              123456789.123, 42.0, -7.25, 0.30000000000000004]
+    time_s = np.arange(len(tricky), dtype=float) / 7
+    path = write_storage(tmp_path / "t.sto", time_s, {"x": np.array(tricky)})
+    rows = path.read_text().split("endheader\n")[1].splitlines()[1:]
+    assert [row.split("\t") for row in rows] == [
+        [repr(float(t)), repr(v)] for t, v in zip(time_s, tricky, strict=True)
+    ]
+    np.testing.assert_array_equal(read_storage(path).column("x"), tricky)
+
+
 def test_round_trip_labels_values(tmp_path):
     time_s = np.array([0.0, 0.5, 1.0])
     values = np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]])
