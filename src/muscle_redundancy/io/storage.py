@@ -499,8 +499,7 @@ def write_storage(
     out += [f"{k}={v}" for k, v in extra.items()]
     out += ["endheader", "\t".join(["time", *labels])]
     data = np.column_stack([time, values]) if values.size else time.reshape(-1, 1)
-    # shortest round-trip digits, as repr(float), formatted by NumPy in C (3x faster)
-    out += ["\t".join(row) for row in data.astype(str).tolist()]
+    out += ["\t".join(map(repr, row)) for row in data.tolist()]
     payload = "\n".join(out) + "\n"
 
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
