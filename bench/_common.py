@@ -196,6 +196,20 @@ def results_folder_report(folder: str | Path) -> dict:
     }
 
 
+def run_mrs_command(args: list[str], output: str | Path, env: dict | None = None) -> dict:
+    """``mrs ARGS`` in a fresh process, as the console script runs it (``_ours_worker`` "cli"
+    mode), timed from process start to exit; then what its results folder ``output`` says
+    (``results_folder_report``). Exit 1 (not converged) still has a folder to read."""
+    result = run_json_subprocess(OURS_WORKER, {"mode": "cli", "args": list(args)}, env=env)
+    summary = Path(output) / "summary.json"
+    if result.get("ok") and result.get("returncode") in (0, 1) and summary.is_file():
+        result.update(results_folder_report(output))
+    else:
+        result["ok"] = False
+    result["loadavg"] = loadavg()
+    return result
+
+
 def rms_between(t_a, x_a, t_b, x_b, start=None, end=None) -> float:
     """RMS difference of two (n, M) trajectories, both interpolated onto common times (the union
     of their times inside the overlap, or inside [start, end])."""

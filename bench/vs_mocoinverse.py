@@ -47,7 +47,6 @@ from _common import (  # noqa: E402
     DATA,
     GAIT10_COORDS_BOTH,
     MATCHED_MUSCLE_MODEL,
-    OURS_WORKER,
     PEER_WORKER,
     REFERENCE,
     fmt,
@@ -57,8 +56,8 @@ from _common import (  # noqa: E402
     print_targets,
     python_for_opensim,
     rajagopal_config,
-    results_folder_report,
     run_json_subprocess,
+    run_mrs_command,
     simple_config,
     target_line,
     targets_md,
@@ -205,17 +204,9 @@ def main(argv=None) -> int:
                             config_path.write_text(json.dumps(config), encoding="utf-8")
                             output = tmp / f"out_{case}_{variant}_{t}_{warmth}"
                             # the user's command: mrs solve CONFIG --output FOLDER
-                            job = {"mode": "cli", "args": ["solve", str(config_path), "--output",
-                                                           str(output), "--overwrite"]}
-                            ours = run_json_subprocess(OURS_WORKER, job,
-                                                       env={"MRS_CACHE_DIR": str(caches[t])})
-                            # exit 1: not converged, the folder still says so (and why)
-                            if (ours.get("ok") and ours.get("returncode") in (0, 1)
-                                    and (output / "summary.json").is_file()):
-                                ours.update(results_folder_report(output))
-                            else:
-                                ours["ok"] = False
-                            ours["loadavg"] = loadavg()
+                            ours = run_mrs_command(
+                                ["solve", str(config_path), "--output", str(output),
+                                 "--overwrite"], output, env={"MRS_CACHE_DIR": str(caches[t])})
                             runs[f"{t}/{warmth}"].append(ours)
                             print(f"  ours {t} {warmth}: ok={ours.get('ok')} converged="
                                   f"{ours.get('converged')} process "

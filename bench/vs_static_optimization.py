@@ -53,13 +53,12 @@ from _common import (  # noqa: E402
     python_for_opensim,
     rajagopal_config,
     run_json_subprocess,
+    run_mrs_command,
     simple_config,
     target_line,
     targets_md,
     write_results,
 )
-
-from muscle_redundancy.io.storage import read_storage  # noqa: E402  (NumPy only)
 
 MATCHED = MATCHED_MUSCLE_MODEL
 REF_SO = {"3d": "walk3d_SO_dgf_step1_StaticOptimization_activation.sto",
@@ -137,6 +136,8 @@ def compare_activations(ours: dict, theirs: dict) -> dict:
 
 
 def reference_activations(case: str) -> dict | None:
+    from muscle_redundancy.io.storage import read_storage
+
     path = REFERENCE / "opensim_static_optimization" / REF_SO[case]
     if not path.is_file():
         return None
@@ -181,17 +182,11 @@ def main(argv=None) -> int:
                 config_path.write_text(json.dumps(dict(spec["ours_config"], settings=MATCHED)),
                                        encoding="utf-8")
                 output = tmp / f"out_{case}"
-                cli = {"mode": "cli", "args": ["solve", str(config_path), "--static-optimization",
-                                               "--output", str(output), "--overwrite"]}
                 for kind in ("ours_cold", "ours_warm"):
-                    ours = run_json_subprocess(OURS_WORKER, cli, env=env)
-                    if ours.get("ok") and ours.get("returncode") == 0:
-                        summary_file = json.loads((output / "summary.json").read_text())
-                        ours["converged"] = summary_file["converged"]
-                        ours["frames"] = len(read_storage(output / "activations.sto").time_s)
-                    else:
-                        ours["ok"] = False
-                    ours["loadavg"] = loadavg()
+                    ours = run_mrs_command(["solve", str(config_path), "--static-optimization",
+                                            "--output", str(output), "--overwrite"], output, env)
+                    if ours.get("ok"):
+                        ours["frames"] = len(ours.pop("activations")["time"])
                     runs[kind].append(ours)
                     print(f"  ours mrs solve --static-optimization ({kind[5:]} cache): ok="
                           f"{ours.get('ok')} process {ours['process_wall_s']:.2f} s, frames "
