@@ -143,7 +143,8 @@ def run_json_subprocess(script: str | Path, job: dict, env: dict | None = None,
     """Run ``python script job.json out.json`` in a fresh temporary working folder.
 
     Returns the worker's JSON plus ``process_wall_s`` (parent-measured, includes interpreter
-    start and imports) and ``stderr_tail`` on failure. OpenSim writes ``opensim.log`` into its
+    start and imports), ``returncode``, ``loadavg`` (1-minute, after the run) and
+    ``stderr_tail`` on failure (``print_failure`` shows it). OpenSim writes ``opensim.log`` into its
     working folder, which is why the folder is temporary.
     """
     with tempfile.TemporaryDirectory(prefix="mrs-bench-") as tmp:
@@ -163,6 +164,7 @@ def run_json_subprocess(script: str | Path, job: dict, env: dict | None = None,
             result = {"ok": False}
         result["process_wall_s"] = wall
         result["returncode"] = proc.returncode
+        result["loadavg"] = loadavg()
         if proc.returncode != 0 or not result.get("ok", False):
             result["stderr_tail"] = (proc.stderr or "")[-3000:]
         return result
@@ -206,8 +208,13 @@ def run_mrs_command(args: list[str], output: str | Path, env: dict | None = None
         result.update(results_folder_report(output))
     else:
         result["ok"] = False
-    result["loadavg"] = loadavg()
     return result
+
+
+def print_failure(result: dict) -> None:
+    """The end of a failed run's stderr (nothing for a run that went well)."""
+    if not result.get("ok"):
+        print(result.get("stderr_tail", ""), flush=True)
 
 
 def rms_between(t_a, x_a, t_b, x_b, start=None, end=None) -> float:

@@ -50,9 +50,9 @@ from _common import (  # noqa: E402
     PEER_WORKER,
     REFERENCE,
     fmt,
-    loadavg,
     machine_info,
     md_table,
+    print_failure,
     print_targets,
     python_for_opensim,
     rajagopal_config,
@@ -187,14 +187,12 @@ def main(argv=None) -> int:
                                mesh_interval=args.mesh_interval, name=f"{case}_{variant}")
                     print(f"[{key}] repeat {rep + 1}: MocoInverse ...", flush=True)
                     peer = run_json_subprocess(PEER_WORKER, job, python=python_for_opensim())
-                    peer["loadavg"] = loadavg()
                     runs["moco"].append(peer)
                     print(f"  Moco: ok={peer.get('ok')} success={peer.get('success')} "
                           f"solve() {peer.get('solve_wall_s', float('nan')):.1f} s, process "
                           f"{peer['process_wall_s']:.1f} s, {peer.get('iterations')} it, "
                           f"objective {peer.get('objective')}", flush=True)
-                    if not peer.get("ok"):
-                        print(peer.get("stderr_tail", ""), flush=True)
+                    print_failure(peer)
                     caches = {t: tmp / f"cache_{case}_{variant}_{t}_{rep}" for t in
                               transcriptions}
                     for warmth in ("cold", "warm"):
@@ -216,8 +214,7 @@ def main(argv=None) -> int:
                                   f"{ours.get('objective')}, memory "
                                   f"{ours.get('maxrss_self_mb', float('nan')):.0f} MB",
                                   flush=True)
-                            if not ours.get("ok"):
-                                print(ours.get("stderr_tail", ""), flush=True)
+                            print_failure(ours)
                 result = summarize(case, variant, spec, runs, transcriptions)
                 data["results"][key] = result
                 _partial(stem, data, runs, key)

@@ -46,9 +46,9 @@ from _common import (  # noqa: E402
     OURS_WORKER,
     PEER_WORKER,
     REFERENCE,
-    loadavg,
     machine_info,
     md_table,
+    print_failure,
     print_targets,
     python_for_opensim,
     rajagopal_config,
@@ -167,14 +167,12 @@ def main(argv=None) -> int:
             for rep in range(args.repeats):
                 print(f"[{case}] repeat {rep + 1}: OpenSim Static Optimization ...", flush=True)
                 peer = run_json_subprocess(PEER_WORKER, spec["peer"], python=python_for_opensim())
-                peer["loadavg"] = loadavg()
                 runs["peer"].append(peer)
                 print(f"  OpenSim: ok={peer.get('ok')} run "
                       f"{peer.get('run_wall_s', float('nan')):.2f} s, process "
                       f"{peer['process_wall_s']:.2f} s, frames {peer.get('frames')}",
                       flush=True)
-                if not peer.get("ok"):
-                    print(peer.get("stderr_tail", ""))
+                print_failure(peer)
                 cache = tmp / f"cache_{case}_{rep}"
                 env = {"MRS_CACHE_DIR": str(cache)}
                 # the user's command, end to end: mrs solve CONFIG --static-optimization
@@ -192,20 +190,17 @@ def main(argv=None) -> int:
                           f"{ours.get('ok')} process {ours['process_wall_s']:.2f} s, frames "
                           f"{ours.get('frames')}, peak memory "
                           f"{ours.get('maxrss_self_mb', float('nan')):.0f} MB", flush=True)
-                    if not ours.get("ok"):
-                        print(ours.get("stderr_tail", ""))
+                    print_failure(ours)
                 # the SO call alone, at OpenSim's frames (warm cache), for the time and agreement
                 job = {"mode": "static_optimization", "config": spec["ours_config"],
                        "times": spec["times"], "settings": MATCHED}
                 ours = run_json_subprocess(OURS_WORKER, job, env=env)
-                ours["loadavg"] = loadavg()
                 runs["ours_call"].append(ours)
                 print(f"  ours SO call at OpenSim's frames: ok={ours.get('ok')} SO "
                       f"{ours.get('so_call_s', float('nan')):.3f} s, load_trial "
                       f"{ours.get('load_trial_s', float('nan')):.2f} s, process "
                       f"{ours['process_wall_s']:.2f} s, frames {ours.get('frames')}", flush=True)
-                if not ours.get("ok"):
-                    print(ours.get("stderr_tail", ""))
+                print_failure(ours)
             ok_peer = [r for r in runs["peer"] if r.get("ok")]
             ok_cold = [r for r in runs["ours_cold"] if r.get("ok")]
             ok_warm = [r for r in runs["ours_warm"] if r.get("ok")]

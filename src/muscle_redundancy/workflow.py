@@ -147,11 +147,15 @@ def analysis_frames(config: TrialConfig, motion_time_s: np.ndarray, moments_time
     if window is not None:
         margin_s = (config.settings.padding_samples + ANALYSIS_MARGIN_FRAMES) * step_s * stride
         window = (max(time[0], window[0] - margin_s), min(time[-1], window[1] + margin_s))
-        inside = int(np.count_nonzero((time >= window[0] - 1e-9) & (time <= window[1] + 1e-9)))
-    else:
-        inside = len(time)
-    stride = min(stride, max(1, (inside - 1) // 9))  # at least 10 frames
+    stride = min(stride, max(1, (_frames_in(time, window) - 1) // 9))  # at least 10 frames
     return window, stride
+
+
+def _frames_in(time_s: np.ndarray, window) -> int:
+    """Frames of ``time_s`` inside ``window`` (all of them for None)."""
+    if window is None:
+        return len(time_s)
+    return int(np.count_nonzero((time_s >= window[0] - 1e-9) & (time_s <= window[1] + 1e-9)))
 
 
 def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray, moments_time_s: np.ndarray):
@@ -186,10 +190,7 @@ def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray, moments_time
 
     where = f"muscle analysis (OpenSim) of {str(config.motion)!r}"
     window, stride = analysis_frames(config, motion_time_s, moments_time_s)
-    time = np.asarray(motion_time_s, dtype=float)
-    if window is not None:
-        time = time[(time >= window[0] - 1e-9) & (time <= window[1] + 1e-9)]
-    frames = -(-len(time) // stride)
+    frames = -(-_frames_in(np.asarray(motion_time_s, dtype=float), window) // stride)
     processes = min(analysis_processes(), max(1, -(-frames // FRAMES_PER_ANALYSIS_WORKER)))
     try:
         pending = start_muscle_analysis(
