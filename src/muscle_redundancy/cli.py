@@ -164,7 +164,7 @@ def solve_command(
     from pydantic import ValidationError
 
     from .io.config import TrialConfig
-    from .workflow import TrialInputError, solve_config
+    from .workflow import TrialInputError, prestart_muscle_analysis, solve_config
 
     changes: dict = {}
     for key, value in (
@@ -219,6 +219,8 @@ def solve_command(
             cfg = TrialConfig.load(config)
             if changes:
                 cfg = cfg.with_changes(changes)
+            # OpenSim (if needed) loads the model while the inputs are read and the solver loads
+            opensim_worker = prestart_muscle_analysis(cfg)
             with console.status(f"solving {cfg.trial_name} ({cfg.settings.formulation.value})..."):
                 solution = solve_config(
                     cfg,
@@ -226,6 +228,7 @@ def solve_command(
                     overwrite=overwrite,
                     report=report,
                     static_optimization=static_optimization,
+                    opensim_worker=opensim_worker,
                 )
     except (TrialInputError, ValidationError, FileExistsError) as error:
         raise _fail(str(error)) from None

@@ -9,7 +9,10 @@ effective configuration (``config.json``).
 OpenSim poses at most ``muscle_analysis_max_rate_hz`` frames per second of motion (every k-th
 frame of a faster file, and the last), splined back onto every frame, and, when lengths and
 moment arms are not filtered, only the window with its padding and a margin (see
-``analysis_frames``); it starts before the other inputs are read and runs meanwhile.
+``analysis_frames``); it starts before the other inputs are read and runs meanwhile. The
+``mrs solve`` command starts the OpenSim worker even earlier, as soon as the configuration is
+read (``prestart_muscle_analysis``): it imports OpenSim and loads the model while the package
+and the inputs load.
 
 Every problem with the inputs raises :class:`TrialInputError` (a ValueError) naming the file,
 column or muscle and saying what to do.
@@ -43,7 +46,13 @@ from .io.preprocessing import (
 from .problem.muscle_geometry import MuscleGeometry
 from .problem.trial import Trial
 
-__all__ = ["TrialInputError", "fiber_length_warnings", "load_trial", "solve_config"]
+__all__ = [
+    "TrialInputError",
+    "fiber_length_warnings",
+    "load_trial",
+    "prestart_muscle_analysis",
+    "solve_config",
+]
 
 NOT_CONVERGED_FILE = "NOT_CONVERGED.txt"
 CONFIG_FILE = "config.json"
@@ -158,7 +167,23 @@ def _frames_in(time_s: np.ndarray, window) -> int:
     return int(np.count_nonzero((time_s >= window[0] - 1e-9) & (time_s <= window[1] + 1e-9)))
 
 
-def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray, moments_time_s: np.ndarray):
+def prestart_muscle_analysis(config: TrialConfig | str | Path):
+    """An OpenSim worker started now for this trial's muscle analysis (a ``PrestartedWorker``
+    for ``load_trial``/``solve_config``'s ``opensim_worker``), or None when the trial reads a
+    MuscleAnalysis folder or its model file does not exist (then ``load_trial`` reports it).
+    The worker imports OpenSim and loads the model while the caller goes on; it is stopped
+    unused if the muscle analysis turns out to be cached."""
+    config = _as_config(config)
+    if config.muscle_analysis is not None or not Path(config.model).is_file():
+        return None
+    from .io.muscle_analysis import PrestartedWorker
+
+    return PrestartedWorker(config.model, config.function_based_paths)
+
+
+def _start_geometry(
+    config: TrialConfig, motion_time_s: np.ndarray, moments_time_s: np.ndarray, prestarted=None
+):
     """(pending, where, frame times, posed): the muscle geometry, read at once from a
     MuscleAnalysis folder, or computed by OpenSim worker processes that run while the caller
     reads the other inputs; frame times: the motion frames to spline a strided analysis onto
@@ -204,6 +229,7 @@ def _start_geometry(config: TrialConfig, motion_time_s: np.ndarray, moments_time
             stride=stride,
             motion_in_degrees=config.motion_in_degrees,
             processes=processes,
+            prestarted=prestarted,
         )
     except FileNotFoundError as error:
         raise TrialInputError(str(error)) from None
@@ -286,13 +312,24 @@ def _window(
     return start, end
 
 
-def load_trial(config: TrialConfig | str | Path, meanwhile=None) -> Trial:
+def load_trial(
+    config: TrialConfig | str | Path, meanwhile=None, opensim_worker=None
+) -> Trial:
     """Build the :class:`Trial` described by a configuration (or a .toml/.json file).
 
     ``meanwhile``: an optional callable run while the OpenSim muscle analysis runs, after the
     other inputs are read (``solve_config`` imports the solver there).
+    ``opensim_worker``: a worker from ``prestart_muscle_analysis(config)``, used for the
+    muscle analysis (stopped if not needed).
     """
-    config = _as_config(config)
+    try:
+        return _load_trial(_as_config(config), meanwhile, opensim_worker)
+    finally:
+        if opensim_worker is not None:
+            opensim_worker.discard()  # not taken: a folder, a cached result or an error
+
+
+def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     model = _read_model(config.model)
     coords = list(config.coordinates)
     unknown = [c for c in coords if c not in model.coordinates]
@@ -321,7 +358,9 @@ def load_trial(config: TrialConfig | str | Path, meanwhile=None) -> Trial:
         )
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
     id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
-    pending, where, frame_times, posed = _start_geometry(config, motion.time_s, id_table.time_s)
+    pending, where, frame_times, posed = _start_geometry(
+        config, motion.time_s, id_table.time_s, opensim_worker
+    )
     try:
         moments = _moment_columns(id_table, coords, config.moments)
         moments = lowpass(
@@ -474,6 +513,7 @@ def solve_config(
     overwrite: bool = False,
     report: bool = False,
     static_optimization: bool = False,
+    opensim_worker=None,
 ):
     """Load, solve (without raising on non-convergence) and write the results folder.
 
@@ -482,12 +522,17 @@ def solve_config(
     ``solution.converged`` (the caller decides the exit code). An existing output folder is an
     error (checked before solving) unless ``overwrite``. ``static_optimization``: solve the
     rigid-tendon static optimization instead (every data sample of the window), the paper's
-    comparison, written in the same format.
+    comparison, written in the same format. ``opensim_worker``: see ``load_trial``.
     """
-    config = _as_config(config)
-    folder = Path(output) if output is not None else config.output_folder()
-    _check_output(folder, overwrite)
-    trial = load_trial(config, meanwhile=_import_solver)  # the solver loads while OpenSim runs
+    try:
+        config = _as_config(config)
+        folder = Path(output) if output is not None else config.output_folder()
+        _check_output(folder, overwrite)
+        # the solver loads while OpenSim runs
+        trial = load_trial(config, meanwhile=_import_solver, opensim_worker=opensim_worker)
+    finally:
+        if opensim_worker is not None:
+            opensim_worker.discard()  # stopped if unused (no-op once the analysis took it)
     from .solving.solve import solve
     from .solving.static_optimization import static_optimization_solution
 

@@ -12,6 +12,9 @@ Results are cached on disk (``$MRS_CACHE_DIR``, else ``~/.cache/muscle-redundanc
 or the ``cache_dir`` argument), keyed by a sha256 of the *contents* of the model, motion and
 function-based-path files plus the coordinate list, muscle list, time window, stride and the
 worker version, so editing a file invalidates the entry while moving it does not.
+
+A worker can be started before the request is known (``PrestartedWorker``): importing OpenSim
+and loading a model take about 0.6 s, which then pass while the caller reads its other inputs.
 """
 
 from __future__ import annotations
@@ -150,11 +153,80 @@ def _worker_command(
     return cmd
 
 
+class PrestartedWorker:
+    """An OpenSim worker started before its request is known: it imports opensim and loads the
+    model while the caller reads its other inputs (about 0.6 s for the Rajagopal model with
+    function-based paths), then waits for its request on stdin.
+
+    Hand it to ``start_muscle_analysis(prestarted=...)``: the first worker of the analysis is
+    then this one when the model and function-based paths are the same; otherwise (another
+    model, a cached result, an error) it is stopped. ``discard()`` stops it too, and so does
+    dropping it. A worker that cannot start (no interpreter) is not an error here: the analysis
+    then starts its own worker and reports the problem.
+    """
+
+    def __init__(self, model_path, function_based_paths=None) -> None:
+        self.model = Path(model_path).expanduser().resolve()
+        self.function_based_paths = (
+            Path(function_based_paths).expanduser().resolve() if function_based_paths else None
+        )
+        command = [
+            opensim_python(),
+            str(WORKER_SCRIPT),
+            "--await-request",
+            "--model",
+            str(self.model),
+        ]
+        if self.function_based_paths is not None:
+            command += ["--function-based-paths", str(self.function_based_paths)]
+        try:
+            self._process: subprocess.Popen | None = subprocess.Popen(
+                command,
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        except OSError:
+            self._process = None
+        running = [(self._process, None)] if self._process is not None else []
+        self._finalizer = weakref.finalize(self, _stop, running)
+
+    @property
+    def waiting(self) -> bool:
+        """Whether the worker is still there for a request (not taken, stopped or exited)."""
+        return self._process is not None and self._process.poll() is None
+
+    def take(self, model: Path, function_based_paths: Path | None, arguments: list[str]):
+        """The worker process with ``arguments`` (its command line after the script) sent as its
+        request, or None (and the worker stopped) if it loaded another model or is gone."""
+        process, self._process = self._process, None
+        if process is None:
+            return None
+        if (model, function_based_paths) == (self.model, self.function_based_paths):
+            try:
+                process.stdin.write(json.dumps(arguments) + "\n")
+                process.stdin.flush()
+            except (OSError, ValueError):  # it exited (e.g. killed): start another
+                pass
+            else:
+                self._finalizer.detach()
+                return process
+        self._finalizer()
+        return None
+
+    def discard(self) -> None:
+        """Stop the worker if it was not taken (nothing happens otherwise)."""
+        self._process = None
+        self._finalizer()
+
+
 def _start_workers(
-    command: list[str], output: Path, processes: int
+    command: list[str], output: Path, processes: int, prestarted: PrestartedWorker | None = None
 ) -> list[tuple[subprocess.Popen, Path]]:
     """Start the OpenSim worker ``command``; with ``processes`` > 1, that many at once, each on
-    a contiguous chunk of the frames (joined into ``output`` by ``_finish_workers``)."""
+    a contiguous chunk of the frames (joined into ``output`` by ``_finish_workers``). The first
+    is ``prestarted`` when that worker loaded the same model (see ``PrestartedWorker.take``)."""
     outputs = (
         [output]
         if processes <= 1
@@ -166,7 +238,13 @@ def _start_workers(
             cmd = [*command, "--output", str(out)]
             if len(outputs) > 1:
                 cmd += ["--part", f"{i + 1}/{len(outputs)}"]
-            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            proc = None
+            if i == 0 and prestarted is not None:
+                proc = prestarted.take(*_model_and_paths(cmd), cmd[2:])
+            if proc is None:
+                proc = subprocess.Popen(
+                    cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+                )
             running.append((proc, out))
     except OSError as exc:
         _stop(running)
@@ -178,6 +256,15 @@ def _start_workers(
         _stop(running)
         raise
     return running
+
+
+def _model_and_paths(command: list[str]) -> tuple[Path, Path | None]:
+    """The --model and --function-based-paths of a worker command line (as Paths)."""
+    model = Path(command[command.index("--model") + 1])
+    fbp = None
+    if "--function-based-paths" in command:
+        fbp = Path(command[command.index("--function-based-paths") + 1])
+    return model, fbp
 
 
 def _stop(running: list[tuple[subprocess.Popen, Path]]) -> None:
@@ -255,6 +342,7 @@ def start_muscle_analysis(
     use_cache: bool = True,
     motion_in_degrees: bool | None = None,
     processes: int | str = "auto",
+    prestarted: PrestartedWorker | None = None,
 ) -> PendingMuscleAnalysis:
     """Start the muscle analysis of ``compute_muscle_geometry`` and return at once (the OpenSim
     workers run meanwhile); ``.result()`` waits for the geometry. A cached result is ready
@@ -292,6 +380,40 @@ def start_muscle_analysis(
     MuscleAnalysisError: the worker failed (message includes its stderr), e.g. a chosen
         coordinate missing from the motion, an unknown muscle, or opensim not installed.
     """
+    try:
+        return _start_muscle_analysis(
+            model_path,
+            motion_path,
+            coordinates,
+            muscles,
+            function_based_paths,
+            time_window_s,
+            cache_dir,
+            stride,
+            use_cache,
+            motion_in_degrees,
+            processes,
+            prestarted,
+        )
+    finally:
+        if prestarted is not None:
+            prestarted.discard()  # not taken: cached, another model, or an error
+
+
+def _start_muscle_analysis(
+    model_path,
+    motion_path,
+    coordinates,
+    muscles,
+    function_based_paths,
+    time_window_s,
+    cache_dir,
+    stride,
+    use_cache,
+    motion_in_degrees,
+    processes,
+    prestarted,
+) -> PendingMuscleAnalysis:
     model = Path(model_path).expanduser().resolve()
     motion = Path(motion_path).expanduser().resolve()
     fbp = Path(function_based_paths).expanduser().resolve() if function_based_paths else None
@@ -336,7 +458,7 @@ def start_muscle_analysis(
         command = _worker_command(
             model, motion, fbp, coords, mus, window, stride, motion_in_degrees
         )
-        running = _start_workers(command, output, int(processes))
+        running = _start_workers(command, output, int(processes), prestarted)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -1,9 +1,13 @@
 """Muscle analysis inside an OpenSim process: muscle-tendon lengths and moment arms along a motion.
 
 Run as ``python -m muscle_redundancy.io.opensim_worker --model M --motion Q --coordinate C ...
---output OUT.npz``. This module is deliberately self-contained (stdlib, numpy, opensim only): the
-``opensim`` and ``casadi`` wheels cannot live in one process, and the rest of the package imports
-casadi. Importing ``muscle_redundancy.io`` does not import anything heavy, so ``-m`` is safe.
+--output OUT.npz``. Or start it early as ``... opensim_worker --await-request --model M
+[--function-based-paths F]``: it imports OpenSim and loads the model at once, then reads one
+request from stdin, a JSON list of the arguments above, and runs it with the loaded model (see
+``_await_request``; the caller reads its other inputs meanwhile). This module is deliberately
+self-contained (stdlib, numpy, opensim only): the ``opensim`` and ``casadi`` wheels cannot live
+in one process, and the rest of the package imports casadi. Importing ``muscle_redundancy.io``
+does not import anything heavy, so ``-m`` is safe.
 
 How a frame is posed
 --------------------
@@ -52,6 +56,7 @@ length differ from both by up to ~0.5 mm; this worker follows OpenSim's moment-a
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -220,16 +225,23 @@ def analyze(
     stride: int = 1,
     in_degrees_override: bool | None = None,
     part: tuple[int, int] = (0, 1),
+    preloaded: tuple | None = None,
 ) -> dict:
     """Lengths and moment arms for every (selected) frame; returns arrays for ``np.savez``.
 
     Selected: the frames inside ``time_window``, every ``stride``-th of them and the last.
     ``part = (i, n)``: only the i-th of n contiguous chunks of the selected frames (spanning is
     still probed on the whole selection, so the n parts put together equal one whole run).
+    ``preloaded``: (osim, model, state, load seconds) of ``model_path`` and
+    ``function_based_paths``, loaded before (``--await-request``); used once.
     """
-    osim = _import_opensim()
-    t_start = _time.perf_counter()
-    model, state = _load_model(osim, model_path, function_based_paths)
+    if preloaded is None:
+        osim = _import_opensim()
+        t_start = _time.perf_counter()
+        model, state = _load_model(osim, model_path, function_based_paths)
+        load_seconds = _time.perf_counter() - t_start
+    else:
+        osim, model, state, load_seconds = preloaded
     t_loaded = _time.perf_counter()
 
     cset = model.getCoordinateSet()
@@ -463,7 +475,7 @@ def analyze(
         "n_finite_difference": np.array(n_fd),
         "worker_version": np.array(WORKER_VERSION),
         "opensim_version": np.array(str(getattr(osim, "__version__", "?"))),
-        "load_seconds": np.array(t_loaded - t_start),
+        "load_seconds": np.array(load_seconds),
         "analysis_seconds": np.array(t_done - t_loaded),
         "n_q": np.array(n_q),
     }
@@ -503,8 +515,49 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _await_request(argv: list[str]) -> int:
+    """``--await-request --model M [--function-based-paths F]``: import OpenSim and load M now,
+    then read one line from stdin, a JSON list of this worker's arguments (as without
+    ``--await-request``), and run that request, with the loaded model when it names the same
+    model and function-based paths. End of input before a request: exit 0 at once (the caller
+    no longer needs the worker). A failed import or load is reported for the request, as a
+    worker started with the request would report it."""
+    early = argparse.ArgumentParser(prog="opensim_worker --await-request")
+    early.add_argument("--model", required=True)
+    early.add_argument("--function-based-paths")
+    ahead = early.parse_args(argv)
+    loaded, load_error = None, None
+    try:
+        osim = _import_opensim()
+        started = _time.perf_counter()
+        model, state = _load_model(osim, ahead.model, ahead.function_based_paths)
+        loaded = (osim, model, state, _time.perf_counter() - started)
+    except Exception as exc:  # reported with the request (the same model fails the same way)
+        load_error = exc
+    line = sys.stdin.readline()
+    if not line.strip():
+        return 0
+    try:
+        request = json.loads(line)
+        if not isinstance(request, list) or not all(isinstance(a, str) for a in request):
+            raise ValueError("not a list of strings")
+    except ValueError as exc:
+        print(f"muscle analysis failed: bad request on stdin ({exc})", file=sys.stderr)
+        return 2
+    args = _parser().parse_args(request)
+    if (args.model, args.function_based_paths) != (ahead.model, ahead.function_based_paths):
+        return _run(args)  # another model than the one loaded: load it as usual
+    return _run(args, loaded, load_error)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--await-request"]:
+        return _await_request(argv[1:])
+    return _run(_parser().parse_args(argv))
+
+
+def _run(args: argparse.Namespace, preloaded=None, load_error: Exception | None = None) -> int:
     window = None
     if args.t0 is not None or args.t1 is not None:
         window = (
@@ -519,6 +572,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"muscle analysis failed: --part {args.part!r} is not I/N", file=sys.stderr)
         return 2
     try:
+        if load_error is not None:
+            raise load_error
         result = analyze(
             args.model,
             args.motion,
@@ -529,6 +584,7 @@ def main(argv: list[str] | None = None) -> int:
             args.stride,
             None if args.in_degrees is None else args.in_degrees == "yes",
             (index - 1, count),
+            preloaded,
         )
         tmp = args.output + ".part.npz"
         np.savez(tmp, **result)
