@@ -143,6 +143,7 @@ def profiled_solve(trial, transcription: str, intervals: int) -> dict:
     import casadi as ca
 
     from muscle_redundancy.parallelism import set_linear_algebra_threads
+    from muscle_redundancy.solving.allocator import reuse_freed_memory
     from muscle_redundancy.solving.solve import ipopt_options, prepare
     from muscle_redundancy.transcription.derivatives import derivative_options
 
@@ -154,6 +155,8 @@ def profiled_solve(trial, transcription: str, intervals: int) -> dict:
     options = ipopt_options(settings, None)
     options.update(derivative_options(problem))
     set_linear_algebra_threads(problem.settings.solver.linear_algebra_threads)  # as solve() does
+    if problem.settings.solver.reuse_freed_memory:
+        reuse_freed_memory()
     solver = ca.nlpsol("profile", "ipopt", problem.nlp, options)
     t2 = time.perf_counter()
     solver(x0=prepared.initial_guess, lbx=problem.lbw, ubx=problem.ubw, lbg=problem.lbg,

@@ -454,6 +454,8 @@ def test_check_results(fake_trial, tmp_path):
         assert check_results(folder, scheduled)[0]
     threads = trial.config.with_changes({"settings.solver.linear_algebra_threads": 2})
     assert check_results(folder, threads)[0]  # nor the BLAS threads inside MUMPS
+    allocator = trial.config.with_changes({"settings.solver.reuse_freed_memory": False})
+    assert check_results(folder, allocator)[0]  # nor how the allocator served MUMPS
     changed = trial.config.with_changes({"settings.mesh_intervals": 33})
     assert check_results(folder, changed) == (False, "configuration changed (settings)")
     (tmp_path / "a_ID.mot").write_text("edited")

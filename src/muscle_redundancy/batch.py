@@ -548,12 +548,13 @@ def _comparable(config: TrialConfig) -> dict:
     data = config.model_dump(mode="json")
     for key in _IGNORED_FOR_RESUME:
         data.pop(key, None)
-    # how many processes solved the independent parts, or how many BLAS threads MUMPS had,
-    # does not change the results
+    # how many processes solved the independent parts, how many BLAS threads MUMPS had or
+    # how the allocator served its memory does not change the results
     if isinstance(data.get("settings"), dict):
         data["settings"].pop("parallel_workers", None)
         if isinstance(data["settings"].get("solver"), dict):
             data["settings"]["solver"].pop("linear_algebra_threads", None)
+            data["settings"]["solver"].pop("reuse_freed_memory", None)
     return data
 
 

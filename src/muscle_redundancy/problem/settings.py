@@ -59,6 +59,12 @@ class SolverSettings(BaseModel):
         description="BLAS threads inside MUMPS (casadi's OpenBLAS); 1 was fastest on every "
         "walking case measured (see muscle_redundancy.parallelism)",
     )
+    reuse_freed_memory: bool = Field(
+        True,
+        description="serve MUMPS's workspace from the heap and keep freed memory for the next "
+        "factorization (glibc's mallopt; 15-20 % faster IPOPT on the walking cases, see "
+        "muscle_redundancy.solving.allocator); false leaves the allocator as it is",
+    )
     options: dict[str, float | int | str] = Field(
         default_factory=dict, description="further IPOPT options, passed as they are"
     )

@@ -18,6 +18,7 @@ from ..problem.settings import Settings
 from ..problem.trial import Trial
 from ..transcription.derivatives import derivative_options
 from ..transcription.nlp import MuscleRedundancyNLP, build_nlp
+from .allocator import reuse_freed_memory
 from .initial_guess import arbitrary_guess, static_optimization_guess
 from .solution import Solution
 
@@ -108,6 +109,8 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         options = ipopt_options(settings, log_path)
         options.update(derivative_options(problem, settings.solver.hessian == "exact"))
         set_linear_algebra_threads(settings.solver.linear_algebra_threads)
+        if settings.solver.reuse_freed_memory:
+            reuse_freed_memory()
         solver = ca.nlpsol("muscle_redundancy", "ipopt", problem.nlp, options)
         build_s = _time.perf_counter() - build_started
         wall0, cpu0 = _time.perf_counter(), _time.process_time()

@@ -25,6 +25,7 @@ from ..physics import musculotendon as mt
 from ..problem.settings import Settings
 from ..problem.trial import Trial, TrialInputs
 from ..transcription.nlp import curves_for, muscle_parameters_for
+from .allocator import reuse_freed_memory
 from .solution import Solution
 
 
@@ -201,6 +202,8 @@ def _solve_stacked_ipopt(coeff, rhs, reserve_scale, settings, a_lower):
         },
     }
     set_linear_algebra_threads(settings.solver.linear_algebra_threads)
+    if settings.solver.reuse_freed_memory:
+        reuse_freed_memory()
     solver = ca.nlpsol("static_optimization", "ipopt", nlp, options)
     b = rhs.ravel()
     solution = solver(
