@@ -94,3 +94,38 @@ def test_auto_workers_stay_in_process_when_forking_is_unsafe():
     finally:
         release.set()
         helper.join()
+
+
+def test_unsplit_legs_are_separate_blocks_of_the_kkt_system(trials):
+    """Solved as one NLP, the two legs still share no nonzero of the KKT matrix: a muscle enters
+    only the moment rows of the coordinates it crosses (its moment arm is nonzero at some
+    node), so MUMPS factorizes two independent blocks instead of coupling every muscle."""
+    from scipy.sparse import coo_matrix, csgraph
+
+    from muscle_redundancy.transcription.derivatives import derivative_options
+    from muscle_redundancy.transcription.nlp import build_nlp
+
+    _, two = trials
+    settings = Settings(transcription="trapezoidal", mesh_intervals=20)
+    problem = build_nlp(two, settings.with_changes(split_independent_parts=False))
+    options = derivative_options(problem)
+    jacobian = options["jac_g"].sparsity_out(1)
+    hessian = options["hess_lag"].sparsity_out(0)
+    n_w, n_g = jacobian.size2(), jacobian.size1()
+    j_rows, j_cols = (np.array(v) for v in jacobian.get_triplet())
+    h_rows, h_cols = (np.array(v) for v in hessian.get_triplet())
+    rows, cols = np.r_[h_rows, j_rows + n_w], np.r_[h_cols, j_cols]
+    kkt = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_w + n_g, n_w + n_g))
+    n_blocks, _ = csgraph.connected_components(kkt + kkt.T, directed=False)
+    assert n_blocks == 2
+
+    # the moment rows hold the crossing muscles' tendon forces and the reserve, nothing else
+    model, grid = problem.model, problem.grid
+    crossing = np.any(problem.node_inputs.moment_arms_m != 0, axis=0)  # (M, K)
+    assert 0 < crossing.sum() < crossing.size
+    n_defect_rows = model.n_states * grid.state_matrix.shape[0]
+    first_moment_row = n_defect_rows + model.n_extra * grid.n_collocated
+    in_moment_rows = (j_rows >= first_moment_row) & (
+        j_rows < first_moment_row + model.n_coordinates * grid.n_collocated
+    )
+    assert in_moment_rows.sum() == grid.n_collocated * (crossing.sum() + model.n_coordinates)

@@ -105,7 +105,11 @@ def build_point_model(
     params: mt.MuscleParameters,
     settings: Settings,
     n_coordinates: int,
+    moment_arm_pattern: np.ndarray | None = None,
 ) -> PointModel:
+    """The point model; ``moment_arm_pattern`` (M, K) bool: the (muscle, coordinate) pairs whose
+    moment arm can be nonzero; the others are structural zeros of the moment rows (None: all
+    pairs)."""
     M, K = len(params.max_isometric_force_N), n_coordinates
     has_state = formulation.has_contraction_state
     n_extra = M if formulation.is_implicit else 0
@@ -118,6 +122,9 @@ def build_point_model(
     e, extra, reserve = u[:M], u[M : M + n_extra], u[M + n_extra :]
     lMT, vMT = data[:M], data[M : 2 * M]
     arms = ca.reshape(data[2 * M : 2 * M + M * K], K, M).T  # (M, K)
+    if moment_arm_pattern is not None:
+        rows, cols = np.nonzero(np.asarray(moment_arm_pattern, dtype=bool).reshape(M, K))
+        arms = arms * ca.DM(ca.Sparsity.triplet(M, K, rows.tolist(), cols.tolist()), 1.0)
     moments_id = data[2 * M + M * K :]
 
     adot = activation.derivative(e, a)
@@ -270,8 +277,17 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     )
     inputs = trial.splines().evaluate(grid.node_times_s)
     data = pack_data(inputs)
+    # a muscle whose moment arm about a coordinate is zero at every node (it does not cross
+    # that joint) is left out of that moment row: about half the pairs of a leg, and without
+    # them the KKT system couples fewer muscles (less fill in the factorization)
     model = build_point_model(
-        formulation, curves, activation, params, settings, len(trial.coordinate_names)
+        formulation,
+        curves,
+        activation,
+        params,
+        settings,
+        len(trial.coordinate_names),
+        moment_arm_pattern=np.any(inputs.moment_arms_m != 0, axis=0),
     )
 
     M, K = model.n_muscles, model.n_coordinates
