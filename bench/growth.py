@@ -19,6 +19,11 @@ loaded once before; its load time is reported separately).
   renamed copy (``<name>_copy<j>``) with the same geometry and parameters except the peak
   isometric force, split equally between the copies (so the same moments need the same
   activations and the problem stays equally feasible). 100 mesh intervals.
+* Legs: the leg duplicated into 2 and 4 legs, each copy with its own coordinates (renamed
+  ``<coordinate>_leg<j>``, same moments), so 43, 86 and 172 muscles in independent groups.
+  Solved as one NLP (``split_independent_parts`` off: the growth of the solver itself) and as a
+  user gets it by default (the independent legs solved as separate NLPs, in parallel
+  processes). 100 mesh intervals.
 * Mesh: 50, 100, 200, 400 intervals with the 43 muscles.
 * Slopes: least-squares slope of log(time) against log(size), for total time and for time per
   IPOPT iteration (iteration counts change with size, which the per-iteration slope removes).
@@ -94,21 +99,49 @@ def duplicated(trial, copies: int):
                  f"{trial.name}_x{copies}", dict(trial.metadata))
 
 
+def duplicated_legs(trial, copies: int):
+    """The trial with its leg present ``copies`` times, each copy with its own coordinates
+    (``<coordinate>_leg<j>``) and the same moments: independent groups of muscles."""
+    from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
+    from muscle_redundancy.problem.trial import Trial
+
+    if copies == 1:
+        return trial
+    muscles = [m if j == 0 else m.with_changes(name=f"{m.name}_leg{j}")
+               for j in range(copies) for m in trial.muscles]
+    coordinates = [c if j == 0 else f"{c}_leg{j}"
+                   for j in range(copies) for c in trial.geometry.coordinate_names]
+    g = trial.geometry
+    n, M, K = g.moment_arms_m.shape
+    arms = np.zeros((n, M * copies, K * copies))
+    for j in range(copies):
+        arms[:, j * M:(j + 1) * M, j * K:(j + 1) * K] = g.moment_arms_m
+    geometry = MuscleGeometry(
+        time_s=g.time_s,
+        muscle_names=tuple(m.name for m in muscles),
+        coordinate_names=tuple(coordinates),
+        lengths_m=np.concatenate([g.lengths_m] * copies, axis=1),
+        moment_arms_m=arms,
+    )
+    return Trial(tuple(muscles), geometry, np.concatenate([trial.moments_Nm] * copies, axis=1),
+                 trial.window_s, f"{trial.name}_{copies}legs", dict(trial.metadata))
+
+
 def settings_for(transcription: str, intervals: int, guess: str = "arbitrary",
-                 time_limit: float | None = None):
+                 time_limit: float | None = None, split: bool = True):
     from muscle_redundancy.problem.settings import Settings
 
     solver = {"options": {"max_wall_time": float(time_limit)}} if time_limit else {}
     return Settings(formulation="F3", initial_guess=guess, transcription=transcription,
                     mesh_intervals=intervals, fiber_length_bounds=COMPLEX_FIBER_BOUNDS,
-                    solver=solver)
+                    solver=solver, split_independent_parts=split)
 
 
 def timed_solve(trial, transcription: str, intervals: int, guess: str = "arbitrary",
-                time_limit: float | None = None) -> dict:
+                time_limit: float | None = None, split: bool = True) -> dict:
     from muscle_redundancy.solving.solve import solve
 
-    settings = settings_for(transcription, intervals, guess, time_limit)
+    settings = settings_for(transcription, intervals, guess, time_limit, split)
     load = loadavg()
     started = time.perf_counter()
     solution = solve(trial, settings, raise_on_failure=False)
@@ -129,8 +162,10 @@ def timed_solve(trial, transcription: str, intervals: int, guess: str = "arbitra
         "nlp_variables": solution.info.get("nlp_variables"),
         "nlp_constraints": solution.info.get("nlp_constraints"),
         "loadavg_1min": load,
+        "one_nlp": not split or len(trial.independent_parts()) == 1,
     }
-    print(f"  {row['muscles']:4d} muscles {transcription:11s} {intervals:4d} intervals: "
+    print(f"  {row['muscles']:4d} muscles {transcription:11s} {intervals:4d} intervals"
+          f"{'' if row['one_nlp'] else ' (legs split)'}: "
           f"{'ok ' if row['converged'] else 'NOT converged'} {row['iterations']:4d} it, "
           f"total {total:7.2f} s (IPOPT {row['ipopt_wall_s']:.2f} s, build+guess "
           f"{row['build_s']:.2f} s), {row['per_iteration_s'] * 1e3:.0f} ms/it, load {load}",
@@ -202,7 +237,8 @@ def main(argv=None) -> int:
                         help="trapezoidal only; muscles 43, 86; intervals 50, 100, 200")
     parser.add_argument("--transcriptions", default=None,
                         help="comma-separated (default trapezoidal,radau; --quick: trapezoidal)")
-    parser.add_argument("--only", choices=["all", "target", "muscles", "mesh"], default="all")
+    parser.add_argument("--only", choices=["all", "target", "muscles", "legs", "mesh"],
+                        default="all")
     parser.add_argument("--repeats", type=int, default=2, help="runs of each target case")
     parser.add_argument("--tag", default="", help="suffix of the results files")
     parser.add_argument("--sweep-transcriptions", default=None,
@@ -230,8 +266,8 @@ def main(argv=None) -> int:
     trial, load_s = load_complex_trial()
     print(f"complex case loaded in {load_s:.2f} s: {len(trial.muscles)} muscles, "
           f"{len(trial.coordinate_names)} DOFs, window {trial.window_s}")
-    data = {"machine": info, "trial_load_s": load_s, "target": {}, "muscles": [], "mesh": [],
-            "slopes": {}, "profile": []}
+    data = {"machine": info, "trial_load_s": load_s, "target": {}, "muscles": [], "legs": [],
+            "mesh": [], "slopes": {}, "profile": []}
     targets = []
 
     if args.only in ("all", "target"):
@@ -255,6 +291,17 @@ def main(argv=None) -> int:
                 data["muscles"].append(timed_solve(duplicated(trial, copies), transcription, 100,
                                                    args.sweep_guess, args.time_limit))
                 _partial(data)
+    if args.only in ("all", "legs"):
+        print("legs (100 intervals; one NLP, then split as by default):")
+        for transcription in sweep_transcriptions:
+            for split in (False, True):
+                for copies in copies_list:
+                    if split and copies == 1:
+                        continue  # one leg: nothing to split, the same run as one NLP
+                    data["legs"].append(timed_solve(duplicated_legs(trial, copies),
+                                                    transcription, 100, args.sweep_guess,
+                                                    args.time_limit, split=split))
+                    _partial(data)
     if args.only in ("all", "mesh"):
         print("mesh intervals (43 muscles):")
         for transcription in sweep_transcriptions:
@@ -263,19 +310,25 @@ def main(argv=None) -> int:
                                                 args.time_limit))
                 _partial(data)
 
-    for kind, key in (("muscles", "muscles"), ("mesh", "mesh_intervals")):
+    sweeps = [("muscles", "muscles", "muscles (copies on the same DOFs)", None),
+              ("legs", "muscles", "muscles (duplicated legs, one NLP)", True),
+              ("legs", "muscles", "muscles (duplicated legs, split as by default)", False),
+              ("mesh", "mesh_intervals", "mesh intervals", None)]
+    for kind, key, label, one_nlp in sweeps:
         for transcription in sweep_transcriptions:
-            rows = [r for r in data[kind] if r["transcription"] == transcription]
+            rows = [r for r in data[kind] if r["transcription"] == transcription
+                    and (one_nlp is None or r["one_nlp"] == one_nlp
+                         or r["muscles"] == len(trial.muscles))]
             if len(rows) < 2:
                 continue
             x = [r[key] for r in rows]
             s_total = slope_loglog(x, [r["total_wall_s"] for r in rows])
             s_iter = slope_loglog(x, [r["per_iteration_s"] for r in rows])
-            data["slopes"][f"{kind}/{transcription}"] = {"total": s_total,
-                                                         "per_iteration": s_iter}
-            targets.append(target_line(f"log-log slope of time vs {kind}, {transcription}",
+            data["slopes"][f"{label}/{transcription}"] = {"total": s_total,
+                                                          "per_iteration": s_iter}
+            targets.append(target_line(f"log-log slope of time vs {label}, {transcription}",
                                        s_total, "<=", 1.2))
-            print(f"  slope {kind} {transcription}: total {s_total:.2f}, per iteration "
+            print(f"  slope {label} {transcription}: total {s_total:.2f}, per iteration "
                   f"{s_iter:.2f}")
 
     data["targets"] = targets
@@ -313,6 +366,11 @@ def main(argv=None) -> int:
     if data["muscles"]:
         md += ["", "## Time vs muscles (100 intervals)", "", md_table(header,
                                                                       rows_of(data["muscles"]))]
+    if data["legs"]:
+        md += ["", "## Time vs muscles in duplicated legs (100 intervals; one NLP, then split)",
+               "", md_table(header + ["one NLP"], [row + [r["one_nlp"]] for row, r in
+                                                  zip(rows_of(data["legs"]), data["legs"],
+                                                      strict=True)])]
     if data["mesh"]:
         md += ["", "## Time vs mesh intervals (43 muscles)", "", md_table(header,
                                                                           rows_of(data["mesh"]))]
