@@ -11,7 +11,8 @@ import pytest
 from muscle_redundancy.problem.settings import Settings
 from muscle_redundancy.solving import allocator
 
-# where a fresh 64 MB malloc lands: the [heap] (brk) or an anonymous mmap region
+# where a fresh 16 MB malloc lands (above glibc's default mmap threshold, below any cap of
+# it): the [heap] (brk) or an anonymous mmap region
 WHERE_A_BIG_BLOCK_LANDS = """
 import ctypes, sys
 from muscle_redundancy.solving.allocator import reuse_freed_memory
@@ -19,10 +20,10 @@ if sys.argv[1] == "reuse":
     print(reuse_freed_memory())
 else:
     print("untouched")
-libc = ctypes.CDLL("libc.so.6")
+libc = ctypes.CDLL(None)
 libc.malloc.restype = ctypes.c_void_p
 libc.malloc.argtypes = [ctypes.c_size_t]
-address = libc.malloc(64 << 20)
+address = libc.malloc(16 << 20)
 for line in open("/proc/self/maps"):
     span, *rest = line.split()
     start, end = (int(v, 16) for v in span.split("-"))
@@ -49,7 +50,10 @@ def _where(mode: str) -> list[str]:
 )
 def test_big_blocks_come_from_the_heap_after_reuse_freed_memory():
     assert _where("untouched") == ["untouched", "anonymous"]  # glibc's default: mmap
-    assert _where("reuse") == ["True", "[heap]"]
+    reused = _where("reuse")
+    if reused[0] != "True":
+        pytest.skip("this C library refused the mallopt settings")
+    assert reused == ["True", "[heap]"]
 
 
 def test_setting_defaults_to_on_and_can_be_turned_off():

@@ -196,3 +196,55 @@ def test_load_trial_stops_an_unused_worker(shared_dir, tmp_path):
     with pytest.raises(TrialInputError, match="no_such_coordinate"):
         load_trial(bad, opensim_worker=worker)
     assert worker.discarded == 1
+
+
+def test_load_trial_hands_the_worker_the_analysis(osim_python, gait10, tmp_path):
+    """The worker from prestart_muscle_analysis is the one that runs the analysis (it exits
+    normally after its request; a stopped one would have been killed)."""
+    from muscle_redundancy.io.config import TrialConfig
+    from muscle_redundancy.workflow import load_trial, prestart_muscle_analysis
+
+    config = TrialConfig.from_dict(
+        {
+            "model": str(gait10 / "subject01.osim"),
+            "motion": str(gait10 / "subject01_walk_IK.mot"),
+            "moments": str(gait10 / "subject01_walk_ID.sto"),
+            "coordinates": GAIT10_COORDS,
+            "window_s": [0.6, 1.0],
+            "cache_dir": str(tmp_path / "cache"),
+        }
+    )
+    worker = prestart_muscle_analysis(config)
+    process = worker._process
+    trial = load_trial(config, opensim_worker=worker)
+    assert process.returncode == 0
+    assert not worker.waiting
+    assert set(trial.muscle_names) <= set(GAIT10_MUSCLES)
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 1  # its result was cached
+
+
+def test_request_for_another_model_loads_that_model(osim_python, gait10, tmp_path):
+    """The worker side: a request naming another model than the one loaded ahead runs with
+    that model (loaded as usual)."""
+    output = tmp_path / "out.npz"
+    request = [
+        "--model", str(gait10 / "subject01.osim"),
+        "--motion", str(gait10 / "subject01_walk_IK.mot"),
+        "--coordinate", "knee_angle_r",
+        "--muscle", "vasti_r",
+        "--t0=0.6", "--t1=0.7",
+        "--output", str(output),
+    ]  # fmt: skip
+    copy = tmp_path / "copy.osim"
+    shutil.copy(gait10 / "subject01.osim", copy)
+    proc = subprocess.run(
+        [osim_python, str(ma.WORKER_SCRIPT), "--await-request", "--model", str(copy)],
+        input=json.dumps(request) + "\n",
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    with np.load(output) as result:
+        assert list(result["muscle_names"]) == ["vasti_r"]
+        assert np.all(result["moment_arms"][:, 0, 0] != 0)

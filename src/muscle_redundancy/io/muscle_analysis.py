@@ -199,7 +199,9 @@ class PrestartedWorker:
 
     def take(self, model: Path, function_based_paths: Path | None, arguments: list[str]):
         """The worker process with ``arguments`` (its command line after the script) sent as its
-        request, or None (and the worker stopped) if it loaded another model or is gone."""
+        request, or None (and the worker stopped) if it loaded another model or is gone. This
+        object still stops the process until ``release()``: call it once the process is in the
+        caller's own list of workers to stop."""
         process, self._process = self._process, None
         if process is None:
             return None
@@ -210,10 +212,13 @@ class PrestartedWorker:
             except (OSError, ValueError):  # it exited (e.g. killed): start another
                 pass
             else:
-                self._finalizer.detach()
                 return process
         self._finalizer()
         return None
+
+    def release(self) -> None:
+        """Hand the taken process over: this object no longer stops it."""
+        self._finalizer.detach()
 
     def discard(self) -> None:
         """Stop the worker if it was not taken (nothing happens otherwise)."""
@@ -241,10 +246,11 @@ def _start_workers(
             proc = None
             if i == 0 and prestarted is not None:
                 proc = prestarted.take(*_model_and_paths(cmd), cmd[2:])
-            if proc is None:
-                proc = subprocess.Popen(
-                    cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-                )
+            if proc is not None:
+                running.append((proc, out))
+                prestarted.release()  # stopped with the others from now on
+                continue
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             running.append((proc, out))
     except OSError as exc:
         _stop(running)

@@ -519,9 +519,10 @@ def _await_request(argv: list[str]) -> int:
     """``--await-request --model M [--function-based-paths F]``: import OpenSim and load M now,
     then read one line from stdin, a JSON list of this worker's arguments (as without
     ``--await-request``), and run that request, with the loaded model when it names the same
-    model and function-based paths. End of input before a request: exit 0 at once (the caller
-    no longer needs the worker). A failed import or load is reported for the request, as a
-    worker started with the request would report it."""
+    model and function-based paths. End of input before a request (the caller no longer needs
+    the worker, or is gone): exit 0 as soon as the model is loaded (the caller usually kills it
+    sooner). A failed import or load is reported for the request, as a worker started with the
+    request would report it."""
     early = argparse.ArgumentParser(prog="opensim_worker --await-request")
     early.add_argument("--model", required=True)
     early.add_argument("--function-based-paths")

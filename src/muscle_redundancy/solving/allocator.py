@@ -15,13 +15,16 @@ unchanged (about 200 MB for gait2392); up to 1 GiB of freed memory then stays wi
 instead of going back to the system, which only matters for a long-lived process that
 allocates much more elsewhere.
 
-Only glibc (Linux) has these knobs; elsewhere nothing changes.
+Only glibc (Linux) has these knobs; elsewhere nothing changes. glibc releases that cap the
+mmap threshold at 32 MiB (64-bit) get 32 MiB, which still fixes the threshold for blocks up to
+that size. Threads other than the main one allocate from arenas of their own, where blocks
+above 64 MiB are always mapped. The setting lasts for the process: ``reuse_freed_memory =
+false`` in the settings only skips the call, it does not undo an earlier solve's.
 """
 
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import functools
 import sys
 
@@ -30,6 +33,8 @@ _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
 #: Blocks up to this size come from the heap, and this much freed memory stays with it.
 THRESHOLD_BYTES = 1 << 30
+#: The largest mmap threshold older glibc releases accept (64-bit: HEAP_MAX_SIZE / 2).
+_OLD_GLIBC_MAX_MMAP_THRESHOLD_BYTES = 32 << 20
 
 
 @functools.lru_cache(maxsize=1)
@@ -37,8 +42,7 @@ def _mallopt():
     if not sys.platform.startswith("linux"):
         return None
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
+        mallopt = ctypes.CDLL(None).mallopt  # the C library the interpreter runs on
     except (OSError, AttributeError):  # not glibc (e.g. musl has no mallopt)
         return None
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
@@ -53,6 +57,8 @@ def reuse_freed_memory() -> bool:
     mallopt = _mallopt()
     if mallopt is None:
         return False
-    return bool(
-        mallopt(_M_MMAP_THRESHOLD, THRESHOLD_BYTES) and mallopt(_M_TRIM_THRESHOLD, THRESHOLD_BYTES)
+    mapped = mallopt(_M_MMAP_THRESHOLD, THRESHOLD_BYTES) or mallopt(
+        _M_MMAP_THRESHOLD, _OLD_GLIBC_MAX_MMAP_THRESHOLD_BYTES
     )
+    kept = mallopt(_M_TRIM_THRESHOLD, THRESHOLD_BYTES)
+    return bool(mapped and kept)

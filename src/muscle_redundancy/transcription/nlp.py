@@ -84,7 +84,9 @@ def muscle_parameters_for(
 class PointModel:
     """The model at one time point as CasADi functions of (x, u, data).
 
-    data = [lMT (M), vMT (M), moment arms (M*K, muscle-major), T_ID (K)].
+    data = [lMT (M), vMT (M), moment arms (M*K, muscle-major), T_ID (K)]. Moment arms outside
+    the ``moment_arm_pattern`` it was built with are structural zeros: the model is only valid
+    for data that are zero there (``build_nlp`` builds the pattern from its own node data).
     """
 
     dynamics: ca.Function  # (x, u, data) -> (xdot, equilibrium, moments, integrand)
