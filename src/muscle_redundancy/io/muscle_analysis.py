@@ -387,90 +387,65 @@ def start_muscle_analysis(
         coordinate missing from the motion, an unknown muscle, or opensim not installed.
     """
     try:
-        return _start_muscle_analysis(
-            model_path,
-            motion_path,
-            coordinates,
-            muscles,
-            function_based_paths,
-            time_window_s,
-            cache_dir,
-            stride,
-            use_cache,
-            motion_in_degrees,
-            processes,
-            prestarted,
+        model = Path(model_path).expanduser().resolve()
+        motion = Path(motion_path).expanduser().resolve()
+        fbp = Path(function_based_paths).expanduser().resolve() if function_based_paths else None
+        for kind, p in (("model", model), ("motion", motion), ("function-based path", fbp)):
+            if p is not None and not p.is_file():
+                raise FileNotFoundError(f"{kind} file not found: {p}")
+        if isinstance(coordinates, str):
+            coordinates = [coordinates]
+        coords = [str(c) for c in coordinates]
+        if not coords:
+            raise ValueError("choose at least one coordinate")
+        if len(set(coords)) != len(coords):
+            raise ValueError(f"repeated coordinate names in {coords}")
+        if isinstance(muscles, str):
+            muscles = [muscles]
+        mus = [str(m) for m in muscles] if muscles is not None else None
+        window = None
+        if time_window_s is not None:
+            t0, t1 = (float(t) for t in time_window_s)
+            if not t1 >= t0:
+                raise ValueError(f"time window {time_window_s} has end before start")
+            window = (t0, t1)
+        stride = int(stride)
+        if stride < 1:
+            raise ValueError("stride must be >= 1")
+
+        cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+        cached = None
+        if use_cache:
+            key = _cache_key(model, motion, fbp, coords, mus, window, stride, motion_in_degrees)
+            cached = cache / f"{key}.npz"
+        if cached is not None and cached.is_file():
+            try:
+                return PendingMuscleAnalysis(geometry=_geometry_from_npz(cached))
+            except Exception:  # a corrupt entry: recompute
+                pass
+        if processes == "auto":
+            processes = analysis_processes()
+        tmp = Path(tempfile.mkdtemp(prefix="mrs-muscle-analysis-"))
+        output = tmp / "result.npz"
+        try:
+            command = _worker_command(
+                model, motion, fbp, coords, mus, window, stride, motion_in_degrees
+            )
+            running = _start_workers(command, output, int(processes), prestarted)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return PendingMuscleAnalysis(
+            running=running,
+            output=output,
+            folder=tmp,
+            cache_file=cached,
+            model=model,
+            motion=motion,
         )
     finally:
         if prestarted is not None:
             prestarted.discard()  # not taken: cached, another model, or an error
-
-
-def _start_muscle_analysis(
-    model_path,
-    motion_path,
-    coordinates,
-    muscles,
-    function_based_paths,
-    time_window_s,
-    cache_dir,
-    stride,
-    use_cache,
-    motion_in_degrees,
-    processes,
-    prestarted,
-) -> PendingMuscleAnalysis:
-    model = Path(model_path).expanduser().resolve()
-    motion = Path(motion_path).expanduser().resolve()
-    fbp = Path(function_based_paths).expanduser().resolve() if function_based_paths else None
-    for kind, p in (("model", model), ("motion", motion), ("function-based path", fbp)):
-        if p is not None and not p.is_file():
-            raise FileNotFoundError(f"{kind} file not found: {p}")
-    if isinstance(coordinates, str):
-        coordinates = [coordinates]
-    coords = [str(c) for c in coordinates]
-    if not coords:
-        raise ValueError("choose at least one coordinate")
-    if len(set(coords)) != len(coords):
-        raise ValueError(f"repeated coordinate names in {coords}")
-    if isinstance(muscles, str):
-        muscles = [muscles]
-    mus = [str(m) for m in muscles] if muscles is not None else None
-    window = None
-    if time_window_s is not None:
-        t0, t1 = (float(t) for t in time_window_s)
-        if not t1 >= t0:
-            raise ValueError(f"time window {time_window_s} has end before start")
-        window = (t0, t1)
-    stride = int(stride)
-    if stride < 1:
-        raise ValueError("stride must be >= 1")
-
-    cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-    cached = None
-    if use_cache:
-        key = _cache_key(model, motion, fbp, coords, mus, window, stride, motion_in_degrees)
-        cached = cache / f"{key}.npz"
-    if cached is not None and cached.is_file():
-        try:
-            return PendingMuscleAnalysis(geometry=_geometry_from_npz(cached))
-        except Exception:  # a corrupt entry: recompute
-            pass
-    if processes == "auto":
-        processes = analysis_processes()
-    tmp = Path(tempfile.mkdtemp(prefix="mrs-muscle-analysis-"))
-    output = tmp / "result.npz"
-    try:
-        command = _worker_command(
-            model, motion, fbp, coords, mus, window, stride, motion_in_degrees
-        )
-        running = _start_workers(command, output, int(processes), prestarted)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return PendingMuscleAnalysis(
-        running=running, output=output, folder=tmp, cache_file=cached, model=model, motion=motion
-    )
 
 
 def compute_muscle_geometry(*args, **kwargs) -> MuscleGeometry:
