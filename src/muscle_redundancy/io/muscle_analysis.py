@@ -227,11 +227,16 @@ class PrestartedWorker:
 
 
 def _start_workers(
-    command: list[str], output: Path, processes: int, prestarted: PrestartedWorker | None = None
+    command: list[str],
+    output: Path,
+    processes: int,
+    prestarted: PrestartedWorker | None = None,
+    model_and_paths: tuple[Path, Path | None] | None = None,
 ) -> list[tuple[subprocess.Popen, Path]]:
     """Start the OpenSim worker ``command``; with ``processes`` > 1, that many at once, each on
     a contiguous chunk of the frames (joined into ``output`` by ``_finish_workers``). The first
-    is ``prestarted`` when that worker loaded the same model (see ``PrestartedWorker.take``)."""
+    is ``prestarted`` when that worker loaded the command's model and function-based paths
+    (``model_and_paths``; see ``PrestartedWorker.take``)."""
     outputs = (
         [output]
         if processes <= 1
@@ -244,8 +249,8 @@ def _start_workers(
             if len(outputs) > 1:
                 cmd += ["--part", f"{i + 1}/{len(outputs)}"]
             proc = None
-            if i == 0 and prestarted is not None:
-                proc = prestarted.take(*_model_and_paths(cmd), cmd[2:])
+            if i == 0 and prestarted is not None and model_and_paths is not None:
+                proc = prestarted.take(*model_and_paths, cmd[2:])
             if proc is not None:
                 running.append((proc, out))
                 prestarted.release()  # stopped with the others from now on
@@ -262,15 +267,6 @@ def _start_workers(
         _stop(running)
         raise
     return running
-
-
-def _model_and_paths(command: list[str]) -> tuple[Path, Path | None]:
-    """The --model and --function-based-paths of a worker command line (as Paths)."""
-    model = Path(command[command.index("--model") + 1])
-    fbp = None
-    if "--function-based-paths" in command:
-        fbp = Path(command[command.index("--function-based-paths") + 1])
-    return model, fbp
 
 
 def _stop(running: list[tuple[subprocess.Popen, Path]]) -> None:
@@ -431,7 +427,9 @@ def start_muscle_analysis(
             command = _worker_command(
                 model, motion, fbp, coords, mus, window, stride, motion_in_degrees
             )
-            running = _start_workers(command, output, int(processes), prestarted)
+            running = _start_workers(
+                command, output, int(processes), prestarted, (model, fbp)
+            )
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
