@@ -29,7 +29,9 @@ loaded once before; its load time is reported separately).
   IPOPT iteration (iteration counts change with size, which the per-iteration slope removes).
   Target: total-time slope <= 1.2.
 * Complex-case targets: 100 intervals, F3, arbitrary guess, wall time including the build:
-  <= 2 s trapezoidal, <= 6 s Radau (degree 3). The best of ``--repeats`` runs is compared.
+  <= 2 s trapezoidal, <= 6 s Radau (degree 3), each with the package's default cost (uF
+  weight 1e-3, a regularization) and with the paper's cost (uF weight 0); the sweeps use the
+  default. The best of ``--repeats`` runs is compared.
   One extra run per transcription is profiled (CasADi's per-callback timings of the same NLP
   and IPOPT options) to show where the time goes.
 
@@ -128,20 +130,26 @@ def duplicated_legs(trial, copies: int):
 
 
 def settings_for(transcription: str, intervals: int, guess: str = "arbitrary",
-                 time_limit: float | None = None, split: bool = True):
+                 time_limit: float | None = None, split: bool = True,
+                 extra_control_weight: float | None = None):
+    """F3 settings of these runs; ``extra_control_weight`` None: the package default (the
+    regularization of uF), 0: the paper's cost."""
     from muscle_redundancy.problem.settings import Settings
 
     solver = {"options": {"max_wall_time": float(time_limit)}} if time_limit else {}
+    weight = {} if extra_control_weight is None else {"extra_control_weight": extra_control_weight}
     return Settings(formulation="F3", initial_guess=guess, transcription=transcription,
                     mesh_intervals=intervals, fiber_length_bounds=COMPLEX_FIBER_BOUNDS,
-                    solver=solver, split_independent_parts=split)
+                    solver=solver, split_independent_parts=split, **weight)
 
 
 def timed_solve(trial, transcription: str, intervals: int, guess: str = "arbitrary",
-                time_limit: float | None = None, split: bool = True) -> dict:
+                time_limit: float | None = None, split: bool = True,
+                extra_control_weight: float | None = None) -> dict:
     from muscle_redundancy.solving.solve import solve
 
-    settings = settings_for(transcription, intervals, guess, time_limit, split)
+    settings = settings_for(transcription, intervals, guess, time_limit, split,
+                            extra_control_weight)
     load = loadavg()
     started = time.perf_counter()
     solution = solve(trial, settings, raise_on_failure=False)
@@ -150,6 +158,7 @@ def timed_solve(trial, transcription: str, intervals: int, guess: str = "arbitra
         "muscles": len(trial.muscles),
         "transcription": transcription,
         "guess": guess,
+        "extra_control_weight": settings.extra_control_weight,
         "mesh_intervals": intervals,
         "converged": solution.converged,
         "status": solution.status,
@@ -165,7 +174,8 @@ def timed_solve(trial, transcription: str, intervals: int, guess: str = "arbitra
         "one_nlp": not split or len(trial.independent_parts()) == 1,
     }
     print(f"  {row['muscles']:4d} muscles {transcription:11s} {intervals:4d} intervals"
-          f"{'' if row['one_nlp'] else ' (legs split)'}: "
+          f"{'' if row['one_nlp'] else ' (legs split)'}"
+          f"{'' if extra_control_weight is None else f' uF weight {extra_control_weight:g}'}: "
           f"{'ok ' if row['converged'] else 'NOT converged'} {row['iterations']:4d} it, "
           f"total {total:7.2f} s (IPOPT {row['ipopt_wall_s']:.2f} s, build+guess "
           f"{row['build_s']:.2f} s), {row['per_iteration_s'] * 1e3:.0f} ms/it, load {load}",
@@ -173,7 +183,8 @@ def timed_solve(trial, transcription: str, intervals: int, guess: str = "arbitra
     return row
 
 
-def profiled_solve(trial, transcription: str, intervals: int) -> dict:
+def profiled_solve(trial, transcription: str, intervals: int,
+                   extra_control_weight: float | None = None) -> dict:
     """The same NLP and IPOPT options as ``solve``, with CasADi's per-callback wall times."""
     import casadi as ca
 
@@ -182,7 +193,8 @@ def profiled_solve(trial, transcription: str, intervals: int) -> dict:
     from muscle_redundancy.solving.solve import ipopt_options, prepare
     from muscle_redundancy.transcription.derivatives import derivative_options
 
-    settings = settings_for(transcription, intervals)
+    settings = settings_for(transcription, intervals,
+                            extra_control_weight=extra_control_weight)
     t0 = time.perf_counter()
     prepared = prepare(trial, settings)
     t1 = time.perf_counter()
@@ -204,6 +216,7 @@ def profiled_solve(trial, transcription: str, intervals: int) -> dict:
     in_callbacks = sum(v for k, v in callbacks.items() if k.startswith("nlp_"))
     out = {
         "transcription": transcription,
+        "extra_control_weight": settings.extra_control_weight,
         "prepare_s": t1 - t0,
         "nlpsol_construction_s": t2 - t1,
         "ipopt_s": t3 - t2,
@@ -214,7 +227,8 @@ def profiled_solve(trial, transcription: str, intervals: int) -> dict:
         "n_call": {k[len("n_call_"):]: int(v) for k, v in stats.items()
                    if k.startswith("n_call_")},
     }
-    print(f"  profile {transcription}: prepare {out['prepare_s']:.2f} s, nlpsol "
+    print(f"  profile {transcription} (uF weight {settings.extra_control_weight:g}): prepare "
+          f"{out['prepare_s']:.2f} s, nlpsol "
           f"{out['nlpsol_construction_s']:.2f} s, IPOPT {out['ipopt_s']:.2f} s = callbacks "
           f"{in_callbacks:.2f} s ({', '.join(f'{k} {v:.2f}' for k, v in callbacks.items())}) + "
           f"IPOPT internal (linear algebra etc.) {out['ipopt_internal_s']:.2f} s", flush=True)
@@ -271,18 +285,24 @@ def main(argv=None) -> int:
     targets = []
 
     if args.only in ("all", "target"):
-        print("complex case, F3, 100 intervals, arbitrary guess (wall incl. build):")
+        print("complex case, F3, 100 intervals, arbitrary guess (wall incl. build), with the "
+              "package's default uF weight and with the paper's cost (uF weight 0):")
         for transcription, limit in (("trapezoidal", 2.0), ("radau", 6.0)):
             if transcription not in transcriptions and args.transcriptions:
                 continue
-            runs = [timed_solve(trial, transcription, 100) for _ in range(max(args.repeats, 1))]
-            best = min(r["total_wall_s"] for r in runs)
-            data["target"][transcription] = {"runs": runs, "best_total_wall_s": best}
-            targets.append(target_line(f"complex F3 100 intervals arbitrary guess, "
-                                       f"{transcription}, wall incl. build", best, "<=", limit,
-                                       " s"))
-            data["profile"].append(profiled_solve(trial, transcription, 100))
-            _partial(data)
+            for weight, cost in ((None, "package default cost"), (0.0, "the paper's cost")):
+                runs = [timed_solve(trial, transcription, 100, extra_control_weight=weight)
+                        for _ in range(max(args.repeats, 1))]
+                best = min(r["total_wall_s"] for r in runs)
+                key = transcription if weight is None else f"{transcription}/paper cost"
+                data["target"][key] = {"runs": runs, "best_total_wall_s": best}
+                label = (f"uF weight {runs[0]['extra_control_weight']:g}"
+                         f"{', the package default' if weight is None else ''}")
+                targets.append(target_line(f"complex F3 100 intervals arbitrary guess, "
+                                           f"{transcription}, {cost} ({label}), wall incl. "
+                                           f"build", best, "<=", limit, " s"))
+                data["profile"].append(profiled_solve(trial, transcription, 100, weight))
+                _partial(data)
 
     if args.only in ("all", "muscles"):
         print("muscles (100 intervals):")
@@ -340,12 +360,14 @@ def main(argv=None) -> int:
           f"from the arbitrary guess, the sweeps from the {args.sweep_guess} guess. "
           "Times are wall seconds of `solve()` (build + guess + IPOPT + solution); "
           f"loading the trial took {load_s:.2f} s.", "", "## Targets", "", targets_md(targets)]
-    header = ["muscles", "transcription", "guess", "intervals", "converged", "iterations",
+    header = ["muscles", "transcription", "guess", "uF weight", "intervals", "converged",
+              "iterations",
               "objective",
               "total s", "IPOPT s", "build+guess s", "ms/iteration", "NLP vars", "load"]
 
     def rows_of(rows):
-        return [[r["muscles"], r["transcription"], r["guess"], r["mesh_intervals"], r["converged"],
+        return [[r["muscles"], r["transcription"], r["guess"], r["extra_control_weight"],
+                 r["mesh_intervals"], r["converged"],
                  r["iterations"], r["objective"], r["total_wall_s"], r["ipopt_wall_s"],
                  r["build_s"], r["per_iteration_s"] * 1e3, r["nlp_variables"],
                  r["loadavg_1min"]] for r in rows]
@@ -356,9 +378,11 @@ def main(argv=None) -> int:
                                          for r in v["runs"]]))]
     if data["profile"]:
         md += ["", "## Where the time goes (one profiled run each)", "",
-               md_table(["transcription", "prepare s", "nlpsol s", "IPOPT s", "iterations",
-                         "function evaluations s", "IPOPT internal s", "callbacks"],
-                        [[p["transcription"], p["prepare_s"], p["nlpsol_construction_s"],
+               md_table(["transcription", "uF weight", "prepare s", "nlpsol s", "IPOPT s",
+                         "iterations", "function evaluations s", "IPOPT internal s",
+                         "callbacks"],
+                        [[p["transcription"], p["extra_control_weight"], p["prepare_s"],
+                          p["nlpsol_construction_s"],
                           p["ipopt_s"], p["iterations"], p["function_evaluations_s"],
                           p["ipopt_internal_s"],
                           ", ".join(f"{k} {fmt(v)}" for k, v in p["callbacks_s"].items())]

@@ -16,8 +16,9 @@ Cases:
 Grid: formulations F1-F4 x initial guess {static-optimization hot start, arbitrary} x
 activation lower bound {0.01 (Tables 1-2), 0 (Tables 3-4; F3 and F4 only, F1/F2 divide by a and
 refuse 0)}, each solved with 100 and 200 mesh intervals; paper settings otherwise (paper curves,
-Radau degree 3, padding 5 samples, exact Hessian, MUMPS, tolerance 1e-6, at most 2000
-iterations, plus an optional wall-time limit per solve).
+the paper's cost, i.e. without the package's default regularization of uF / uv, Radau degree 3,
+padding 5 samples, exact Hessian, MUMPS, tolerance 1e-6, at most 2000 iterations, plus an
+optional wall-time limit per solve).
 
 Columns as the paper's tables: converged, optimal cost, accuracy (RMS of the excitation
 difference between the 100- and 200-interval solutions, both interpolated onto the union of
@@ -82,9 +83,11 @@ def solve_one(trial, formulation, guess, bound, intervals, transcription, extra,
     from muscle_redundancy.solving.solve import solve
 
     solver = {"options": {"max_wall_time": float(time_limit)}} if time_limit else {}
+    # the paper's cost: no regularization of uF / uv (the package default is 1e-3)
     settings = Settings(formulation=formulation, initial_guess=guess,
                         activation_lower_bound=bound, mesh_intervals=intervals,
-                        transcription=transcription, solver=solver, **extra)
+                        transcription=transcription, solver=solver, extra_control_weight=0.0,
+                        **extra)
     load = loadavg()
     started = time.perf_counter()
     solution = solve(trial, settings, raise_on_failure=False)

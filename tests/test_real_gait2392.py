@@ -15,6 +15,10 @@ precomputed MuscleAnalysis folder), as in De Groote et al. (2016).
   IPOPT iterations, 107-182 s. With the paper's Radau (degree 3) the same four took 55, 111, 43
   and 291 s (F4/arbitrary: 300 iterations), so only one Radau solve (F3 from static
   optimization, 70-80 s) checks that the transcriptions agree (objective 1.5207 vs 1.5247).
+* The package's default weight 1e-3 on uF^2 against the paper's cost (weight 0), F3 from the
+  arbitrary guess: the excitations differ by 6e-4 RMS and the cost by 0.05 %, while the
+  paper's optimum has fiber velocities up to 2.9 vMmax (nearly inactive muscles) and took 49
+  IPOPT iterations against 27.
 * The largest reserve torque is at hip_flexion_r at the last sample, 1.95 s, where the window
   meets the end of the data and cannot be padded (trapezoidal 1.11 N m, Radau 3.03 N m;
   0.79 N m with 50 ms at each end left out).
@@ -59,14 +63,15 @@ def trial(shared_dir: Path, tmp_path_factory):
 _solutions: dict = {}
 
 
-def solved(trial, formulation, guess, transcription="trapezoidal"):
-    key = (formulation, guess, transcription)
+def solved(trial, formulation, guess, transcription="trapezoidal", **changes):
+    key = (formulation, guess, transcription, tuple(sorted(changes.items())))
     if key not in _solutions:
         settings = Settings(
             formulation=formulation,
             initial_guess=guess,
             transcription=transcription,
             fiber_length_bounds=BOUNDS,
+            **changes,
         )
         started = time.perf_counter()
         solution = solve(trial, settings, raise_on_failure=False)
@@ -133,3 +138,28 @@ def test_radau_agrees_with_trapezoidal(trial):
     trapezoidal = solved(trial, "F3", "static-optimization")
     assert radau.converged, radau.status
     assert abs(radau.objective - trapezoidal.objective) / trapezoidal.objective < 0.01
+
+
+def test_default_uF_weight_regularizes_without_moving_the_answer(trial):
+    """The default weight 1e-3 on uF^2 against the paper's cost (0): without it, nearly inactive
+    muscles reach fiber velocities far beyond vMmax at the optimum and IPOPT needs more
+    iterations; with it, the excitations and the cost barely move."""
+    regularized = solved(trial, "F3", "arbitrary")
+    paper = solved(trial, "F3", "arbitrary", extra_control_weight=0.0)
+    assert regularized.settings["extra_control_weight"] == 1e-3
+    assert regularized.converged and paper.converged, (regularized.status, paper.status)
+    difference = regularized.excitations.to_numpy() - paper.excitations.to_numpy()
+    rms = float(np.sqrt(np.mean(difference**2)))
+    fastest = {
+        name: float(s.fiber_velocities_normalized.abs().to_numpy().max())
+        for name, s in (("regularized", regularized), ("paper", paper))
+    }
+    print(
+        f"\nuF weight 1e-3 vs 0: excitation RMS difference {rms:.2e}, objectives "
+        f"{regularized.objective:.6f} / {paper.objective:.6f}, iterations "
+        f"{regularized.iterations} / {paper.iterations}, largest |v~M| {fastest}"
+    )
+    assert rms < 2e-3
+    assert abs(regularized.objective - paper.objective) / paper.objective < 1e-3
+    assert fastest["regularized"] < 1.2 < 2.0 < fastest["paper"]
+    assert regularized.iterations < paper.iterations

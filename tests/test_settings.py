@@ -21,7 +21,7 @@ def test_defaults_are_the_papers():
     assert (s.fiber_velocity_bounds.lower, s.fiber_velocity_bounds.upper) == (-1.0, 1.0)
     assert s.reserve_weight == 1000.0
     assert s.reserve_scale_Nm == 150.0
-    assert s.extra_control_weight == 0.0  # the v2.1 solver's 0.01 term is not in the paper
+    assert s.extra_control_weight == 1e-3  # a regularization; the paper has 0, v2.1 0.01
     assert s.solver.tolerance == 1e-6
     assert s.solver.max_iterations == 2000
     assert s.solver.hessian == "exact"

@@ -133,7 +133,13 @@ class Settings(BaseModel):
         "with reserve_scale_Nm = 1 to match MocoInverse's unbounded 1 N m reserves",
     )
     extra_control_weight: float = Field(
-        0.0, ge=0, description="weight on uF^2 or uv^2 (authors' v2.1 solver: 0.01; paper: 0)"
+        1e-3,
+        ge=0,
+        description="weight on uF^2 or uv^2 in the cost (F3, F4): a small regularization. "
+        "Without it (the paper: 0) uF is barely determined while a muscle is nearly inactive: "
+        "the optimum has fiber velocities beyond vMmax and IPOPT needs about twice the "
+        "iterations; 1e-3 changes the excitations by far less than the mesh does (bench/"
+        "README.md). The authors' v2.1 solver uses 0.01",
     )
 
     initial_guess: Literal["static-optimization", "arbitrary"] = "static-optimization"
