@@ -290,17 +290,17 @@ def main(argv=None) -> int:
         for transcription, limit in (("trapezoidal", 2.0), ("radau", 6.0)):
             if transcription not in transcriptions and args.transcriptions:
                 continue
-            for weight, cost in ((None, "package default cost"), (0.0, "the paper's cost")):
+            for weight in (None, 0.0):
                 runs = [timed_solve(trial, transcription, 100, extra_control_weight=weight)
                         for _ in range(max(args.repeats, 1))]
                 best = min(r["total_wall_s"] for r in runs)
                 key = transcription if weight is None else f"{transcription}/paper cost"
                 data["target"][key] = {"runs": runs, "best_total_wall_s": best}
-                label = (f"uF weight {runs[0]['extra_control_weight']:g}"
-                         f"{', the package default' if weight is None else ''}")
+                cost = (f"uF weight {runs[0]['extra_control_weight']:g} (the package default)"
+                        if weight is None else "the paper's cost (uF weight 0)")
                 targets.append(target_line(f"complex F3 100 intervals arbitrary guess, "
-                                           f"{transcription}, {cost} ({label}), wall incl. "
-                                           f"build", best, "<=", limit, " s"))
+                                           f"{transcription}, {cost}, wall incl. build", best,
+                                           "<=", limit, " s"))
                 data["profile"].append(profiled_solve(trial, transcription, 100, weight))
                 _partial(data)
 

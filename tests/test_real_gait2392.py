@@ -10,11 +10,10 @@ precomputed MuscleAnalysis folder), as in De Groote et al. (2016).
   with a slack tendon semimem_r's fiber reaches 0.37 optimal lengths in this MuscleAnalysis,
   so the paper's bound makes F3 infeasible (IPOPT: Infeasible_Problem_Detected).
 * F3 and F4 from both initial guesses (static optimization and arbitrary) with the
-  TRAPEZOIDAL transcription (100 intervals), because Radau is slower here. Measured on 2 shared
-  cores: F3/SO 12-33 s, F3/arbitrary 13-18 s, F4/SO 10-21 s, but F4/arbitrary needs ~390
-  IPOPT iterations, 107-182 s. With the paper's Radau (degree 3) the same four took 55, 111, 43
-  and 291 s (F4/arbitrary: 300 iterations), so only one Radau solve (F3 from static
-  optimization, 70-80 s) checks that the transcriptions agree (objective 1.5207 vs 1.5247).
+  TRAPEZOIDAL transcription (100 intervals), because Radau is slower here. Measured on 2 cores
+  (2026-12-15, default uF weight): F3/SO 34 IPOPT iterations, 1.9 s; F3/arbitrary 27, 1.7 s;
+  F4/SO 36, 2.4 s; F4/arbitrary 35, 2.0 s. One Radau solve (degree 3; F3 from static
+  optimization, 57 iterations, 8.8 s) checks that the transcriptions agree.
 * The package's default weight 1e-3 on uF^2 against the paper's cost (weight 0), F3 from the
   arbitrary guess: the excitations differ by 6e-4 RMS and the cost by 0.05 %, while the
   paper's optimum has fiber velocities up to 2.9 vMmax (nearly inactive muscles) and took 49
