@@ -32,8 +32,8 @@ loaded once before; its load time is reported separately).
   <= 2 s trapezoidal, <= 6 s Radau (degree 3), each with the package's default cost (uF
   weight 1e-3, a regularization) and with the paper's cost (uF weight 0); the sweeps use the
   default. The best of ``--repeats`` runs is compared.
-  One extra run per transcription is profiled (CasADi's per-callback timings of the same NLP
-  and IPOPT options) to show where the time goes.
+  One extra run per transcription and cost is profiled (CasADi's per-callback timings of the
+  same NLP and IPOPT options) to show where the time goes.
 
 This process never imports opensim.
 """

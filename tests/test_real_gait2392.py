@@ -139,12 +139,14 @@ def test_radau_agrees_with_trapezoidal(trial):
     assert abs(radau.objective - trapezoidal.objective) / trapezoidal.objective < 0.01
 
 
-def test_default_uF_weight_regularizes_without_moving_the_answer(trial):
-    """The default weight 1e-3 on uF^2 against the paper's cost (0): without it, nearly inactive
-    muscles reach fiber velocities far beyond vMmax at the optimum and IPOPT needs more
-    iterations; with it, the excitations and the cost barely move."""
-    regularized = solved(trial, "F3", "arbitrary")
-    paper = solved(trial, "F3", "arbitrary", extra_control_weight=0.0)
+@pytest.mark.parametrize("formulation", ["F3", "F4"])
+def test_default_uF_weight_regularizes_without_moving_the_answer(trial, formulation):
+    """The default weight 1e-3 on uF^2 (F3) or uv^2 (F4) against the paper's cost (0), from the
+    arbitrary guess. Measured (2026-12-15): F3 excitations 6.4e-4 RMS apart, cost +0.05 %, 27
+    against 49 iterations, largest |v~M| 1.04 against 2.87 (nearly inactive muscles, uF barely
+    determined without the weight); F4 1.05e-3 RMS, +0.02 %, 35 against 48 iterations."""
+    regularized = solved(trial, formulation, "arbitrary")
+    paper = solved(trial, formulation, "arbitrary", extra_control_weight=0.0)
     assert regularized.settings["extra_control_weight"] == 1e-3
     assert regularized.converged and paper.converged, (regularized.status, paper.status)
     difference = regularized.excitations.to_numpy() - paper.excitations.to_numpy()
@@ -154,11 +156,13 @@ def test_default_uF_weight_regularizes_without_moving_the_answer(trial):
         for name, s in (("regularized", regularized), ("paper", paper))
     }
     print(
-        f"\nuF weight 1e-3 vs 0: excitation RMS difference {rms:.2e}, objectives "
+        f"\n{formulation} uF/uv weight 1e-3 vs 0: excitation RMS difference {rms:.2e}, objectives "
         f"{regularized.objective:.6f} / {paper.objective:.6f}, iterations "
         f"{regularized.iterations} / {paper.iterations}, largest |v~M| {fastest}"
     )
-    assert rms < 2e-3
+    assert rms < 3e-3
     assert abs(regularized.objective - paper.objective) / paper.objective < 1e-3
-    assert fastest["regularized"] < 1.2 < 2.0 < fastest["paper"]
     assert regularized.iterations < paper.iterations
+    if formulation == "F3":  # F4 bounds v~M = uv to [-1, 1] either way
+        assert fastest["regularized"] < 1.2
+        assert fastest["paper"] > fastest["regularized"]

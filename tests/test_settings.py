@@ -1,4 +1,5 @@
-"""Settings: the paper's defaults (method.md 1.1, 1.4-1.8) and refusal of wrong values."""
+"""Settings: the paper's defaults (method.md 1.1, 1.4-1.8; one departure, the uF / uv weight)
+and refusal of wrong values."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from muscle_redundancy.problem.formulation import Formulation
 from muscle_redundancy.problem.settings import Bounds, Settings, SolverSettings
 
 
-def test_defaults_are_the_papers():
+def test_defaults_are_the_papers_but_the_uF_weight():
     s = Settings()
     assert s.activation_time_constant_s == 0.015
     assert s.deactivation_time_constant_s == 0.060

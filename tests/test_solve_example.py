@@ -2,7 +2,8 @@
 
 The example's moments come from a forward simulation of the same muscle model, so they are
 producible by the muscles: every solve must match them with small reserves, and the four
-formulations (which share one feasible set) must find the same optimum.
+formulations (which share one feasible set) must find the same optimum. They are solved with the
+paper's cost (no uF / uv weight), so that F3 and F4 minimize the same cost as F1 and F2.
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ def solutions(example):
     found = {}
     for formulation in FORMULATIONS:
         for guess in GUESSES:
-            settings = Settings(formulation=formulation, initial_guess=guess)
+            settings = Settings(
+                formulation=formulation, initial_guess=guess, extra_control_weight=0.0
+            )
             found[formulation, guess] = solve(example.trial, settings, raise_on_failure=False)
     return found
 

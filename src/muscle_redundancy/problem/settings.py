@@ -135,11 +135,11 @@ class Settings(BaseModel):
     extra_control_weight: float = Field(
         1e-3,
         ge=0,
-        description="weight on uF^2 or uv^2 in the cost (F3, F4): a small regularization. "
-        "Without it (the paper: 0) uF is barely determined while a muscle is nearly inactive: "
-        "the optimum has fiber velocities beyond vMmax and IPOPT needs about twice the "
-        "iterations; 1e-3 changes the excitations by far less than the mesh does (bench/"
-        "README.md). The authors' v2.1 solver uses 0.01",
+        description="weight on uF^2 (F3) or uv^2 (F4) in the cost: a small regularization "
+        "(the paper: 0, the authors' v2.1 solver: 0.01). Without it uF is barely determined "
+        "while a muscle is nearly inactive: on gait2392 (F3, 100 intervals) the optimum has "
+        "fiber velocities up to 2.9 vMmax and IPOPT needs 47-49 iterations instead of 25-27, "
+        "while 1e-3 moves the excitations by 6-7e-4 RMS (bench/README.md)",
     )
 
     initial_guess: Literal["static-optimization", "arbitrary"] = "static-optimization"
