@@ -458,6 +458,16 @@ def test_check_results(fake_trial, tmp_path):
     assert check_results(folder, allocator)[0]  # nor how the allocator served MUMPS
     changed = trial.config.with_changes({"settings.mesh_intervals": 33})
     assert check_results(folder, changed) == (False, "configuration changed (settings)")
+    # The uF weight matters for F3 (the default formulation) ...
+    weight = trial.config.with_changes({"settings.extra_control_weight": 0.0})
+    assert check_results(folder, weight) == (False, "configuration changed (settings)")
+    # ... not for a formulation without uF / uv (results written with the old default 0)
+    rigid = trial.config.with_changes({"settings.formulation": "rigid"})
+    _fake_results(tmp_path / "rigid", rigid.with_changes({"settings.extra_control_weight": 0.0}))
+    assert check_results(tmp_path / "rigid", rigid)[0]
+    f1 = trial.config.with_changes({"settings.formulation": "F1"})
+    _fake_results(tmp_path / "f1", f1.with_changes({"settings.extra_control_weight": 0.5}))
+    assert check_results(tmp_path / "f1", f1)[0]
     (tmp_path / "a_ID.mot").write_text("edited")
     assert check_results(folder, trial.config) == (False, "input file(s) changed: moments")
     (tmp_path / "a_ID.mot").write_text("a_ID.mot")

@@ -90,6 +90,7 @@ from typing import Any
 
 from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
 from .parallelism import in_daemonic_process
+from .problem.formulation import Formulation
 
 try:  # Python >= 3.11
     import tomllib
@@ -549,9 +550,12 @@ def _comparable(config: TrialConfig) -> dict:
     for key in _IGNORED_FOR_RESUME:
         data.pop(key, None)
     # how many processes solved the independent parts, how many BLAS threads MUMPS had or
-    # how the allocator served its memory does not change the results
+    # how the allocator served its memory does not change the results; nor does the weight on
+    # uF / uv where the formulation has no such control (rigid tendon, F1, F2)
     if isinstance(data.get("settings"), dict):
         data["settings"].pop("parallel_workers", None)
+        if not Formulation(config.settings.formulation).is_implicit:
+            data["settings"].pop("extra_control_weight", None)
         if isinstance(data["settings"].get("solver"), dict):
             data["settings"]["solver"].pop("linear_algebra_threads", None)
             data["settings"]["solver"].pop("reuse_freed_memory", None)
