@@ -15,9 +15,9 @@ precomputed MuscleAnalysis folder), as in De Groote et al. (2016).
   F4/SO 36, 2.4 s; F4/arbitrary 35, 2.0 s. One Radau solve (degree 3; F3 from static
   optimization, 57 iterations, 8.8 s) checks that the transcriptions agree.
 * The package's default weight 1e-3 on uF^2 against the paper's cost (weight 0), F3 from the
-  arbitrary guess: the excitations differ by 6e-4 RMS and the cost by 0.05 %, while the
-  paper's optimum has fiber velocities up to 2.9 vMmax (nearly inactive muscles) and took 49
-  IPOPT iterations against 27.
+  arbitrary guess: the excitations differ by 6e-4 RMS and the cost by 0.05 %, while our
+  optimum of the paper's cost has fiber velocities up to 2.9 vMmax (nearly inactive muscles)
+  and took 49 IPOPT iterations against 27.
 * The largest reserve torque is at hip_flexion_r at the last sample, 1.95 s, where the window
   meets the end of the data and cannot be padded (trapezoidal 1.11 N m, Radau 3.03 N m;
   0.79 N m with 50 ms at each end left out).
