@@ -259,3 +259,14 @@ def test_muscle_parameters_accept_numpy_numbers_and_refuse_booleans():
     assert Muscle("m", np.float32(100.0), 0.1, 0.2).max_isometric_force_N == 100.0
     with pytest.raises(ValueError, match="muscle 'm': max_isometric_force_N"):
         Muscle("m", True, 0.1, 0.2)
+
+
+def test_ipopt_options_follow_the_settings_and_user_options_win():
+    from muscle_redundancy.solving.solve import ipopt_options
+
+    options = ipopt_options(Settings())["ipopt"]
+    assert options["linear_solver"] == "mumps" and options["tol"] == 1e-6
+    assert options["min_refinement_steps"] == 0  # refinement only where a residual needs it
+    user = Settings(solver={"options": {"min_refinement_steps": 1, "max_iter": 7}})
+    options = ipopt_options(user)["ipopt"]
+    assert options["min_refinement_steps"] == 1 and options["max_iter"] == 7
