@@ -59,6 +59,12 @@ class SolverSettings(BaseModel):
         description="BLAS threads inside MUMPS (casadi's OpenBLAS); 1 was fastest on every "
         "walking case measured (see muscle_redundancy.parallelism)",
     )
+    compiled_derivatives: bool = Field(
+        True,
+        description="evaluate the constraint Jacobian and the Hessian with the per-muscle kernels "
+        "compiled to C (once per machine, cached; see muscle_redundancy.transcription.compiled); "
+        "false, or no C compiler: CasADi's virtual machine (same numbers, slower)",
+    )
     reuse_freed_memory: bool = Field(
         True,
         description="serve MUMPS's workspace from the heap and keep freed memory for the next "

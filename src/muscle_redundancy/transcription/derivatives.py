@@ -1,26 +1,34 @@
-"""Exact first and second derivatives of the NLP, assembled from one collocated node.
+"""Exact first and second derivatives of the NLP, assembled from one muscle at one node.
 
 Only the point model is nonlinear, and each collocated node j owns its variables
 z_j = (states at that node, controls u_j) alone: the defects are linear in the states and in
 the point derivatives xdot_j, and the first Radau node of an interval carries no nonlinear
-term. So every derivative IPOPT asks for is a fixed linear image of the derivatives of one
-node's functions, evaluated at all nodes by one mapped CasADi function:
+term. Within a node the muscles are separate too: muscle m's equations involve only its own
+z_jm = (a, s, e, extra) and its geometry, and the moment rows are linear in each muscle's F~T.
+So every derivative IPOPT asks for is a fixed linear image of the derivatives of one muscle's
+kernel (``nlp.build_muscle_kernel``, its parameters an input), evaluated at every (node,
+muscle) pair by one mapped CasADi function, compiled to C once per machine
+(``compiled``):
 
-* constraint Jacobian: d g / d w = C + A vec(J_1 .. J_n), with J_j = d(xdot, eq, mom)_j / dz_j,
-  C the constant part (the state matrix of the defects, the tied initial activation) and A a
-  sparse matrix holding -derivative_matrix[d, j] for the defect rows and 1 for the node's own
-  equilibrium and moment rows;
-* cost gradient: d f / d w = sum_j w_j d integrand_j / dz_j, scattered into z_j's indices;
-* Hessian of the Lagrangian: block diagonal in the z_j, each block the Hessian of
+* constraint Jacobian: d g / d w = C + A vec(J_11 .. J_nM), with J_jm = d(xdot, eq, F~T)_jm /
+  dz_jm, C the constant part (the state matrix of the defects, the reserves' columns of the
+  moment rows, the tied initial activation) and A a sparse matrix holding
+  -derivative_matrix[d, j] for the defect rows, 1 for the pair's own equilibrium row and
+  arm_jmk FM0_m / Tmax for the moment rows;
+* cost gradient: d f / d w = sum_j w_j d integrand_j / dz_j, scattered into z_j's indices
+  (from one node's function: it is cheap);
+* Hessian of the Lagrangian: block diagonal in the z_jm (plus the reserves' constant
+  diagonal), each block the Hessian of
 
-      L_j = sigma w_j integrand_j - mu_j . xdot_j + lam_eq_j . eq_j + lam_mom_j . mom_j
-            (with mu = Lambda_defects @ derivative_matrix).
+      L_jm = sigma w_j integrand_jm - mu_jm . xdot_jm + lam_eq_jm eq_jm + psi_jm F~T_jm
+             (mu = Lambda_defects @ derivative_matrix, psi_jm = sum_k lam_mom_jk arm_jmk FM0_m
+             / Tmax).
 
-Assembling these from the mapped node functions avoids expanding the whole NLP into scalar
-expressions (seconds for a few muscles, minutes for many) and keeps each evaluation a tight
-loop over the nodes; CasADi's own derivatives of the mapped NLP are the same numbers (tested),
-several times slower to evaluate. Signatures are IPOPT's callbacks in CasADi (``grad_f``,
-``jac_g``, ``hess_lag`` options of ``nlpsol``).
+Assembling these from the mapped kernels avoids expanding the whole NLP into scalar expressions
+(seconds for a few muscles, minutes for many), keeps each evaluation a tight loop, and makes the
+compiled code independent of the model; CasADi's own derivatives of the mapped NLP are the same
+numbers (tested), several times slower to evaluate. Signatures are IPOPT's callbacks in CasADi
+(``grad_f``, ``jac_g``, ``hess_lag`` options of ``nlpsol``).
 """
 
 from __future__ import annotations
@@ -29,7 +37,9 @@ import casadi as ca
 import numpy as np
 from scipy import sparse
 
-from .nlp import MuscleRedundancyNLP, sparse_dm
+from ..problem.formulation import Formulation
+from .compiled import compiled
+from .nlp import KERNEL_PARAMETERS, MuscleRedundancyNLP, build_muscle_kernel, sparse_dm
 
 
 def _check_as_built(problem: MuscleRedundancyNLP) -> None:
@@ -72,56 +82,118 @@ def _csc_pattern(n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray):
     return pattern, position, len(unique)
 
 
+class _MuscleLayout:
+    """Where each (collocated node j, muscle m) pair of the per-muscle kernel sits in the NLP.
+
+    Pairs are numbered p = j M + m. ``index`` (n_z, n_pairs): the position in w of each kernel
+    input z = (a, s, e, extra); ``geometry`` (2, n_pairs): lMT, vMT; ``parameters`` (6,
+    n_pairs); ``moments``: the sparse (K n_collocated, n_pairs) map from the pairs' F~T to the
+    moment rows, arm FM0 / Tmax (structural nonzeros: every pair in the moment-arm pattern).
+    """
+
+    def __init__(self, problem: MuscleRedundancyNLP):
+        model, grid = problem.model, problem.grid
+        nx, nu, nc, M, K = (model.n_states, model.n_controls, grid.n_collocated,
+                            model.n_muscles, model.n_coordinates)
+        n_state_values = nx * grid.n_nodes
+        nodes = grid.collocated[:, None]
+        controls = n_state_values + np.arange(nc)[:, None] * nu
+        m = np.arange(M)[None, :]
+        entries = [nodes * nx + m]
+        if model.n_states > M:
+            entries.append(nodes * nx + M + m)
+        entries.append(controls + m)
+        if model.n_extra:
+            entries.append(controls + M + m)
+        self.index = np.stack([e.ravel() for e in entries])
+        self.n_pairs = nc * M
+        inputs = problem.node_inputs
+        self.geometry = np.vstack([inputs.lengths_m[grid.collocated].ravel(),
+                                   inputs.velocities_m_per_s[grid.collocated].ravel()])
+        self.parameters = np.tile(
+            np.vstack([np.broadcast_to(getattr(problem.params, f), (M,))
+                       for f in KERNEL_PARAMETERS]), (1, nc))
+        arms = inputs.moment_arms_m[grid.collocated]  # (nc, M, K)
+        j, mm, k = np.nonzero(np.broadcast_to(np.any(inputs.moment_arms_m != 0, axis=0),
+                                              arms.shape))
+        scale = problem.params.max_isometric_force_N / problem.settings.reserve_scale_Nm
+        self.moment_rows, self.moment_pairs = j * K + k, j * M + mm
+        self.moment_coefficients = arms[j, mm, k] * np.broadcast_to(scale, (M,))[mm]
+        self.moments = sparse.csc_matrix(
+            (self.moment_coefficients, (self.moment_rows, self.moment_pairs)),
+            shape=(K * nc, self.n_pairs))
+        self.reserves = (controls + M + model.n_extra + np.arange(K)[None, :]).ravel()  # j K + k
+
+
+def _kernel(problem: MuscleRedundancyNLP) -> ca.Function:
+    return build_muscle_kernel(Formulation(problem.settings.formulation), problem.curves,
+                               problem.activation, problem.settings)
+
+
+def _maybe_compiled(problem: MuscleRedundancyNLP, function: ca.Function) -> ca.Function:
+    return compiled(function) if problem.settings.solver.compiled_derivatives else function
+
+
+def _kernel_inputs(layout: _MuscleLayout, w: ca.MX) -> list:
+    n_z = layout.index.shape[0]
+    Z = ca.reshape(w[layout.index.T.ravel().tolist()], n_z, layout.n_pairs)
+    return [Z, ca.DM(layout.geometry), ca.DM(layout.parameters)]
+
+
 def jacobian_of_constraints(problem: MuscleRedundancyNLP) -> ca.Function:
-    """IPOPT's ``jac_g``: (x, p) -> (g, d g / d x), from the mapped node Jacobian."""
+    """IPOPT's ``jac_g``: (x, p) -> (g, d g / d x), from the per-muscle kernel mapped over all
+    (node, muscle) pairs (compiled, see ``compiled``)."""
     _check_as_built(problem)
     model, grid = problem.model, problem.grid
-    nx, nu, nc, M = model.n_states, model.n_controls, grid.n_collocated, model.n_muscles
-    n_eq, K = model.n_extra, model.n_coordinates
-    n_data = problem.node_data.shape[0]
+    nx, nc, M, K = model.n_states, grid.n_collocated, model.n_muscles, model.n_coordinates
+    n_eq = model.n_extra
     n_w = problem.nlp["x"].shape[0]
     n_g = problem.nlp["g"].shape[0]
     n_state_values = nx * grid.n_nodes
     n_defects = grid.state_matrix.shape[0]
-
-    z = ca.SX.sym("z", nx + nu)
-    data = ca.SX.sym("data", n_data)
-    xdot, eq, mom = model.constraints(z[:nx], z[nx:], data)
-    values = ca.vertcat(xdot, eq, mom)
+    layout = _MuscleLayout(problem)
+    kernel = _kernel(problem)
+    z = ca.SX.sym("z", kernel.size1_in(0))
+    geometry, q = ca.SX.sym("geometry", 2), ca.SX.sym("parameters", kernel.size1_in(2))
+    xdot, eq, ft, _ = kernel(z, geometry, q)
+    values = ca.vertcat(xdot, eq, ft)
     jac = ca.jacobian(values, z)
-    node = ca.Function("node_constraint_jacobian", [z, data], [values, jac])
+    node = _maybe_compiled(problem, ca.Function("muscle_constraint_jacobian",
+                                                [z, geometry, q], [values, jac]))
     rows_local, cols_local = (np.array(v, dtype=np.int64) for v in jac.sparsity().get_triplet())
     nnz_local = len(rows_local)
-    index = node_variable_indices(problem)
+    n_xdot = xdot.shape[0]
+    pairs = np.arange(layout.n_pairs)
+    muscle, node_of = pairs % M, pairs // M
 
     rows, cols, sources, coefficients = [], [], [], []
-    # defect rows d * nx + i: -derivative_matrix[d, j] * d xdot_i / d z_j
+    # defect rows d nx + (c M + m): -derivative_matrix[d, j] d xdot_c / d z of pair (j, m)
     derivative = sparse.coo_matrix(grid.derivative_matrix)  # entries (d, j)
-    is_xdot = rows_local < nx
-    k_xdot = np.flatnonzero(is_xdot)
-    d, j = derivative.row[:, None], derivative.col[:, None]
-    rows.append((d * nx + rows_local[k_xdot]).ravel())
-    cols.append(index[j, cols_local[k_xdot]].ravel())
-    sources.append((j * nnz_local + k_xdot).ravel())
-    coefficients.append(np.repeat(-derivative.data, len(k_xdot)))
-    # equilibrium and moment rows of node j: its own derivatives
-    k_own = np.flatnonzero(~is_xdot)
-    own_rows = np.where(
-        rows_local[k_own] < nx + n_eq,
-        nx * n_defects + rows_local[k_own] - nx,  # + j * n_eq below
-        nx * n_defects + n_eq * nc + rows_local[k_own] - nx - n_eq,  # + j * K below
-    )
-    per_node = np.where(rows_local[k_own] < nx + n_eq, n_eq, K)
-    for j in range(nc):
-        rows.append(own_rows + j * per_node)
-        cols.append(index[j, cols_local[k_own]])
-        sources.append(j * nnz_local + k_own)
-        coefficients.append(np.ones(len(k_own)))
-    # constant part: the state matrix of the defects, the tied initial activation
+    for t in np.flatnonzero(rows_local < n_xdot):
+        p = derivative.col[:, None] * M + np.arange(M)[None, :]  # (n_entries, M)
+        rows.append((derivative.row[:, None] * nx + rows_local[t] * M + np.arange(M)).ravel())
+        cols.append(layout.index[cols_local[t], p].ravel())
+        sources.append((p * nnz_local + t).ravel())
+        coefficients.append(np.repeat(-derivative.data, M))
+    # equilibrium rows of pair (j, m): its own derivatives
+    for t in np.flatnonzero((rows_local >= n_xdot) & (rows_local < n_xdot + (n_eq > 0))):
+        rows.append(nx * n_defects + node_of * n_eq + muscle)
+        cols.append(layout.index[cols_local[t], pairs])
+        sources.append(pairs * nnz_local + t)
+        coefficients.append(np.ones(layout.n_pairs))
+    # moment rows: arm FM0 / Tmax times d F~T / d z of every pair in the moment-arm pattern
+    for t in np.flatnonzero(rows_local == values.shape[0] - 1):
+        rows.append(nx * n_defects + n_eq * nc + layout.moment_rows)
+        cols.append(layout.index[cols_local[t], layout.moment_pairs])
+        sources.append(layout.moment_pairs * nnz_local + t)
+        coefficients.append(layout.moment_coefficients)
+    # constant part: the state matrix of the defects, the reserves, the tied initial activation
     state_matrix = sparse.coo_matrix(grid.state_matrix)
-    const_rows = [(state_matrix.row[:, None] * nx + np.arange(nx)[None, :]).ravel()]
-    const_cols = [(state_matrix.col[:, None] * nx + np.arange(nx)[None, :]).ravel()]
-    const_values = [np.repeat(state_matrix.data, nx)]
+    const_rows = [(state_matrix.row[:, None] * nx + np.arange(nx)[None, :]).ravel(),
+                  nx * n_defects + n_eq * nc + np.arange(K * nc)]
+    const_cols = [(state_matrix.col[:, None] * nx + np.arange(nx)[None, :]).ravel(),
+                  layout.reserves]
+    const_values = [np.repeat(state_matrix.data, nx), np.ones(K * nc)]
     if problem.initial_activation_fixed:
         first = n_g - M
         const_rows += [first + np.arange(M)] * 2
@@ -134,19 +206,36 @@ def jacobian_of_constraints(problem: MuscleRedundancyNLP) -> ca.Function:
     n_v = len(rows_v)
     gather = sparse.csc_matrix(
         (np.concatenate(coefficients), (position[:n_v], np.concatenate(sources))),
-        shape=(n_nz, nc * nnz_local),
+        shape=(n_nz, layout.n_pairs * nnz_local),
     )
     constant = np.bincount(position[n_v:], weights=np.concatenate(const_values), minlength=n_nz)
 
     w = ca.MX.sym("x", n_w)
     p = ca.MX.sym("p", 0)
-    Z = _node_values(problem, w)
-    node_values, node_jacobians = node.map(nc)(Z, ca.DM(problem.node_data[:, grid.collocated]))
-    nonzeros = ca.mtimes(sparse_dm(gather), node_jacobians.nz[:]) + ca.DM(constant)
-    g = _assemble_constraints(problem, w, node_values)
+    pair_values, pair_jacobians = node.map(layout.n_pairs)(*_kernel_inputs(layout, w))
+    nonzeros = ca.mtimes(sparse_dm(gather), pair_jacobians.nz[:]) + ca.DM(constant)
+    g = _assemble_constraints(problem, w, _node_values_from_pairs(problem, layout, w,
+                                                                  pair_values))
     return ca.Function(
         "nlp_jac_g", [w, p], [g, ca.MX(pattern, nonzeros)], ["x", "p"], ["g", "jac_g_x"]
     )
+
+
+def _node_values_from_pairs(problem, layout: _MuscleLayout, w: ca.MX, pair_values: ca.MX):
+    """(xdot, equilibrium, moments) node by node, (n_states + n_eq + K, n_collocated), from the
+    pairs' kernel values (xdot components, equilibrium, F~T)."""
+    model, grid = problem.model, problem.grid
+    M, K, nc, nu = model.n_muscles, model.n_coordinates, grid.n_collocated, model.n_controls
+    n_rows = pair_values.shape[0]
+    per_node = [ca.reshape(pair_values[r, :], M, nc) for r in range(n_rows - 1)]
+    n_state_values = model.n_states * grid.n_nodes
+    U = ca.reshape(w[n_state_values:], nu, nc)
+    reserves = U[M + model.n_extra :, :]
+    torque = ca.DM(problem.node_inputs.moments_Nm[grid.collocated].T
+                   / problem.settings.reserve_scale_Nm)
+    moments = ca.reshape(ca.mtimes(sparse_dm(layout.moments), pair_values[n_rows - 1, :].T),
+                         K, nc) + reserves - torque
+    return ca.vertcat(*per_node, moments)
 
 
 def _assemble_constraints(problem: MuscleRedundancyNLP, w: ca.MX, node_values: ca.MX) -> ca.MX:
@@ -202,33 +291,35 @@ def gradient_of_cost(problem: MuscleRedundancyNLP) -> ca.Function:
 
 def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     """IPOPT's ``hess_lag``: (x, p, lam_f, lam_g) -> upper triangle of the Hessian of the
-    Lagrangian, the node blocks' nonzeros reordered into the NLP's pattern."""
+    Lagrangian. It is block diagonal in the (node, muscle) pairs (the moment rows are linear in
+    each muscle's F~T, the cost separable), plus the reserves' constant diagonal; each block is
+    the Hessian of the kernel's
+
+        L = sigma w_j integrand - mu . xdot + lam_eq eq + psi F~T,
+        mu = Lambda_defects @ derivative_matrix, psi = sum_k lam_mom_k arm_k FM0 / Tmax.
+    """
     _check_as_built(problem)
     model, grid = problem.model, problem.grid
-    nx, nu, nc = model.n_states, model.n_controls, grid.n_collocated
+    nx, nc, M, K = model.n_states, grid.n_collocated, model.n_muscles, model.n_coordinates
     n_eq = model.n_extra
-    K = model.n_coordinates
-    n_data = problem.node_data.shape[0]
-
-    z = ca.SX.sym("z", nx + nu)
-    data = ca.SX.sym("data", n_data)
-    sigma_w = ca.SX.sym("sigma_w")
-    mu = ca.SX.sym("mu", nx)
-    lam_eq = ca.SX.sym("lam_eq", n_eq)
-    lam_mom = ca.SX.sym("lam_mom", K)
-    xdot, eq, mom, integrand = model.dynamics(z[:nx], z[nx:], data)
-    lagrangian = sigma_w * integrand - ca.dot(mu, xdot) + ca.dot(lam_mom, mom)
-    if n_eq:
-        lagrangian += ca.dot(lam_eq, eq)
+    layout = _MuscleLayout(problem)
+    kernel = _kernel(problem)
+    z = ca.SX.sym("z", kernel.size1_in(0))
+    geometry, q = ca.SX.sym("geometry", 2), ca.SX.sym("parameters", kernel.size1_in(2))
+    xdot, eq, ft, integrand = kernel(z, geometry, q)
+    n_xdot = xdot.shape[0]
+    weights = ca.SX.sym("weights", 1 + n_xdot + eq.shape[0] + 1)  # sigma w, mu, lam_eq, psi
+    lagrangian = (weights[0] * integrand - ca.dot(weights[1 : 1 + n_xdot], xdot)
+                  + weights[-1] * ft)
+    if eq.shape[0]:
+        lagrangian += weights[1 + n_xdot] * eq
     block = ca.triu(ca.hessian(lagrangian, z)[0])
-    node_hessian = ca.Function("node_hessian", [z, data, sigma_w, mu, lam_eq, lam_mom], [block])
+    node_hessian = _maybe_compiled(problem, ca.Function("muscle_hessian",
+                                                        [z, geometry, q, weights], [block]))
     rows_local, cols_local = (np.array(v) for v in block.sparsity().get_triplet())
-
-    n_state_values = nx * grid.n_nodes
-    n_w = n_state_values + nu * nc
-    index = node_variable_indices(problem)
-    rows = index[:, rows_local].ravel()
-    cols = index[:, cols_local].ravel()
+    n_w = problem.nlp["x"].shape[0]
+    rows = np.r_[layout.index[rows_local].T.ravel(), layout.reserves]  # pair after pair
+    cols = np.r_[layout.index[cols_local].T.ravel(), layout.reserves]
     order = np.lexsort((rows, cols))  # CSC order: by column, then row
     global_pattern = ca.Sparsity.triplet(n_w, n_w, rows[order].tolist(), cols[order].tolist())
 
@@ -238,21 +329,19 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     lam_g = ca.MX.sym("lam_g", problem.nlp["g"].shape[0])
     n_defects = grid.state_matrix.shape[0]
     offset = nx * n_defects
-    lam_defects = ca.reshape(lam_g[:offset], nx, n_defects)
-    mu_all = ca.mtimes(lam_defects, sparse_dm(grid.derivative_matrix))
-    lam_eq_all = ca.reshape(lam_g[offset : offset + n_eq * nc], n_eq, nc)
-    offset += n_eq * nc
-    lam_mom_all = ca.reshape(lam_g[offset : offset + K * nc], K, nc)
-    sigma_w_all = lam_f * ca.DM(grid.quadrature_weights_s).T
-    blocks = node_hessian.map(nc)(
-        _node_values(problem, w),
-        ca.DM(problem.node_data[:, grid.collocated]),
-        sigma_w_all,
-        mu_all,
-        lam_eq_all,
-        lam_mom_all,
-    )
-    nonzeros = blocks.nz[:]  # block after block, each in its own CSC order
+    mu_all = ca.mtimes(ca.reshape(lam_g[:offset], nx, n_defects),
+                       sparse_dm(grid.derivative_matrix))  # (nx, nc), rows c M + m
+    n_pairs = layout.n_pairs
+    rows_of = [ca.reshape(lam_f * ca.DM(np.repeat(grid.quadrature_weights_s, M)), 1, n_pairs)]
+    rows_of += [ca.reshape(mu_all[c * M : (c + 1) * M, :], 1, n_pairs) for c in range(n_xdot)]
+    if n_eq:
+        rows_of.append(ca.reshape(lam_g[offset : offset + n_eq * nc], 1, n_pairs))
+    lam_moments = lam_g[offset + n_eq * nc : offset + n_eq * nc + K * nc]
+    rows_of.append(ca.mtimes(sparse_dm(layout.moments.T), lam_moments).T)
+    blocks = node_hessian.map(layout.n_pairs)(*_kernel_inputs(layout, w), ca.vertcat(*rows_of))
+    reserve_diagonal = (2 * problem.settings.reserve_weight * lam_f
+                        * ca.DM(np.repeat(grid.quadrature_weights_s, K)))
+    nonzeros = ca.vertcat(blocks.nz[:], reserve_diagonal)
     hessian = ca.MX(global_pattern, nonzeros[order.tolist()])
     return ca.Function(
         "nlp_hess_l",

@@ -100,6 +100,73 @@ class PointModel:
     n_extra: int
 
 
+def muscle_equations(formulation, curves, activation, params, a, s, e, extra, lMT, vMT):
+    """(xdot = (da/dt, ds/dt), equilibrium residual, MusculotendonState) of the formulation, for
+    SX vectors of muscles (one entry per muscle; s and extra empty where the formulation has
+    none)."""
+    adot = activation.derivative(e, a)
+    equilibrium = ca.SX(0, 1)
+    if formulation is Formulation.TENDON_FORCE_EXPLICIT:
+        sdot, state = mt.tendon_force_explicit(curves, params, a, s, lMT, vMT)
+    elif formulation is Formulation.FIBER_LENGTH_EXPLICIT:
+        sdot, state = mt.fiber_length_explicit(curves, params, a, s, lMT, vMT)
+    elif formulation is Formulation.TENDON_FORCE_IMPLICIT:
+        equilibrium, state = mt.tendon_force_implicit(curves, params, a, s, extra, lMT, vMT)
+        sdot = mt.TENDON_FORCE_RATE_SCALE_PER_S * extra
+    elif formulation is Formulation.FIBER_LENGTH_IMPLICIT:
+        equilibrium, state = mt.fiber_length_implicit(curves, params, a, s, extra, lMT)
+        sdot = params.max_contraction_velocity_m_per_s / params.optimal_fiber_length_m * extra
+    else:
+        state = mt.rigid_tendon(curves, params, a, lMT, vMT)
+        sdot = ca.SX(0, 1)
+    return ca.vertcat(adot, sdot), equilibrium, state
+
+
+#: order of the per-muscle parameters of ``build_muscle_kernel`` (``MuscleParameters`` fields)
+KERNEL_PARAMETERS = (
+    "max_isometric_force_N",
+    "optimal_fiber_length_m",
+    "tendon_slack_length_m",
+    "fiber_width_m",
+    "max_contraction_velocity_m_per_s",
+    "tendon_stiffness",
+)
+
+
+def build_muscle_kernel(
+    formulation: Formulation, curves: CurveSet, activation: ActivationDynamics, settings: Settings
+) -> ca.Function:
+    """One muscle at one node, its parameters an input: the same equations as the point model,
+    for code that does not depend on the model (compiled once, mapped over muscles and nodes).
+
+    muscle_kernel(z, geometry, parameters) -> (xdot, equilibrium, tendon_force, integrand) with
+    z = (a, s, e, extra) (s and extra only where the formulation has them), geometry =
+    (lMT (m), vMT (m/s)), parameters in ``KERNEL_PARAMETERS`` order; tendon_force is F~T
+    (normalized) and integrand e^2 (+ w_u extra^2), without the reserves.
+    """
+    n_state = 1 + int(formulation.has_contraction_state)
+    n_extra = int(formulation.is_implicit)
+    z = ca.SX.sym("z", n_state + 1 + n_extra)
+    geometry = ca.SX.sym("geometry", 2)
+    q = ca.SX.sym("parameters", len(KERNEL_PARAMETERS))
+    params = mt.MuscleParameters(*(q[i] for i in range(len(KERNEL_PARAMETERS))))
+    a, s = z[0], z[1:n_state]
+    e, extra = z[n_state], z[n_state + 1 :]
+    xdot, equilibrium, state = muscle_equations(
+        formulation, curves, activation, params, a, s, e, extra, geometry[0], geometry[1]
+    )
+    integrand = e**2
+    if n_extra and settings.extra_control_weight > 0:
+        integrand += settings.extra_control_weight * ca.sumsqr(extra)
+    return ca.Function(
+        "muscle_kernel",
+        [z, geometry, q],
+        [xdot, equilibrium, state.normalized_tendon_force, integrand],
+        ["z", "geometry", "parameters"],
+        ["xdot", "equilibrium", "tendon_force", "integrand"],
+    )
+
+
 def build_point_model(
     formulation: Formulation,
     curves: CurveSet,
@@ -129,22 +196,9 @@ def build_point_model(
         arms = arms * ca.DM(ca.Sparsity.triplet(M, K, rows.tolist(), cols.tolist()), 1.0)
     moments_id = data[2 * M + M * K :]
 
-    adot = activation.derivative(e, a)
-    equilibrium = ca.SX(0, 1)
-    if formulation is Formulation.TENDON_FORCE_EXPLICIT:
-        sdot, state = mt.tendon_force_explicit(curves, params, a, s, lMT, vMT)
-    elif formulation is Formulation.FIBER_LENGTH_EXPLICIT:
-        sdot, state = mt.fiber_length_explicit(curves, params, a, s, lMT, vMT)
-    elif formulation is Formulation.TENDON_FORCE_IMPLICIT:
-        equilibrium, state = mt.tendon_force_implicit(curves, params, a, s, extra, lMT, vMT)
-        sdot = mt.TENDON_FORCE_RATE_SCALE_PER_S * extra
-    elif formulation is Formulation.FIBER_LENGTH_IMPLICIT:
-        equilibrium, state = mt.fiber_length_implicit(curves, params, a, s, extra, lMT)
-        sdot = params.max_contraction_velocity_m_per_s / params.optimal_fiber_length_m * extra
-    else:
-        state = mt.rigid_tendon(curves, params, a, lMT, vMT)
-        sdot = ca.SX(0, 1)
-    xdot = ca.vertcat(adot, sdot)
+    xdot, equilibrium, state = muscle_equations(
+        formulation, curves, activation, params, a, s, e, extra, lMT, vMT
+    )
     tendon_force_N = params.max_isometric_force_N * state.normalized_tendon_force
     moments = (
         ca.mtimes(arms.T, tendon_force_N) + settings.reserve_scale_Nm * reserve - moments_id
