@@ -10,6 +10,15 @@ import pytest
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels_in_a_fresh_folder(tmp_path_factory):
+    """The compiled derivative kernels go to a folder of this test session, so that the tests
+    neither depend on nor write into the user's cache."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("MRS_COMPILED_DIR", str(tmp_path_factory.mktemp("compiled")))
+        yield
+
+
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
     """The shared data folder: $MRS_SHARED, else <project root>/../shared.

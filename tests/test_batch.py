@@ -456,6 +456,8 @@ def test_check_results(fake_trial, tmp_path):
     assert check_results(folder, threads)[0]  # nor the BLAS threads inside MUMPS
     allocator = trial.config.with_changes({"settings.solver.reuse_freed_memory": False})
     assert check_results(folder, allocator)[0]  # nor how the allocator served MUMPS
+    interpreted = trial.config.with_changes({"settings.solver.compiled_derivatives": False})
+    assert check_results(folder, interpreted)[0]  # nor compiled or interpreted derivatives
     changed = trial.config.with_changes({"settings.mesh_intervals": 33})
     assert check_results(folder, changed) == (False, "configuration changed (settings)")
     # The uF weight matters for F3 (the default formulation) ...

@@ -549,8 +549,9 @@ def _comparable(config: TrialConfig) -> dict:
     data = config.model_dump(mode="json")
     for key in _IGNORED_FOR_RESUME:
         data.pop(key, None)
-    # how many processes solved the independent parts, how many BLAS threads MUMPS had or
-    # how the allocator served its memory does not change the results; nor does the weight on
+    # how many processes solved the independent parts, how many BLAS threads MUMPS had, how
+    # the allocator served its memory or whether the derivatives ran compiled does not change
+    # the results; nor does the weight on
     # uF / uv where the formulation has no such control (rigid tendon, F1, F2)
     if isinstance(data.get("settings"), dict):
         data["settings"].pop("parallel_workers", None)
@@ -559,6 +560,7 @@ def _comparable(config: TrialConfig) -> dict:
         if isinstance(data["settings"].get("solver"), dict):
             data["settings"]["solver"].pop("linear_algebra_threads", None)
             data["settings"]["solver"].pop("reuse_freed_memory", None)
+            data["settings"]["solver"].pop("compiled_derivatives", None)
     return data
 
 

@@ -37,16 +37,15 @@ import casadi as ca
 import numpy as np
 from scipy import sparse
 
-from ..problem.formulation import Formulation
 from .compiled import compiled
-from .nlp import KERNEL_PARAMETERS, MuscleRedundancyNLP, build_muscle_kernel, sparse_dm
+from .nlp import KERNEL_PARAMETERS, MuscleRedundancyNLP, sparse_dm
 
 
 def _check_as_built(problem: MuscleRedundancyNLP) -> None:
     if not problem.is_as_built():
         raise ValueError(
             "the NLP's cost or constraints were changed after build_nlp; "
-            "the node-wise derivatives do not apply (let CasADi derive them)"
+            "the assembled derivatives do not apply (let CasADi derive them)"
         )
 
 
@@ -107,6 +106,7 @@ class _MuscleLayout:
             entries.append(controls + M + m)
         self.index = np.stack([e.ravel() for e in entries])
         self.n_pairs = nc * M
+        self.n_padded = -(-self.n_pairs // PAIRS_PER_CALL) * PAIRS_PER_CALL
         inputs = problem.node_inputs
         self.geometry = np.vstack([inputs.lengths_m[grid.collocated].ravel(),
                                    inputs.velocities_m_per_s[grid.collocated].ravel()])
@@ -114,8 +114,8 @@ class _MuscleLayout:
             np.vstack([np.broadcast_to(getattr(problem.params, f), (M,))
                        for f in KERNEL_PARAMETERS]), (1, nc))
         arms = inputs.moment_arms_m[grid.collocated]  # (nc, M, K)
-        j, mm, k = np.nonzero(np.broadcast_to(np.any(inputs.moment_arms_m != 0, axis=0),
-                                              arms.shape))
+        # the point model's pattern (the g it built): structural nonzeros at every node
+        j, mm, k = np.nonzero(np.broadcast_to(model.moment_arm_pattern, arms.shape))
         scale = problem.params.max_isometric_force_N / problem.settings.reserve_scale_Nm
         self.moment_rows, self.moment_pairs = j * K + k, j * M + mm
         self.moment_coefficients = arms[j, mm, k] * np.broadcast_to(scale, (M,))[mm]
@@ -125,19 +125,32 @@ class _MuscleLayout:
         self.reserves = (controls + M + model.n_extra + np.arange(K)[None, :]).ravel()  # j K + k
 
 
-def _kernel(problem: MuscleRedundancyNLP) -> ca.Function:
-    return build_muscle_kernel(Formulation(problem.settings.formulation), problem.curves,
-                               problem.activation, problem.settings)
+#: pairs per call of the compiled kernel: one call per pair costs about as much as a rigid
+#: tendon's kernel itself, so the compiled code loops over a chunk of pairs
+PAIRS_PER_CALL = 64
 
 
-def _maybe_compiled(problem: MuscleRedundancyNLP, function: ca.Function) -> ca.Function:
-    return compiled(function) if problem.settings.solver.compiled_derivatives else function
+def _mapped_over_pairs(problem: MuscleRedundancyNLP, kernel: ca.Function, layout: _MuscleLayout):
+    """The kernel over every pair: compiled in chunks of PAIRS_PER_CALL pairs (the last chunk
+    padded with copies of the last pair, whose outputs are ignored)."""
+    chunk = kernel.map(PAIRS_PER_CALL)
+    if problem.settings.solver.compiled_derivatives:
+        chunk = compiled(chunk)
+    return chunk.map(layout.n_padded // PAIRS_PER_CALL)
+
+
+def _padded(values, n_padded: int):
+    """Columns padded to n_padded with copies of the last one (NumPy arrays or MX)."""
+    pad = n_padded - values.shape[1]
+    if isinstance(values, np.ndarray):
+        return ca.DM(np.hstack([values, np.repeat(values[:, -1:], pad, axis=1)]))
+    return ca.horzcat(values, ca.repmat(values[:, -1], 1, pad)) if pad else values
 
 
 def _kernel_inputs(layout: _MuscleLayout, w: ca.MX) -> list:
     n_z = layout.index.shape[0]
     Z = ca.reshape(w[layout.index.T.ravel().tolist()], n_z, layout.n_pairs)
-    return [Z, ca.DM(layout.geometry), ca.DM(layout.parameters)]
+    return [_padded(v, layout.n_padded) for v in (Z, layout.geometry, layout.parameters)]
 
 
 def jacobian_of_constraints(problem: MuscleRedundancyNLP) -> ca.Function:
@@ -152,14 +165,14 @@ def jacobian_of_constraints(problem: MuscleRedundancyNLP) -> ca.Function:
     n_state_values = nx * grid.n_nodes
     n_defects = grid.state_matrix.shape[0]
     layout = _MuscleLayout(problem)
-    kernel = _kernel(problem)
+    kernel = model.muscle_kernel
     z = ca.SX.sym("z", kernel.size1_in(0))
     geometry, q = ca.SX.sym("geometry", 2), ca.SX.sym("parameters", kernel.size1_in(2))
     xdot, eq, ft, _ = kernel(z, geometry, q)
     values = ca.vertcat(xdot, eq, ft)
     jac = ca.jacobian(values, z)
-    node = _maybe_compiled(problem, ca.Function("muscle_constraint_jacobian",
-                                                [z, geometry, q], [values, jac]))
+    node = _mapped_over_pairs(problem, ca.Function("muscle_constraint_jacobian",
+                                                   [z, geometry, q], [values, jac]), layout)
     rows_local, cols_local = (np.array(v, dtype=np.int64) for v in jac.sparsity().get_triplet())
     nnz_local = len(rows_local)
     n_xdot = xdot.shape[0]
@@ -206,13 +219,14 @@ def jacobian_of_constraints(problem: MuscleRedundancyNLP) -> ca.Function:
     n_v = len(rows_v)
     gather = sparse.csc_matrix(
         (np.concatenate(coefficients), (position[:n_v], np.concatenate(sources))),
-        shape=(n_nz, layout.n_pairs * nnz_local),
+        shape=(n_nz, layout.n_padded * nnz_local),
     )
     constant = np.bincount(position[n_v:], weights=np.concatenate(const_values), minlength=n_nz)
 
     w = ca.MX.sym("x", n_w)
     p = ca.MX.sym("p", 0)
-    pair_values, pair_jacobians = node.map(layout.n_pairs)(*_kernel_inputs(layout, w))
+    pair_values, pair_jacobians = node(*_kernel_inputs(layout, w))
+    pair_values = pair_values[:, : layout.n_pairs]
     nonzeros = ca.mtimes(sparse_dm(gather), pair_jacobians.nz[:]) + ca.DM(constant)
     g = _assemble_constraints(problem, w, _node_values_from_pairs(problem, layout, w,
                                                                   pair_values))
@@ -303,7 +317,7 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     nx, nc, M, K = model.n_states, grid.n_collocated, model.n_muscles, model.n_coordinates
     n_eq = model.n_extra
     layout = _MuscleLayout(problem)
-    kernel = _kernel(problem)
+    kernel = model.muscle_kernel
     z = ca.SX.sym("z", kernel.size1_in(0))
     geometry, q = ca.SX.sym("geometry", 2), ca.SX.sym("parameters", kernel.size1_in(2))
     xdot, eq, ft, integrand = kernel(z, geometry, q)
@@ -314,8 +328,9 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
     if eq.shape[0]:
         lagrangian += weights[1 + n_xdot] * eq
     block = ca.triu(ca.hessian(lagrangian, z)[0])
-    node_hessian = _maybe_compiled(problem, ca.Function("muscle_hessian",
-                                                        [z, geometry, q, weights], [block]))
+    node_hessian = _mapped_over_pairs(problem, ca.Function("muscle_hessian",
+                                                           [z, geometry, q, weights], [block]),
+                                      layout)
     rows_local, cols_local = (np.array(v) for v in block.sparsity().get_triplet())
     n_w = problem.nlp["x"].shape[0]
     rows = np.r_[layout.index[rows_local].T.ravel(), layout.reserves]  # pair after pair
@@ -338,10 +353,12 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
         rows_of.append(ca.reshape(lam_g[offset : offset + n_eq * nc], 1, n_pairs))
     lam_moments = lam_g[offset + n_eq * nc : offset + n_eq * nc + K * nc]
     rows_of.append(ca.mtimes(sparse_dm(layout.moments.T), lam_moments).T)
-    blocks = node_hessian.map(layout.n_pairs)(*_kernel_inputs(layout, w), ca.vertcat(*rows_of))
+    blocks = node_hessian(*_kernel_inputs(layout, w),
+                          _padded(ca.vertcat(*rows_of), layout.n_padded))
     reserve_diagonal = (2 * problem.settings.reserve_weight * lam_f
                         * ca.DM(np.repeat(grid.quadrature_weights_s, K)))
-    nonzeros = ca.vertcat(blocks.nz[:], reserve_diagonal)
+    real = layout.n_pairs * len(rows_local)  # the padded pairs' blocks come after these
+    nonzeros = ca.vertcat(blocks.nz[:real], reserve_diagonal)
     hessian = ca.MX(global_pattern, nonzeros[order.tolist()])
     return ca.Function(
         "nlp_hess_l",
@@ -353,7 +370,7 @@ def hessian_of_lagrangian(problem: MuscleRedundancyNLP) -> ca.Function:
 
 
 def derivative_options(problem: MuscleRedundancyNLP, exact_hessian: bool = True) -> dict:
-    """``nlpsol`` options giving IPOPT the node-wise derivatives (empty when the problem was
+    """``nlpsol`` options giving IPOPT the assembled derivatives (empty when the problem was
     changed through the escape hatch: CasADi then derives them from the changed problem)."""
     if not problem.is_as_built():
         return {}

@@ -85,11 +85,12 @@ class PointModel:
     """The model at one time point as CasADi functions of (x, u, data).
 
     data = [lMT (M), vMT (M), moment arms (M*K, muscle-major), T_ID (K)]. Moment arms outside
-    the ``moment_arm_pattern`` it was built with are structural zeros: the model is only valid
-    for data that are zero there (``build_nlp`` builds the pattern from its own node data).
+    ``moment_arm_pattern`` are structural zeros: the model is only valid for data that are zero
+    there (``build_nlp`` builds the pattern from its own node data). ``muscle_kernel`` is the
+    same equations for one muscle with its parameters as inputs (``build_muscle_kernel``), from
+    which ``derivatives`` assembles the NLP's Jacobian and Hessian.
     """
 
-    dynamics: ca.Function  # (x, u, data) -> (xdot, equilibrium, moments, integrand)
     constraints: ca.Function  # (x, u, data) -> (xdot, equilibrium, moments)
     integrand: ca.Function  # (x, u, data) -> cost integrand
     outputs: ca.Function  # (x, u, data) -> (F~T, l~M, v~M)
@@ -98,6 +99,8 @@ class PointModel:
     n_states: int
     n_controls: int
     n_extra: int
+    muscle_kernel: ca.Function
+    moment_arm_pattern: np.ndarray  # (M, K) bool
 
 
 def muscle_equations(formulation, curves, activation, params, a, s, e, extra, lMT, vMT):
@@ -149,7 +152,7 @@ def build_muscle_kernel(
     z = ca.SX.sym("z", n_state + 1 + n_extra)
     geometry = ca.SX.sym("geometry", 2)
     q = ca.SX.sym("parameters", len(KERNEL_PARAMETERS))
-    params = mt.MuscleParameters(*(q[i] for i in range(len(KERNEL_PARAMETERS))))
+    params = mt.MuscleParameters(**{name: q[i] for i, name in enumerate(KERNEL_PARAMETERS)})
     a, s = z[0], z[1:n_state]
     e, extra = z[n_state], z[n_state + 1 :]
     xdot, equilibrium, state = muscle_equations(
@@ -206,13 +209,6 @@ def build_point_model(
     integrand = ca.sumsqr(e) + settings.reserve_weight * ca.sumsqr(reserve)
     if n_extra and settings.extra_control_weight > 0:
         integrand += settings.extra_control_weight * ca.sumsqr(extra)
-    dynamics = ca.Function(
-        "point_dynamics",
-        [x, u, data],
-        [xdot, equilibrium, moments, integrand],
-        ["x", "u", "data"],
-        ["xdot", "equilibrium", "moments", "integrand"],
-    )
     constraints = ca.Function(
         "point_constraints",
         [x, u, data],
@@ -234,14 +230,28 @@ def build_point_model(
         ["x", "u", "data"],
         ["tendon_force", "fiber_length", "fiber_velocity"],
     )
+    pattern = (
+        np.ones((M, K), dtype=bool)
+        if moment_arm_pattern is None
+        else np.asarray(moment_arm_pattern, dtype=bool).reshape(M, K)
+    )
     return PointModel(
-        dynamics, constraints, integrand_function, outputs, M, K, n_states, n_controls, n_extra
+        constraints,
+        integrand_function,
+        outputs,
+        M,
+        K,
+        n_states,
+        n_controls,
+        n_extra,
+        build_muscle_kernel(formulation, curves, activation, settings),
+        pattern,
     )
 
 
 def sparse_dm(matrix) -> ca.DM:
     """A SciPy sparse matrix as a CasADi DM, through its CSC arrays (7x faster than
-    ``ca.DM(matrix)`` on the node-Jacobian gather matrix of a 3D leg)."""
+    ``ca.DM(matrix)`` on the Jacobian's gather matrix of a 3D leg)."""
     csc = matrix.tocsc()
     csc.sort_indices()
     pattern = ca.Sparsity(
