@@ -144,9 +144,8 @@ class Settings(BaseModel):
         description="weight on uF^2 (F3) or uv^2 (F4) in the cost: a small regularization "
         "(the paper: 0, the authors' v2.1 solver: 0.01). Without it uF is barely determined "
         "while a muscle is nearly inactive: on gait2392 (F3, 100 intervals) the optimum of the "
-        "paper's cost has "
-        "fiber velocities up to 2.9 vMmax and IPOPT needs 47-49 iterations instead of 25-27, "
-        "while 1e-3 moves the excitations by 6-7e-4 RMS (bench/README.md)",
+        "paper's cost has fiber velocities up to 2.9 vMmax and IPOPT needs 47-49 iterations "
+        "instead of 25-27, while 1e-3 moves the excitations by 6-7e-4 RMS (bench/README.md)",
     )
 
     initial_guess: Literal["static-optimization", "arbitrary"] = "static-optimization"

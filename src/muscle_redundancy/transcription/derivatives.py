@@ -81,6 +81,11 @@ def _csc_pattern(n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray):
     return pattern, position, len(unique)
 
 
+#: pairs per call of the compiled kernel: one call per pair costs about as much as a rigid
+#: tendon's kernel itself, so the compiled code loops over a chunk of pairs
+PAIRS_PER_CALL = 64
+
+
 class _MuscleLayout:
     """Where each (collocated node j, muscle m) pair of the per-muscle kernel sits in the NLP.
 
@@ -123,11 +128,6 @@ class _MuscleLayout:
             (self.moment_coefficients, (self.moment_rows, self.moment_pairs)),
             shape=(K * nc, self.n_pairs))
         self.reserves = (controls + M + model.n_extra + np.arange(K)[None, :]).ravel()  # j K + k
-
-
-#: pairs per call of the compiled kernel: one call per pair costs about as much as a rigid
-#: tendon's kernel itself, so the compiled code loops over a chunk of pairs
-PAIRS_PER_CALL = 64
 
 
 def _mapped_over_pairs(problem: MuscleRedundancyNLP, kernel: ca.Function, layout: _MuscleLayout):
