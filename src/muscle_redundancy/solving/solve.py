@@ -34,8 +34,8 @@ def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
         "sb": "yes",
         "hessian_approximation": "exact" if s.hessian == "exact" else "limited-memory",
         # iterative refinement only when a solve's residual needs it (IPOPT's default: at least
-        # one step every time): same iterates on the cases in bench/README.md, 3-10 % less time
-        # for the compliant formulations (fewer back solves)
+        # one step every time): the same objectives on the cases in bench/README.md (a few
+        # iteration counts move by rounding), 3-10 % less time for the compliant formulations
         "min_refinement_steps": 0,
     }
     if log_path is not None:
