@@ -108,9 +108,37 @@ def machine_info() -> dict:
         "date": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
         "host": platform.node(),
         "cpus": os.cpu_count(),
+        "cpu_model": cpu_model(),
         "python": sys.version.split()[0],
         "loadavg_at_start": load,
     }
+
+
+def machine_line(info: dict) -> str:
+    """The start of a results file's machine sentence, from ``machine_info()``."""
+    return (f"Machine: {info['cpus']} CPUs ({info.get('cpu_model', 'unknown')}), load average "
+            f"at start {info['loadavg_at_start']}")
+
+
+def cpu_model() -> str:
+    """The processor's name as the system reports it (Linux: /proc/cpuinfo's model name, family
+    and model), so that figures from different machines of one kind can be told apart."""
+    fields = {}
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as handle:
+            for line in handle:
+                key, _, value = line.partition(":")
+                key = key.strip()
+                if not key and fields:
+                    break  # the first processor is enough
+                if key in ("model name", "cpu family", "model"):
+                    fields.setdefault(key, value.strip())
+    except OSError:
+        pass
+    if "model name" in fields:
+        return (f"{fields['model name']} (family {fields.get('cpu family', '?')}, "
+                f"model {fields.get('model', '?')})")
+    return platform.processor() or platform.machine() or "unknown"
 
 
 def git_state() -> dict:

@@ -55,6 +55,7 @@ from _common import (  # noqa: E402
     fmt,
     loadavg,
     machine_info,
+    machine_line,
     md_table,
     print_targets,
     slope_loglog,
@@ -354,7 +355,7 @@ def main(argv=None) -> int:
     data["targets"] = targets
     data["loadavg_at_end"] = loadavg()
     md = [f"# Growth of our solve time ({info['date']})", "",
-          f"Machine: {info['cpus']} CPUs, load average at start {info['loadavg_at_start']}, "
+          machine_line(info) + ", "
           f"at end {data['loadavg_at_end']} (other work may have shared the machine).",
           "Case: gait2392 right leg, F3, fiber-length bounds [0.2, 1.8]; the target runs start "
           f"from the arbitrary guess, the sweeps from the {args.sweep_guess} guess. "

@@ -43,6 +43,7 @@ from _common import (  # noqa: E402
     fmt,
     loadavg,
     machine_info,
+    machine_line,
     md_table,
     rms_between,
     simple_config,
@@ -124,7 +125,7 @@ def main(argv=None) -> int:
     data = {"machine": info, "transcription": args.transcription, "time_limit_s":
             args.time_limit, "cases": {}}
     md = [f"# The paper's Tables 1-4 with our solver ({info['date']})", "",
-          f"Machine: {info['cpus']} CPUs, load average at start {info['loadavg_at_start']} "
+          machine_line(info) + " "
           "(other work may have shared the machine). Transcription "
           f"{args.transcription}{' (degree 3)' if args.transcription == 'radau' else ''}, "
           f"IPOPT exact Hessian, MUMPS, tol 1e-6, at most 2000 iterations, wall limit "

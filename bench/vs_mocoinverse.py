@@ -51,6 +51,7 @@ from _common import (  # noqa: E402
     REFERENCE,
     fmt,
     machine_info,
+    machine_line,
     md_table,
     print_failure,
     print_targets,
@@ -248,7 +249,7 @@ def main(argv=None) -> int:
               "ratio vs warm", "ratio vs solve-only", "ours converged", "ours it",
               "ours peak MB", "act. RMS median", "act. RMS max", "act. max |diff|"]
     md = [f"# MocoInverse vs ours ({info['date']})", "",
-          f"Machine: {info['cpus']} CPUs, load average at start {info['loadavg_at_start']} "
+          machine_line(info) + " "
           "(other work may have shared the machine). Ratios: Moco `solve()` wall over ours. "
           "Ours end to end = the whole process (Python start, imports, reading the files, "
           "OpenSim muscle analysis in a subprocess (cold) or from the cache (warm), filtering, "

@@ -47,6 +47,7 @@ from _common import (  # noqa: E402
     PEER_WORKER,
     REFERENCE,
     machine_info,
+    machine_line,
     md_table,
     print_failure,
     print_targets,
@@ -156,7 +157,7 @@ def main(argv=None) -> int:
     data = {"machine": info, "cases": {}}
     targets = []
     md = [f"# Our static optimization vs OpenSim Static Optimization ({info['date']})", "",
-          f"Machine: {info['cpus']} CPUs, load average at start {info['loadavg_at_start']} "
+          machine_line(info) + " "
           "(other work may have shared the machine). Runs alternate OpenSim / ours.", ""]
     with tempfile.TemporaryDirectory(prefix="mrs-bench-so-") as tmp:
         tmp = Path(tmp)
