@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from muscle_redundancy.io.storage import (
+    ColumnFormatter,
     ColumnNotFoundError,
     StorageError,
     StorageTable,
@@ -294,6 +295,27 @@ def test_values_written_as_shortest_round_trip_reprs(tmp_path):
         [repr(float(t)), repr(v)] for t, v in zip(time_s, tricky, strict=True)
     ]
     np.testing.assert_array_equal(read_storage(path).column("x"), tricky)
+
+
+def test_shared_formatter_formats_each_distinct_column_once(tmp_path):
+    """Files written with one formatter are the files written alone; a column equal bit for bit
+    to one seen before reuses its texts, a column that differs (even 0.0 against -0.0) does
+    not."""
+    rng = np.random.default_rng(1)
+    time_s = np.linspace(0.0, 1.0, 40)
+    a, b = rng.random(40), rng.normal(size=40) * 1e3
+    zeros, negative_zeros = np.zeros(40), np.full(40, -0.0)
+    tables = {"one.sto": {"a": a, "b": b, "z": zeros}, "two.sto": {"b": b, "nz": negative_zeros}}
+    formatter = ColumnFormatter()
+    for name, columns in tables.items():
+        write_storage(tmp_path / name, time_s, columns, formatter=formatter)
+        write_storage(tmp_path / f"alone_{name}", time_s, columns)
+        assert (tmp_path / name).read_bytes() == (tmp_path / f"alone_{name}").read_bytes()
+    assert formatter.column(b.copy()) is formatter.column(b)
+    assert formatter.column(time_s) is formatter.column(np.linspace(0.0, 1.0, 40))
+    assert formatter.column(negative_zeros) is not formatter.column(zeros)
+    assert formatter.column(negative_zeros)[0] == "-0.0"
+    assert len(formatter._texts) == 5  # time, a, b, zeros, negative zeros
 
 
 def test_round_trip_labels_values(tmp_path):

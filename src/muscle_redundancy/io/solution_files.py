@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .storage import write_storage
+from .storage import ColumnFormatter, write_storage
 
 #: file name -> (Solution attribute, table name)
 TABLES = {
@@ -59,6 +59,7 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
     try:
         status = {"status": solution.status, "converged": str(solution.converged).lower()}
         time = solution.time_s
+        formatter = ColumnFormatter()  # the files share columns: each is formatted once
         for file_name, (attribute, title) in TABLES.items():
             table = getattr(solution, attribute)
             write_storage(
@@ -67,6 +68,7 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
                 (list(table.columns), table.to_numpy()),
                 name=title,
                 extra_header=status,
+                formatter=formatter,
             )
         moments = {}
         for coordinate in solution.moments_id_Nm.columns:
@@ -83,6 +85,7 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
             moments,
             name="joint moments (N m)",
             extra_header=status,
+            formatter=formatter,
         )
         write_storage(
             staging / MOCO_SOLUTION,
@@ -90,6 +93,7 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
             moco_columns(solution),
             name="muscle_redundancy solution",
             extra_header=status,
+            formatter=formatter,
         )
         summary = solution.summary()
         summary["versions"] = _versions()

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "ColumnFormatter",
     "ColumnNotFoundError",
     "StorageError",
     "StorageTable",
@@ -390,6 +391,37 @@ def read_storage(
 _RESERVED_KEYS = {"version", "nRows", "nColumns", "inDegrees"}
 
 
+class ColumnFormatter:
+    """The text of table columns (shortest round-trip floats, Python's ``repr``), each
+    distinct column formatted once.
+
+    Formatting is most of the cost of writing a table (about 1 us a value). The tables of one
+    solution share many columns: the time stamps of every file, a static optimization's
+    excitations (equal to its activations), the Moco-style file's copies of the other tables.
+    A writer of several tables passes one formatter to every :func:`write_storage` call; a
+    column whose values (bit for bit) were formatted before is then not formatted again.
+    The texts are kept until the formatter is dropped.
+    """
+
+    def __init__(self) -> None:
+        self._texts: dict[bytes, list[str]] = {}
+
+    def column(self, values: np.ndarray) -> list[str]:
+        """The texts of a (n_times,) column, one per value."""
+        values = np.ascontiguousarray(values, dtype=float).reshape(-1)
+        key = values.tobytes()
+        texts = self._texts.get(key)
+        if texts is None:
+            texts = self._texts[key] = list(map(repr, values.tolist()))
+        return texts
+
+    def rows(self, time_s: np.ndarray, values: np.ndarray) -> list[str]:
+        """The data lines of a table: time stamps then the (n_times, n_labels) values, tab
+        separated."""
+        columns = [self.column(time_s), *(self.column(column) for column in values.T)]
+        return list(map("\t".join, zip(*columns, strict=True)))
+
+
 def write_storage(
     path: str | os.PathLike,
     time_s: Sequence[float] | np.ndarray,
@@ -400,6 +432,7 @@ def write_storage(
     in_degrees: bool = False,
     extra_header: Mapping[str, object] | None = None,
     overwrite: bool = False,
+    formatter: ColumnFormatter | None = None,
 ) -> Path:
     """Write an OpenSim version 1 storage file (tab separated, shortest round-trip floats).
 
@@ -413,6 +446,8 @@ def write_storage(
     in_degrees: written as ``inDegrees=yes/no``.
     extra_header: more ``key=value`` header lines (not version, nRows, nColumns, inDegrees).
     overwrite: replace an existing file; otherwise an existing file raises FileExistsError.
+    formatter: a :class:`ColumnFormatter` shared by the files of one writer, so that columns
+        they have in common are formatted once (default: a new one).
 
     The file is written to a temporary file in the same folder, then moved into place with
     ``os.replace``, so a reader never sees half a file. Returns the path written.
@@ -498,8 +533,7 @@ def write_storage(
     ]
     out += [f"{k}={v}" for k, v in extra.items()]
     out += ["endheader", "\t".join(["time", *labels])]
-    data = np.column_stack([time, values]) if values.size else time.reshape(-1, 1)
-    out += ["\t".join(map(repr, row)) for row in data.tolist()]
+    out += (formatter or ColumnFormatter()).rows(time, values.reshape(time.size, -1))
     payload = "\n".join(out) + "\n"
 
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
