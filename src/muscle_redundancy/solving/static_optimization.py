@@ -139,11 +139,14 @@ def _solve_frames_newton(
     upper = np.concatenate([np.ones((n, M)), np.full((n, K), reserve_limit)], axis=1)
     scale = 1.0 + np.abs(rhs).max(axis=1, keepdims=True)
 
+    # batched matrix products (BLAS), not einsum: 4-8x faster here (1131 frames, 90 x 10)
+    G_transposed = G.transpose(0, 2, 1)
+
     def primal(lam):
-        return np.clip(h_inv * np.einsum("nvk,nk->nv", G, lam), lower, upper)
+        return np.clip(h_inv * (G @ lam[..., None])[..., 0], lower, upper)
 
     def dual(lam, x):
-        residual = rhs - np.einsum("nvk,nv->nk", G, x)
+        residual = rhs - (x[:, None, :] @ G)[:, 0, :]
         return 0.5 * np.sum(x**2 / h_inv, axis=1) + np.sum(lam * residual, axis=1), residual
 
     lam = np.zeros((n, K))
@@ -153,7 +156,7 @@ def _solve_frames_newton(
         if np.all(np.abs(residual) <= tol * scale):
             return x[:, :M], x[:, M:], True, "Solve_Succeeded", iteration - 1
         free = ((x > lower) & (x < upper)) * h_inv
-        system = np.einsum("nvk,nv,nvj->nkj", G, free, G) + 1e-12 * np.eye(K)
+        system = G_transposed @ (G * free[..., None]) + 1e-12 * np.eye(K)
         step = np.linalg.solve(system, residual[..., None])[..., 0]
         slope = np.sum(residual * step, axis=1)
         t = np.ones((n, 1))
