@@ -11,7 +11,10 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
+import sys
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -58,43 +61,7 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
     )
     try:
         status = {"status": solution.status, "converged": str(solution.converged).lower()}
-        time = solution.time_s
-        formatter = ColumnFormatter()  # the files share columns: each is formatted once
-        for file_name, (attribute, title) in TABLES.items():
-            table = getattr(solution, attribute)
-            write_storage(
-                staging / file_name,
-                time,
-                (list(table.columns), table.to_numpy()),
-                name=title,
-                extra_header=status,
-                formatter=formatter,
-            )
-        moments = {}
-        for coordinate in solution.moments_id_Nm.columns:
-            moments[f"{coordinate}_moment_id"] = solution.moments_id_Nm[coordinate].to_numpy()
-            moments[f"{coordinate}_moment_muscles"] = solution.muscle_moments_Nm[
-                coordinate
-            ].to_numpy()
-            moments[f"{coordinate}_moment_reserve"] = solution.reserve_torques_Nm[
-                coordinate
-            ].to_numpy()
-        write_storage(
-            staging / "moments_Nm.sto",
-            time,
-            moments,
-            name="joint moments (N m)",
-            extra_header=status,
-            formatter=formatter,
-        )
-        write_storage(
-            staging / MOCO_SOLUTION,
-            time,
-            moco_columns(solution),
-            name="muscle_redundancy solution",
-            extra_header=status,
-            formatter=formatter,
-        )
+        write_tables(staging, solution.time_s, solution_tables(solution), status)
         summary = solution.summary()
         summary["versions"] = _versions()
         (staging / SUMMARY).write_text(json.dumps(summary, indent=2, default=_json_default))
@@ -113,6 +80,105 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     return folder
+
+
+def solution_tables(solution) -> dict:
+    """file name -> (table name, {label: (n_times,) values}) of every .sto file of a solution."""
+    tables = {}
+    for file_name, (attribute, title) in TABLES.items():
+        table = getattr(solution, attribute)
+        tables[file_name] = (title, {str(c): table[c].to_numpy() for c in table.columns})
+    moments = {}
+    for coordinate in solution.moments_id_Nm.columns:
+        moments[f"{coordinate}_moment_id"] = solution.moments_id_Nm[coordinate].to_numpy()
+        moments[f"{coordinate}_moment_muscles"] = solution.muscle_moments_Nm[coordinate].to_numpy()
+        moments[f"{coordinate}_moment_reserve"] = solution.reserve_torques_Nm[coordinate].to_numpy()
+    tables["moments_Nm.sto"] = ("joint moments (N m)", moments)
+    tables[MOCO_SOLUTION] = ("muscle_redundancy solution", moco_columns(solution))
+    return tables
+
+
+#: tables a forked child writes while this process writes the others: they share no column
+#: with the others (the rest share the activations, excitations, normalized tendon forces and
+#: reserves with the Moco-style file, formatted once by one ColumnFormatter); the two parts
+#: take about as long for a static optimization (0.36 s and 0.29 s for the 3D case)
+CHILD_TABLES = (
+    "fiber_lengths_normalized.sto",
+    "fiber_velocities_normalized.sto",
+    "tendon_forces_N.sto",
+)
+#: below this many values the tables are written in this process alone (a fork costs ~10 ms)
+PARALLEL_MIN_VALUES = 200_000
+
+
+def write_tables(folder: Path, time_s, tables: dict, header: dict, parallel: bool | None = None):
+    """Write ``tables`` (see :func:`solution_tables`) as .sto files into ``folder``.
+
+    Formatting the numbers is most of the time (about 1 us a value; a 1131-frame 3D static
+    optimization has 900,000). ``parallel`` (default: on Linux, for at least
+    ``PARALLEL_MIN_VALUES`` values) splits the work: a forked child process writes the
+    ``CHILD_TABLES`` while this process writes the rest. The child only formats numbers and
+    writes files (no imports, no locks of other threads) and leaves with ``os._exit``. If it
+    fails or is killed, this process writes its tables again itself, so an error is raised
+    here, with its usual message, and a complete folder never depends on the child.
+    """
+    if parallel is None:
+        size = sum(len(time_s) * len(columns) for _, columns in tables.values())
+        parallel = sys.platform.startswith("linux") and size >= PARALLEL_MIN_VALUES
+    child_part = [name for name in tables if name in CHILD_TABLES] if parallel else []
+    own_part = [name for name in tables if name not in child_part]
+
+    def write(names) -> None:
+        formatter = ColumnFormatter()  # the files share columns: each is formatted once
+        for name in names:
+            title, columns = tables[name]
+            write_storage(
+                folder / name,
+                time_s,
+                columns,
+                name=title,
+                extra_header=header,
+                overwrite=True,  # a file of a failed child, in our own staging folder
+                formatter=formatter,
+            )
+
+    pid = _fork() if child_part else None
+    if pid == 0:  # the child
+        code = 1
+        try:
+            write(child_part)
+            code = 0
+        finally:
+            os._exit(code)
+    try:
+        write(own_part if pid else list(tables))  # no child (or none could be forked): all
+    finally:
+        child_ok = pid is None or _wait(pid)
+    if not child_ok:
+        write(child_part)
+
+
+def _fork() -> int | None:
+    """``os.fork()``, or None if this process cannot fork."""
+    try:
+        with warnings.catch_warnings():
+            # Python >= 3.12 warns of forking a multi-threaded process (BLAS threads count);
+            # the child touches no lock another thread may hold (see write_tables)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            return os.fork()
+    except (AttributeError, OSError):
+        return None
+
+
+def _wait(pid: int) -> bool:
+    """Wait for the child ``pid``; True if it exited with 0. Interrupted, it kills the child."""
+    try:
+        _, status = os.waitpid(pid, 0)
+    except BaseException:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        raise
+    return os.waitstatus_to_exitcode(status) == 0
 
 
 def moco_columns(solution) -> dict:
