@@ -121,6 +121,7 @@ def write_tables(folder: Path, time_s, tables: dict, header: dict, parallel: boo
     writes files (no imports, no locks of other threads) and leaves with ``os._exit``. If it
     fails or is killed, this process writes its tables again itself, so an error is raised
     here, with its usual message, and a complete folder never depends on the child.
+    Files of the same names in ``folder`` are replaced: it is meant for a fresh staging folder.
     """
     if parallel is None:
         size = sum(len(time_s) * len(columns) for _, columns in tables.values())
