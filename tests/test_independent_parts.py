@@ -49,7 +49,7 @@ def test_number_of_workers(monkeypatch):
     from muscle_redundancy.solving import independent_parts
     from muscle_redundancy.solving.independent_parts import number_of_workers
 
-    monkeypatch.setattr(independent_parts, "_fork_is_safe", lambda: True)
+    monkeypatch.setattr(independent_parts, "fork_is_safe", lambda: True)
 
     assert number_of_workers(1, 2) == 1
     assert number_of_workers(8, 2) == 2  # never more processes than parts
@@ -73,7 +73,7 @@ def test_warnings_of_parts_solved_in_processes_reach_the_caller(monkeypatch):
     from muscle_redundancy.solving import independent_parts
 
     monkeypatch.setattr(independent_parts, "_solve_part", _warning_part)
-    monkeypatch.setattr(independent_parts, "_fork_is_safe", lambda: True)
+    monkeypatch.setattr(independent_parts, "fork_is_safe", lambda: True)
     with pytest.warns(UserWarning) as caught:
         results = independent_parts.solve_parts(["a", "b"], Settings(), workers=2)
     assert results == ["solved a", "solved b"]

@@ -1,14 +1,17 @@
 """Writing a solution's .sto files: split between this process and a forked child, or not, the
-files are the same; a child that fails or cannot be forked costs time, never a file."""
+files are the same; a child that fails, is killed or cannot be forked costs time and a
+warning, never a file."""
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
 
 import pytest
 
 import muscle_redundancy.io.solution_files as solution_files
+import muscle_redundancy.io.storage as storage
 from muscle_redundancy.examples.synthetic import make_example
 from muscle_redundancy.io.storage import read_storage
 from muscle_redundancy.problem.settings import Settings
@@ -24,25 +27,23 @@ def solution():
     return static_optimization_solution(make_example().trial, Settings())
 
 
-def _record_forks(monkeypatch) -> list[int]:
-    """The pids of the children write_tables forks from now on."""
-    pids, real_fork = [], solution_files._fork
-
-    def fork():
-        pid = real_fork()
-        if pid:
-            pids.append(pid)
-        return pid
-
-    monkeypatch.setattr(solution_files, "_fork", fork)
-    return pids
-
-
 def _write(solution, folder, parallel):
     folder.mkdir()
     tables = solution_files.solution_tables(solution)
     solution_files.write_tables(folder, solution.time_s, tables, {"status": "x"}, parallel)
     return {path.name: path.read_bytes() for path in sorted(folder.iterdir())}
+
+
+def _in_the_child(action):
+    """A ``write_storage`` that does ``action()`` first when it runs in a forked child."""
+    real, parent = storage.write_storage, os.getpid()
+
+    def write_storage(path, *args, **kwargs):
+        if os.getpid() != parent:
+            action()
+        return real(path, *args, **kwargs)
+
+    return write_storage
 
 
 def test_tables_cover_every_file(solution):
@@ -54,49 +55,85 @@ def test_tables_cover_every_file(solution):
 @needs_fork
 def test_split_writing_gives_the_same_files(solution, tmp_path, monkeypatch):
     alone = _write(solution, tmp_path / "alone", parallel=False)
-    children = _record_forks(monkeypatch)
+    written_here = []
+    real = storage.write_storage
+    parent = os.getpid()
+
+    def spy(path, *args, **kwargs):
+        if os.getpid() == parent:  # the child's list is its own copy
+            written_here.append(path.name)
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(solution_files, "write_storage", spy)
     split = _write(solution, tmp_path / "split", parallel=True)
-    assert len(children) == 1
     assert split == alone
     assert len(alone) == len(solution_files.solution_tables(solution))
-    table = read_storage(tmp_path / "split" / "fiber_lengths_normalized.sto")  # a child's file
+    assert set(written_here) == set(alone) - set(solution_files.CHILD_TABLES)  # the child did
+    table = read_storage(tmp_path / "split" / "fiber_lengths_normalized.sto")
     assert table.values.shape == solution.fiber_lengths_normalized.shape
 
 
 @needs_fork
 def test_a_failing_child_is_replaced_by_this_process(solution, tmp_path, monkeypatch):
-    parent = os.getpid()
-    real_write_storage = solution_files.write_storage
+    def fail():
+        raise OSError("disk full (simulated, in the child)")
 
-    def fails_in_the_child(path, *args, **kwargs):
-        if os.getpid() != parent:
-            raise OSError("disk full (simulated, in the child)")
-        return real_write_storage(path, *args, **kwargs)
-
-    monkeypatch.setattr(solution_files, "write_storage", fails_in_the_child)
-    children = _record_forks(monkeypatch)
-    split = _write(solution, tmp_path / "split", parallel=True)
-    assert len(children) == 1
-    monkeypatch.setattr(solution_files, "write_storage", real_write_storage)
+    monkeypatch.setattr(solution_files, "write_storage", _in_the_child(fail))
+    with pytest.warns(RuntimeWarning, match=r"tendon_forces_N\.sto.*disk full.*wrote them"):
+        split = _write(solution, tmp_path / "split", parallel=True)
+    monkeypatch.undo()
     assert split == _write(solution, tmp_path / "alone", parallel=False)
-    assert not [p for p in (tmp_path / "split").iterdir() if p.name.startswith(".")]
-
-
-def test_no_fork_writes_everything_here(solution, tmp_path, monkeypatch):
-    monkeypatch.setattr(solution_files, "_fork", lambda: None)
-    written = _write(solution, tmp_path / "nofork", parallel=True)
-    assert set(written) == set(solution_files.solution_tables(solution))
 
 
 @needs_fork
-def test_an_error_of_this_process_is_raised_after_the_child_ended(
+def test_a_child_killed_mid_write_leaves_no_temporary_file(solution, tmp_path, monkeypatch):
+    real_fsync, parent = os.fsync, os.getpid()
+
+    def fsync(fd):
+        if os.getpid() != parent:  # the temporary file exists and is half written
+            os.kill(os.getpid(), signal.SIGKILL)
+        return real_fsync(fd)
+
+    monkeypatch.setattr(storage.os, "fsync", fsync)
+    with pytest.warns(RuntimeWarning, match="without a report"):
+        split = _write(solution, tmp_path / "split", parallel=True)
+    monkeypatch.undo()
+    assert split == _write(solution, tmp_path / "alone", parallel=False)  # no .tmp among them
+
+
+def test_no_fork_writes_everything_here(solution, tmp_path, monkeypatch):
+    def no_fork():
+        raise OSError("Resource temporarily unavailable (simulated)")
+
+    monkeypatch.setattr(os, "fork", no_fork)
+    with pytest.warns(RuntimeWarning, match="could not fork"):
+        written = _write(solution, tmp_path / "nofork", parallel=True)
+    assert set(written) == set(solution_files.solution_tables(solution))
+
+
+def test_the_default_splits_only_large_tables_where_a_helper_may_run(
     solution, tmp_path, monkeypatch
 ):
+    calls = []
+    monkeypatch.setattr(
+        solution_files,
+        "beside_forked_child",
+        lambda child, own, timeout_s: calls.append(timeout_s) or own() or child(),
+    )
+    monkeypatch.setattr(solution_files, "may_fork_a_helper", lambda: True)
+    _write(solution, tmp_path / "small", parallel=None)
+    assert calls == []  # the example's tables are far below PARALLEL_MIN_VALUES
+    monkeypatch.setattr(solution_files, "PARALLEL_MIN_VALUES", 0)
+    _write(solution, tmp_path / "large", parallel=None)
+    assert calls == [solution_files.CHILD_TIMEOUT_S]
+    monkeypatch.setattr(solution_files, "may_fork_a_helper", lambda: False)
+    _write(solution, tmp_path / "no_helper", parallel=None)
+    assert len(calls) == 1
+
+
+@needs_fork
+def test_an_error_of_this_process_is_raised(solution, tmp_path):
     folder = tmp_path / "gone"  # never created: every write fails, in both processes
     tables = solution_files.solution_tables(solution)
-    children = _record_forks(monkeypatch)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         solution_files.write_tables(folder, solution.time_s, tables, {}, parallel=True)
-    assert len(children) == 1
-    with pytest.raises(ChildProcessError):
-        os.waitpid(children[0], os.WNOHANG)  # the child was waited for: not even a zombie

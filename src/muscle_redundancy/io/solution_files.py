@@ -11,14 +11,13 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
-import sys
 import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from ..parallelism import beside_forked_child, may_fork_a_helper
 from .storage import ColumnFormatter, write_storage
 
 #: file name -> (Solution attribute, table name)
@@ -99,33 +98,38 @@ def solution_tables(solution) -> dict:
 
 
 #: tables a forked child writes while this process writes the others: they share no column
-#: with the others (the rest share the activations, excitations, normalized tendon forces and
-#: reserves with the Moco-style file, formatted once by one ColumnFormatter); the two parts
-#: take about as long for a static optimization (0.36 s and 0.29 s for the 3D case)
+#: with the others (the rest share the activations, excitations and normalized tendon forces
+#: with the Moco-style file, formatted once by one ColumnFormatter); the two parts take about
+#: as long for a static optimization (0.36 s and 0.29 s for the 3D case)
 CHILD_TABLES = (
     "fiber_lengths_normalized.sto",
     "fiber_velocities_normalized.sto",
     "tendon_forces_N.sto",
 )
-#: below this many values the tables are written in this process alone (a fork costs ~10 ms)
+#: below this many values the tables are written in this process alone (forking the command
+#: line's process takes about 10 ms, a large process's longer)
 PARALLEL_MIN_VALUES = 200_000
+#: a child that takes longer than this is killed and its tables are written here
+CHILD_TIMEOUT_S = 60.0
 
 
 def write_tables(folder: Path, time_s, tables: dict, header: dict, parallel: bool | None = None):
     """Write ``tables`` (see :func:`solution_tables`) as .sto files into ``folder``.
 
     Formatting the numbers is most of the time (about 1 us a value; a 1131-frame 3D static
-    optimization has 900,000). ``parallel`` (default: on Linux, for at least
-    ``PARALLEL_MIN_VALUES`` values) splits the work: a forked child process writes the
-    ``CHILD_TABLES`` while this process writes the rest. The child only formats numbers and
-    writes files (no imports, no locks of other threads) and leaves with ``os._exit``. If it
-    fails or is killed, this process writes its tables again itself, so an error is raised
-    here, with its usual message, and a complete folder never depends on the child.
+    optimization has 900,000). ``parallel`` (default: for at least ``PARALLEL_MIN_VALUES``
+    values, where :func:`~muscle_redundancy.parallelism.may_fork_a_helper`) splits the work:
+    a forked child process writes the ``CHILD_TABLES`` while this process writes the rest
+    (:func:`~muscle_redundancy.parallelism.beside_forked_child`; the child only formats
+    numbers and writes files). If the child fails, is killed or takes longer than
+    ``CHILD_TIMEOUT_S``, this process removes its temporary files and writes its tables
+    itself, with a warning that says why; an error is then raised here, with its usual
+    message, and a complete folder never depends on the child.
     Files of the same names in ``folder`` are replaced: it is meant for a fresh staging folder.
     """
     if parallel is None:
         size = sum(len(time_s) * len(columns) for _, columns in tables.values())
-        parallel = sys.platform.startswith("linux") and size >= PARALLEL_MIN_VALUES
+        parallel = size >= PARALLEL_MIN_VALUES and may_fork_a_helper()
     child_part = [name for name in tables if name in CHILD_TABLES] if parallel else []
     own_part = [name for name in tables if name not in child_part]
 
@@ -143,43 +147,32 @@ def write_tables(folder: Path, time_s, tables: dict, header: dict, parallel: boo
                 formatter=formatter,
             )
 
-    pid = _fork() if child_part else None
-    if pid == 0:  # the child
-        code = 1
-        try:
-            write(child_part)
-            code = 0
-        finally:
-            os._exit(code)
+    if not child_part:
+        write(own_part)
+        return
     try:
-        write(own_part if pid else list(tables))  # no child (or none could be forked): all
-    finally:
-        child_ok = pid is None or _wait(pid)
-    if not child_ok:
+        why_not = beside_forked_child(
+            lambda: write(child_part), lambda: write(own_part), CHILD_TIMEOUT_S
+        )
+    except BaseException:
+        _remove_temporary_files(folder, child_part)
+        raise
+    if why_not is not None:
+        _remove_temporary_files(folder, child_part)
+        warnings.warn(
+            f"writing {', '.join(child_part)} in a helper process did not work ({why_not}); "
+            "this process wrote them instead",
+            RuntimeWarning,
+            stacklevel=3,
+        )
         write(child_part)
 
 
-def _fork() -> int | None:
-    """``os.fork()``, or None if this process cannot fork."""
-    try:
-        with warnings.catch_warnings():
-            # Python >= 3.12 warns of forking a multi-threaded process (BLAS threads count);
-            # the child touches no lock another thread may hold (see write_tables)
-            warnings.simplefilter("ignore", DeprecationWarning)
-            return os.fork()
-    except (AttributeError, OSError):
-        return None
-
-
-def _wait(pid: int) -> bool:
-    """Wait for the child ``pid``; True if it exited with 0. Interrupted, it kills the child."""
-    try:
-        _, status = os.waitpid(pid, 0)
-    except BaseException:
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-        raise
-    return os.waitstatus_to_exitcode(status) == 0
+def _remove_temporary_files(folder: Path, names) -> None:
+    """The temporary files ``write_storage`` left for ``names`` (a child killed mid-write)."""
+    for name in names:
+        for leftover in folder.glob(f".{name}.*.tmp"):
+            leftover.unlink(missing_ok=True)
 
 
 def moco_columns(solution) -> dict:

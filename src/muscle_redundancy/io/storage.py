@@ -408,7 +408,9 @@ class ColumnFormatter:
 
     def column(self, values: np.ndarray) -> list[str]:
         """The texts of a (n_times,) column, one per value."""
-        values = np.ascontiguousarray(values, dtype=float).reshape(-1)
+        values = np.ascontiguousarray(values, dtype=float)
+        if values.ndim != 1:
+            raise ValueError(f"a column has one dimension, got shape {values.shape}")
         key = values.tobytes()
         texts = self._texts.get(key)
         if texts is None:

@@ -9,8 +9,6 @@ problem; only the trial and settings are shipped).
 from __future__ import annotations
 
 import multiprocessing
-import sys
-import threading
 import time as _time
 import warnings
 from concurrent.futures import ProcessPoolExecutor
@@ -18,7 +16,7 @@ from multiprocessing import get_context
 
 import pandas as pd
 
-from ..parallelism import available_cpus, in_daemonic_process
+from ..parallelism import available_cpus, fork_is_safe, in_daemonic_process
 from ..problem.settings import Settings
 from ..problem.trial import Trial
 from .solution import Solution
@@ -52,26 +50,12 @@ def _solve_part_in_worker(trial: Trial, settings: Settings) -> tuple[Solution, l
     return solution, [(str(w.message), w.category) for w in caught]
 
 
-def _fork_is_safe() -> bool:
-    """Forking copies only the calling thread. Done by default only on Linux and when every
-    other thread is a daemon helper (a progress spinner, a kernel heartbeat), not from a
-    process running worker threads of its own, nor on macOS, where system frameworks and
-    Accelerate make fork unsafe. The child only solves and returns; it prints nothing."""
-    if (
-        not sys.platform.startswith("linux")
-        or "fork" not in multiprocessing.get_all_start_methods()
-    ):
-        return False
-    main = threading.main_thread()
-    return all(t.daemon for t in threading.enumerate() if t is not main)
-
-
 def number_of_workers(setting: int | str, n_parts: int) -> int:
     """Processes for ``n_parts`` parts: ``setting`` ('auto': one per part up to the available
     CPUs, where forking is safe and the process may start processes (not daemonic, e.g. a Dask
     worker); otherwise 1)."""
     if setting == "auto":
-        if in_daemonic_process() or not _fork_is_safe():
+        if in_daemonic_process() or not fork_is_safe():
             return 1
         return max(1, min(n_parts, available_cpus()))
     return max(1, min(int(setting), n_parts))
