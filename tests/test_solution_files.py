@@ -94,13 +94,14 @@ def test_a_child_killed_mid_write_leaves_no_temporary_file(solution, tmp_path, m
             os.kill(os.getpid(), signal.SIGKILL)
         return real_fsync(fd)
 
-    monkeypatch.setattr(storage.os, "fsync", fsync)
+    monkeypatch.setattr(os, "fsync", fsync)  # the one os module, storage's too
     with pytest.warns(RuntimeWarning, match="without a report"):
         split = _write(solution, tmp_path / "split", parallel=True)
     monkeypatch.undo()
     assert split == _write(solution, tmp_path / "alone", parallel=False)  # no .tmp among them
 
 
+@needs_fork
 def test_no_fork_writes_everything_here(solution, tmp_path, monkeypatch):
     def no_fork():
         raise OSError("Resource temporarily unavailable (simulated)")

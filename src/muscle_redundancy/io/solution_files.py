@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..parallelism import beside_forked_child, may_fork_a_helper
+from ..forked_child import beside_forked_child
+from ..parallelism import may_fork_a_helper
 from .storage import ColumnFormatter, write_storage
 
 #: file name -> (Solution attribute, table name)
@@ -120,7 +121,7 @@ def write_tables(folder: Path, time_s, tables: dict, header: dict, parallel: boo
     optimization has 900,000). ``parallel`` (default: for at least ``PARALLEL_MIN_VALUES``
     values, where :func:`~muscle_redundancy.parallelism.may_fork_a_helper`) splits the work:
     a forked child process writes the ``CHILD_TABLES`` while this process writes the rest
-    (:func:`~muscle_redundancy.parallelism.beside_forked_child`; the child only formats
+    (:func:`~muscle_redundancy.forked_child.beside_forked_child`; the child only formats
     numbers and writes files). If the child fails, is killed or takes longer than
     ``CHILD_TIMEOUT_S``, this process removes its temporary files and writes its tables
     itself, with a warning that says why; an error is then raised here, with its usual
