@@ -111,41 +111,33 @@ def test_a_child_reaped_by_somebody_else_still_reports():
     ]
 
 
-def test_an_interrupt_right_after_the_fork_leaves_nothing_behind():
-    """Ctrl-C taken by another thread, raised in this one as soon as the fork returns: the
-    child is killed and reaped, the signal mask, the garbage collector and the fds are as
-    before."""
-    output = _run_python(
-        """
-        import _thread, gc, os, signal, time
-        from muscle_redundancy.forked_child import beside_forked_child
-        fds = sorted(os.listdir("/proc/self/fd"))
-        os.register_at_fork(after_in_parent=_thread.interrupt_main)
-        pids = []
-        os.register_at_fork(after_in_child=lambda: None)
-        try:
-            beside_forked_child(lambda: time.sleep(60), lambda: pids.append(1))
-        except KeyboardInterrupt:
-            print("interrupted")
-        print("own task ran:", bool(pids))
-        print("gc:", gc.isenabled())
-        print("SIGINT blocked:", signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, ()))
-        print("fds as before:", sorted(os.listdir("/proc/self/fd")) == fds)
-        try:
-            os.waitpid(-1, os.WNOHANG)
-            print("a child is left")
-        except ChildProcessError:
-            print("no child left")
-        """
-    )
-    assert output.splitlines() == [
-        "interrupted",
-        "own task ran: False",
-        "gc: True",
-        "SIGINT blocked: False",
-        "fds as before: True",
-        "no child left",
-    ]
+def test_an_interrupt_raised_by_fork_after_forking_leaves_nothing_behind(tmp_path, monkeypatch):
+    """Ctrl-C taken by another thread can be raised by os.fork itself once the child exists
+    (from an at-fork hook such as logging's): the child, whose pid is lost, is killed and
+    reaped, and the signal mask, the garbage collector and the fds are as before."""
+    real_fork, children = os.fork, []
+
+    def fork():
+        pid = real_fork()
+        if pid:
+            children.append(pid)
+            raise KeyboardInterrupt  # in this process, after the fork
+        return pid
+
+    fds = sorted(os.listdir("/proc/self/fd"))
+    gc_before = gc.isenabled()
+    ran = []
+    monkeypatch.setattr(os, "fork", fork)
+    started = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        beside_forked_child(_pid_then(tmp_path, lambda: time.sleep(60)), lambda: ran.append(1), 5)
+    monkeypatch.undo()
+    assert time.monotonic() - started < 20
+    assert ran == [] and len(children) == 1
+    assert _reaped(children[0])
+    assert gc.isenabled() == gc_before
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, ())
+    assert sorted(os.listdir("/proc/self/fd")) == fds
 
 
 def test_file_descriptors_above_1024_are_fine(tmp_path):
