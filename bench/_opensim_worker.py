@@ -18,7 +18,8 @@ job["mode"]:
                          operators as the rigid MocoInverse run; SO assumes rigid tendons).
                          Timed: tool.run().
 
-The working folder (where OpenSim writes opensim.log) is the caller's temporary folder.
+OpenSim's log (opensim.log) goes into the folder of the output file, the caller's temporary
+folder, never into the data's folder.
 """
 
 from __future__ import annotations
@@ -179,6 +180,10 @@ def main() -> int:
     import opensim as osim
 
     t_import = time.perf_counter() - t0
+    # OpenSim opens opensim.log in the working folder of its first message, and AnalyzeTool
+    # works from the data's folder while it loads: name the file, in the caller's folder
+    osim.Logger.removeFileSink()
+    osim.Logger.addFileSink(os.path.join(os.path.dirname(os.path.abspath(out_path)), "opensim.log"))
     if job["mode"] == "mocoinverse":
         out = run_mocoinverse(osim, job)
     elif job["mode"] == "static_optimization":
