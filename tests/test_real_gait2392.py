@@ -13,7 +13,8 @@ precomputed MuscleAnalysis folder), as in De Groote et al. (2016).
   TRAPEZOIDAL transcription (100 intervals), because Radau is slower here. Measured on 2 cores
   (2026-12-15, default uF weight): F3/SO 34 IPOPT iterations, 1.9 s; F3/arbitrary 27, 1.7 s;
   F4/SO 36, 2.4 s; F4/arbitrary 35, 2.0 s. One Radau solve (degree 3; F3 from static
-  optimization, 57 iterations, 8.8 s) checks that the transcriptions agree.
+  optimization, 37 iterations; 57 with IPOPT's default barrier globalization, 8.8 s then)
+  checks that the transcriptions agree.
 * The package's default weight 1e-3 on uF^2 against the paper's cost (weight 0), F3 from the
   arbitrary guess: the excitations differ by 6e-4 RMS and the cost by 0.05 %, while our
   optimum of the paper's cost has fiber velocities up to 2.9 vMmax (nearly inactive muscles)
@@ -63,7 +64,7 @@ _solutions: dict = {}
 
 
 def solved(trial, formulation, guess, transcription="trapezoidal", **changes):
-    key = (formulation, guess, transcription, tuple(sorted(changes.items())))
+    key = (formulation, guess, transcription, repr(sorted(changes.items())))
     if key not in _solutions:
         settings = Settings(
             formulation=formulation,
@@ -137,6 +138,31 @@ def test_radau_agrees_with_trapezoidal(trial):
     trapezoidal = solved(trial, "F3", "static-optimization")
     assert radau.converged, radau.status
     assert abs(radau.objective - trapezoidal.objective) / trapezoidal.objective < 0.01
+
+
+def test_radau_hot_start_keeps_the_adaptive_barrier_and_the_optimum(trial):
+    """F3's default barrier globalization (never-monotone-mode) against IPOPT's default
+    (obj-constr-filter), Radau from the static-optimization guess. Measured (2026-12-17): 37
+    against 57 iterations, objectives 1.5428577 / 1.5428611. With IPOPT's default the barrier
+    parameter falls to about 1e-8.6 while the iterates are still far from optimal, the line
+    search takes short steps, the monotone mode restarts from mu = 1e-2.9 and the solve starts
+    over (bench/README.md, eighth session)."""
+    default = solved(trial, "F3", "static-optimization", "radau")
+    ipopt_default = solved(
+        trial,
+        "F3",
+        "static-optimization",
+        "radau",
+        solver={"barrier_globalization": "obj-constr-filter"},
+    )
+    assert default.converged and ipopt_default.converged, (default.status, ipopt_default.status)
+    assert default.settings["solver"]["barrier_globalization"] == "auto"
+    assert default.info["barrier_globalization"] == "never-monotone-mode"
+    assert ipopt_default.info["barrier_globalization"] == "obj-constr-filter"
+    assert default.iterations < ipopt_default.iterations
+    assert abs(default.objective - ipopt_default.objective) / ipopt_default.objective < 1e-4
+    difference = default.excitations.to_numpy() - ipopt_default.excitations.to_numpy()
+    assert float(np.sqrt(np.mean(difference**2))) < 3e-3
 
 
 @pytest.mark.parametrize("formulation", ["F3", "F4"])

@@ -270,3 +270,35 @@ def test_ipopt_options_follow_the_settings_and_user_options_win():
     user = Settings(solver={"options": {"min_refinement_steps": 1, "max_iter": 7}})
     options = ipopt_options(user)["ipopt"]
     assert options["min_refinement_steps"] == 1 and options["max_iter"] == 7
+
+
+@pytest.mark.parametrize(
+    "formulation,expected",
+    [
+        ("F3", "never-monotone-mode"),
+        ("F4", "obj-constr-filter"),
+        ("F1", "obj-constr-filter"),
+        ("F2", "obj-constr-filter"),
+        ("rigid", "obj-constr-filter"),
+    ],
+)
+def test_barrier_globalization_auto_follows_the_formulation(formulation, expected):
+    from muscle_redundancy.solving.solve import ipopt_options
+
+    options = ipopt_options(Settings(formulation=formulation))["ipopt"]
+    assert options["adaptive_mu_globalization"] == expected
+    chosen = Settings(formulation=formulation, solver={"barrier_globalization": "kkt-error"})
+    assert ipopt_options(chosen)["ipopt"]["adaptive_mu_globalization"] == "kkt-error"
+    user = Settings(
+        formulation=formulation,
+        solver={"options": {"adaptive_mu_globalization": "obj-constr-filter"}},
+    )
+    assert ipopt_options(user)["ipopt"]["adaptive_mu_globalization"] == "obj-constr-filter"
+    # the monotone barrier has no globalization to choose
+    monotone = Settings(formulation=formulation, solver={"barrier_strategy": "monotone"})
+    assert "adaptive_mu_globalization" not in ipopt_options(monotone)["ipopt"]
+
+
+def test_unknown_barrier_globalization_is_refused_with_the_choices():
+    with pytest.raises(ValueError, match="never-monotone-mode"):
+        Settings(solver={"barrier_globalization": "never"})

@@ -51,6 +51,17 @@ class SolverSettings(BaseModel):
         description="IPOPT's mu_strategy; adaptive took about 15 % fewer iterations on the "
         "built-in example (all formulations, both guesses) and the gait2392 case",
     )
+    barrier_globalization: Literal[
+        "auto", "obj-constr-filter", "kkt-error", "never-monotone-mode"
+    ] = Field(
+        "auto",
+        description="IPOPT's adaptive_mu_globalization: when the adaptive barrier update gives up "
+        "and restarts from a larger barrier parameter (the monotone mode). auto: "
+        "never-monotone-mode for F3, whose hot starts reached that mode after a too-fast "
+        "barrier decrease and then spent most of their iterations there (gait2392, Radau: 95 "
+        "-> 44 iterations; bench/README.md, eighth session); IPOPT's default obj-constr-filter "
+        "for F1, F2, F4 and rigid tendons, where never-monotone-mode gained nothing consistent",
+    )
     print_level: int = Field(0, ge=0, le=12)
     linear_algebra_threads: int = Field(
         1,

@@ -38,12 +38,25 @@ def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
         # iteration counts move by rounding), 3-10 % less time for the compliant formulations
         "min_refinement_steps": 0,
     }
+    if s.barrier_strategy == "adaptive":
+        ipopt["adaptive_mu_globalization"] = barrier_globalization(settings)
     if log_path is not None:
         ipopt["output_file"] = log_path
         ipopt["file_print_level"] = 5
         ipopt["print_level"] = s.print_level
     ipopt.update(s.options)
     return {"ipopt": ipopt, "print_time": False, "error_on_fail": False}
+
+
+def barrier_globalization(settings: Settings) -> str:
+    """IPOPT's ``adaptive_mu_globalization`` for these settings (``solver.barrier_globalization``,
+    ``auto`` resolved by the formulation)."""
+    chosen = settings.solver.barrier_globalization
+    if chosen != "auto":
+        return chosen
+    if Formulation(settings.formulation) is Formulation.TENDON_FORCE_IMPLICIT:
+        return "never-monotone-mode"
+    return "obj-constr-filter"  # IPOPT's default; no consistent gain measured for the others
 
 
 @dataclass
@@ -141,6 +154,9 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         for key, value in stats.items()
         if key.startswith("t_wall_") and float(value) > 0
     }
+    if "adaptive_mu_globalization" in options["ipopt"]:
+        # what "auto" resolved to (or what solver.options set), for the summary
+        solution.info["barrier_globalization"] = options["ipopt"]["adaptive_mu_globalization"]
     if prepared.static_optimization is not None:
         solution.info["static_optimization_time_s"] = prepared.static_optimization.wall_time_s
     if raise_on_failure:
