@@ -144,9 +144,9 @@ def test_radau_hot_start_keeps_the_adaptive_barrier_and_the_optimum(trial):
     """F3's default barrier globalization (never-monotone-mode) against IPOPT's default
     (obj-constr-filter), Radau from the static-optimization guess. Measured (2026-12-17): 37
     against 57 iterations, objectives 1.5428577 / 1.5428611. With IPOPT's default the barrier
-    parameter falls to about 1e-8.6 while the iterates are still far from optimal, the line
-    search takes short steps, the monotone mode restarts from mu = 1e-2.9 and the solve starts
-    over (bench/README.md, eighth session)."""
+    parameter falls to 1e-8.5 by iteration 20 while the dual infeasibility is still 0.35, the
+    line search takes short steps, the monotone mode restarts from mu = 1e-2.7 at iteration 22
+    and the solve starts over (bench/README.md, eighth session)."""
     default = solved(trial, "F3", "static-optimization", "radau")
     ipopt_default = solved(
         trial,

@@ -58,8 +58,9 @@ class SolverSettings(BaseModel):
         description="IPOPT's adaptive_mu_globalization: when the adaptive barrier update gives up "
         "and restarts from a larger barrier parameter (the monotone mode). auto: "
         "never-monotone-mode for F3, whose hot starts reached that mode after a too-fast "
-        "barrier decrease and then spent most of their iterations there (gait2392, Radau: 95 "
-        "-> 44 iterations; bench/README.md, eighth session); IPOPT's default obj-constr-filter "
+        "barrier decrease and then spent most of their iterations there (gait2392, Radau, 100 "
+        "intervals: 57 -> 37 iterations, 95 -> 44 with the paper's cost; bench/README.md, "
+        "eighth session); IPOPT's default obj-constr-filter "
         "for F1, F2, F4 and rigid tendons, where never-monotone-mode gained nothing consistent",
     )
     print_level: int = Field(0, ge=0, le=12)
