@@ -19,7 +19,7 @@ import numpy as np
 
 from ..forked_child import beside_forked_child
 from ..parallelism import may_fork_a_helper
-from .storage import ColumnFormatter, write_storage
+from .storage import ColumnFormatter, leftover_temporary_files, write_storage
 
 #: file name -> (Solution attribute, table name)
 TABLES = {
@@ -172,7 +172,7 @@ def write_tables(folder: Path, time_s, tables: dict, header: dict, parallel: boo
 def _remove_temporary_files(folder: Path, names) -> None:
     """The temporary files ``write_storage`` left for ``names`` (a child killed mid-write)."""
     for name in names:
-        for leftover in folder.glob(f".{name}.*.tmp"):
+        for leftover in leftover_temporary_files(folder / name):
             leftover.unlink(missing_ok=True)
 
 

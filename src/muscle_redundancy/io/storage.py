@@ -39,6 +39,7 @@ __all__ = [
     "ColumnNotFoundError",
     "StorageError",
     "StorageTable",
+    "leftover_temporary_files",
     "read_storage",
     "short_label",
     "write_storage",
@@ -424,6 +425,20 @@ class ColumnFormatter:
         return list(map("\t".join, zip(*columns, strict=True)))
 
 
+def _temporary_prefix(path: Path) -> str:
+    return f".{path.name}."
+
+
+_TEMPORARY_SUFFIX = ".tmp"
+
+
+def leftover_temporary_files(path: str | os.PathLike) -> list[Path]:
+    """The temporary files of :func:`write_storage` for ``path`` that a killed writer left
+    behind (a writer that raises removes its own)."""
+    path = Path(path)
+    return sorted(path.parent.glob(f"{_temporary_prefix(path)}*{_TEMPORARY_SUFFIX}"))
+
+
 def write_storage(
     path: str | os.PathLike,
     time_s: Sequence[float] | np.ndarray,
@@ -538,7 +553,9 @@ def write_storage(
     out += (formatter or ColumnFormatter()).rows(time, values.reshape(time.size, -1))
     payload = "\n".join(out) + "\n"
 
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp_name = tempfile.mkstemp(
+        prefix=_temporary_prefix(path), suffix=_TEMPORARY_SUFFIX, dir=path.parent
+    )
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
             handle.write(payload)
