@@ -302,3 +302,32 @@ def test_barrier_globalization_auto_follows_the_formulation(formulation, expecte
 def test_unknown_barrier_globalization_is_refused_with_the_choices():
     with pytest.raises(ValueError, match="never-monotone-mode"):
         Settings(solver={"barrier_globalization": "never"})
+
+
+@pytest.mark.parametrize(
+    "formulation,expected",
+    [("F3", 1e-4), ("F4", 1e-6), ("F1", 1e-6), ("F2", 1e-6), ("rigid", 1e-6)],
+)
+def test_barrier_min_centering_auto_follows_the_formulation(formulation, expected):
+    from muscle_redundancy.solving.solve import ipopt_options
+
+    options = ipopt_options(Settings(formulation=formulation))["ipopt"]
+    assert options["sigma_min"] == expected
+    chosen = Settings(formulation=formulation, solver={"barrier_min_centering": 1e-3})
+    assert ipopt_options(chosen)["ipopt"]["sigma_min"] == 1e-3
+    user = Settings(formulation=formulation, solver={"options": {"sigma_min": 1e-5}})
+    assert ipopt_options(user)["ipopt"]["sigma_min"] == 1e-5
+    # the monotone barrier has no centering parameter to choose
+    monotone = Settings(formulation=formulation, solver={"barrier_strategy": "monotone"})
+    assert "sigma_min" not in ipopt_options(monotone)["ipopt"]
+
+
+def test_barrier_min_centering_from_a_configuration_string():
+    """``mrs solve --set settings.solver.barrier_min_centering=1e-6`` gives the text 1e-6."""
+    assert Settings(solver={"barrier_min_centering": "1e-6"}).solver.barrier_min_centering == 1e-6
+
+
+@pytest.mark.parametrize("value", ["never", 0, 1, -1e-4])
+def test_barrier_min_centering_outside_0_1_is_refused_naming_the_field(value):
+    with pytest.raises(ValueError, match="barrier_min_centering"):
+        Settings(solver={"barrier_min_centering": value})

@@ -6,7 +6,7 @@ with a message naming the field and the reason (pydantic ``ValidationError``).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import (
     BaseModel,
@@ -62,6 +62,17 @@ class SolverSettings(BaseModel):
         "intervals: 57 -> 37 iterations, 95 -> 44 with the paper's cost; bench/README.md, "
         "eighth session); IPOPT's default obj-constr-filter "
         "for F1, F2, F4 and rigid tendons, where never-monotone-mode gained nothing consistent",
+    )
+    barrier_min_centering: Literal["auto"] | Annotated[float, Field(gt=0, lt=1)] = Field(
+        "auto",
+        description="IPOPT's sigma_min: the smallest centering parameter the adaptive barrier "
+        "update may choose, so that one step lowers the barrier parameter to no less than this "
+        "times the average complementarity. auto: 1e-4 for F3, whose static-optimization hot "
+        "starts otherwise let the barrier fall by up to six orders of magnitude in a step "
+        "while still far from the optimum (gait2392, Radau: 37 -> 26 iterations at 100 "
+        "intervals, 49 -> 35 at 200, 95 -> 54 at 400; the 3D walking legs 34 / 32 -> 29 / 27; "
+        "bench/README.md, ninth session); IPOPT's default 1e-6 for F1, F2, F4 and rigid "
+        "tendons, where 1e-4 gained nothing consistent",
     )
     print_level: int = Field(0, ge=0, le=12)
     linear_algebra_threads: int = Field(

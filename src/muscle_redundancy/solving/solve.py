@@ -40,6 +40,7 @@ def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
     }
     if s.barrier_strategy == "adaptive":
         ipopt["adaptive_mu_globalization"] = barrier_globalization(settings)
+        ipopt["sigma_min"] = barrier_min_centering(settings)
     if log_path is not None:
         ipopt["output_file"] = log_path
         ipopt["file_print_level"] = 5
@@ -57,6 +58,17 @@ def barrier_globalization(settings: Settings) -> str:
     if Formulation(settings.formulation) is Formulation.TENDON_FORCE_IMPLICIT:
         return "never-monotone-mode"
     return "obj-constr-filter"  # IPOPT's default; no consistent gain measured for the others
+
+
+def barrier_min_centering(settings: Settings) -> float:
+    """IPOPT's ``sigma_min`` for these settings (``solver.barrier_min_centering``, ``auto``
+    resolved by the formulation: 1e-4 for F3, IPOPT's default 1e-6 otherwise)."""
+    chosen = settings.solver.barrier_min_centering
+    if chosen != "auto":
+        return float(chosen)
+    if Formulation(settings.formulation) is Formulation.TENDON_FORCE_IMPLICIT:
+        return 1e-4
+    return 1e-6  # IPOPT's default; 1e-4 made F1 and F2 slower and F4 no faster
 
 
 @dataclass
@@ -157,6 +169,8 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     if "adaptive_mu_globalization" in options["ipopt"]:
         # what "auto" resolved to (or what solver.options set), for the summary
         solution.info["barrier_globalization"] = options["ipopt"]["adaptive_mu_globalization"]
+    if "sigma_min" in options["ipopt"]:
+        solution.info["barrier_min_centering"] = float(options["ipopt"]["sigma_min"])
     if prepared.static_optimization is not None:
         solution.info["static_optimization_time_s"] = prepared.static_optimization.wall_time_s
     if raise_on_failure:
