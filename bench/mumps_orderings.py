@@ -367,7 +367,7 @@ def main(argv=None) -> int:
                 f"alternating; the fastest is shown.\n\n{table}\n\n## Log-log slopes against mesh "
                 f"intervals\n\n{slope_table}\n")
     print(markdown)
-    write_results(f"mumps_orderings{args.tag}", markdown,
+    write_results("mumps_orderings" + (f"_{args.tag}" if args.tag else ""), markdown,
                   {"machine": info, "leaf": args.leaf, "rows": rows, "runs": runs,
                    "slopes": slopes})
     return 0
