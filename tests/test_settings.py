@@ -323,7 +323,7 @@ def test_barrier_min_centering_auto_follows_the_formulation(formulation, expecte
 
 
 def test_barrier_min_centering_from_a_configuration_string():
-    """``mrs solve --set settings.solver.barrier_min_centering=1e-6`` gives the text 1e-6."""
+    """A number written as text (``"1e-6"`` in a JSON configuration) is read as the number."""
     assert Settings(solver={"barrier_min_centering": "1e-6"}).solver.barrier_min_centering == 1e-6
 
 
