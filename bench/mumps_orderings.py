@@ -31,7 +31,7 @@ after the library, without RTLD_DEEPBIND. That changes how every symbol of the p
 
 Every solve: F3, the package's default settings (static-optimization hot start), fiber-length
 bounds [0.2, 1.8]. The order does not change the problem: iterations and objectives should
-match between orders up to round-off. Needs a C compiler and casadi's MUMPS header.
+match between orders up to round-off. Needs Linux (glibc), a C compiler and casadi's MUMPS header.
 This process never imports opensim (``--with-3d`` runs the muscle analysis in a subprocess).
 """
 
