@@ -120,6 +120,8 @@ class Interposer:
     def __init__(self) -> None:
         import casadi as ca
 
+        from muscle_redundancy.transcription.compiled import c_compiler
+
         folder = Path(ca.__file__).parent
         header = folder / "include" / "coin-or" / "mumps" / "dmumps_c.h"
         plugin = sorted(folder.glob("libcasadi_nlpsol_ipopt.so*"))
@@ -133,8 +135,10 @@ class Interposer:
         source = Path(self._folder) / "interposer.c"
         source.write_text(SHIM_SOURCE)
         library = Path(self._folder) / "libinterposer.so"
-        compiler = os.environ.get("CC", "cc")
-        subprocess.run([compiler, "-O2", "-shared", "-fPIC", f"-I{header.parent}", str(source),
+        compiler = c_compiler()
+        if compiler is None:
+            raise RuntimeError("no C compiler found ($CC, cc or gcc)")
+        subprocess.run([*compiler, "-O2", "-shared", "-fPIC", f"-I{header.parent}", str(source),
                         "-o", str(library), "-ldl"], check=True, capture_output=True)
         self.lib = ctypes.CDLL(str(library), mode=os.RTLD_GLOBAL | os.RTLD_NOW)
         self.lib.bench_set_mumps_library(str(mumps).encode())
@@ -164,18 +168,18 @@ def kkt_labels(nlp):
     import casadi as ca
 
     grid, model = nlp.grid, nlp.model
-    M, ns, nu = model.n_muscles, model.n_states, model.n_controls
-    nn, nc = grid.n_nodes, grid.n_collocated
-    nx = ns * nn + nu * nc
+    M = model.n_muscles
+    nx = nlp.nlp["x"].shape[0]
+    # each variable's index, in the NLP's layout (unpack returns floats)
+    states, controls = (np.rint(v).astype(np.intp) for v in nlp.unpack(np.arange(nx)))
     position = np.empty(nx)
     muscle = np.empty(nx, dtype=int)
-    i = np.arange(ns * nn)
-    position[: ns * nn] = i // ns
-    muscle[: ns * nn] = (i % ns) % M
-    j = np.arange(nu * nc)
-    row = j % nu
-    position[ns * nn:] = grid.collocated[j // nu]
-    muscle[ns * nn:] = np.where(row < M + model.n_extra, row % M, -1)
+    rows_x, nodes = np.indices(states.shape)
+    position[states] = nodes
+    muscle[states] = rows_x % M
+    rows_u, collocated = np.indices(controls.shape)
+    position[controls] = grid.collocated[collocated]
+    muscle[controls] = np.where(rows_u < M + model.n_extra, rows_u % M, -1)
     jacobian = ca.jacobian(nlp.nlp["g"], nlp.nlp["x"]).sparsity()
     rows, cols = (np.asarray(v) for v in jacobian.get_triplet())
     ng = jacobian.size1()

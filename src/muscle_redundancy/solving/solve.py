@@ -52,23 +52,26 @@ def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
 def barrier_globalization(settings: Settings) -> str:
     """IPOPT's ``adaptive_mu_globalization`` for these settings (``solver.barrier_globalization``,
     ``auto`` resolved by the formulation)."""
-    chosen = settings.solver.barrier_globalization
-    if chosen != "auto":
-        return chosen
-    if Formulation(settings.formulation) is Formulation.TENDON_FORCE_IMPLICIT:
-        return "never-monotone-mode"
-    return "obj-constr-filter"  # IPOPT's default; no consistent gain measured for the others
+    # IPOPT's default for the others: no consistent gain measured for them
+    return _for_f3(settings, settings.solver.barrier_globalization, "never-monotone-mode",
+                   "obj-constr-filter")
 
 
 def barrier_min_centering(settings: Settings) -> float:
     """IPOPT's ``sigma_min`` for these settings (``solver.barrier_min_centering``, ``auto``
     resolved by the formulation: 1e-4 for F3, IPOPT's default 1e-6 otherwise)."""
-    chosen = settings.solver.barrier_min_centering
+    # IPOPT's default for the others: 1e-4 made F1 and F2 slower and F4 no faster
+    return float(_for_f3(settings, settings.solver.barrier_min_centering, 1e-4, 1e-6))
+
+
+def _for_f3(settings: Settings, chosen, for_f3, otherwise):
+    """A barrier setting's value: ``chosen`` unless it is ``auto``, then ``for_f3`` for F3
+    (the barrier choices measured for its hot starts) and ``otherwise`` for the others."""
     if chosen != "auto":
-        return float(chosen)
+        return chosen
     if Formulation(settings.formulation) is Formulation.TENDON_FORCE_IMPLICIT:
-        return 1e-4
-    return 1e-6  # IPOPT's default; 1e-4 made F1 and F2 slower and F4 no faster
+        return for_f3
+    return otherwise
 
 
 @dataclass
