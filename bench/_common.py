@@ -220,6 +220,7 @@ def results_folder_report(folder: str | Path) -> dict:
         "nlp_variables": summary.get("nlp_variables"),
         "mesh_intervals": summary.get("mesh_intervals"),
         "n_muscles": len(summary.get("muscles", [])),
+        "geometry_source": summary.get("geometry_source"),
         "import_s": None,
         "activations": {"time": acts.time_s.tolist(),
                         "columns": {label: acts.column(label).tolist() for label in acts.labels}},

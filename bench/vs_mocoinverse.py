@@ -18,9 +18,12 @@ results folder: the ``mrs solve CONFIG.json --output FOLDER`` command as its con
 runs it (``cli.main``), timed from process start to exit; 3D from coordinates_assembled.sto +
 id_walk.sto + function-based paths (unfiltered, as Moco uses the kinematics as given), 10 leg
 DOFs, 80 muscles; 2D from the 60 Hz IK + ID (default 6 Hz filter), 6 leg DOFs, 18 muscles. The
-muscle analysis runs in OpenSim (a subprocess of ours); "cold" runs point MRS_CACHE_DIR at a fresh
-temporary folder, "warm" runs reuse it. Matched settings: curve_set='opensim',
-ignore_passive_fiber_force, active_force_width_scale=1.5, mesh_interval_s=0.02,
+2D muscle analysis runs in OpenSim (a subprocess of ours); "cold" runs point MRS_CACHE_DIR at a
+fresh temporary folder, "warm" runs reuse it. The 3D paths are polynomials of the coordinates,
+which the package evaluates itself (no OpenSim process, nothing cached: cold and warm are the
+same work; ``geometry_source`` in the results says which it was). Matched settings:
+curve_set='opensim', ignore_passive_fiber_force, active_force_width_scale=1.5,
+mesh_interval_s=0.02,
 padding_samples=0, reserve_scale_Nm=1 and reserve_weight=1 (Moco's weight-1 cost on 1 N m
 reserves), formulation 'rigid' or 'F3' (Moco's implicit tendon compliance = the paper's
 formulation 3) with extra_control_weight=1 on uF^2 (= Moco's 0.01 (dF~T/dt)^2, since
@@ -252,7 +255,8 @@ def main(argv=None) -> int:
           machine_line(info) + " "
           "(other work may have shared the machine). Ratios: Moco `solve()` wall over ours. "
           "Ours end to end = the whole process (Python start, imports, reading the files, "
-          "OpenSim muscle analysis in a subprocess (cold) or from the cache (warm), filtering, "
+          "muscle analysis (2D: OpenSim in a subprocess (cold) or from the cache (warm); 3D: "
+          "the function-based paths evaluated in-process, cold and warm alike), filtering, "
           "static-optimization guess, NLP build, IPOPT, writing the results folder); "
           "solve-only = NLP build + guess + IPOPT. Activation agreement over the main muscles "
           "(3D: 32 of 80; 2D: all 18), against this run's Moco solution.", "",
@@ -328,7 +332,7 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
             "converged": all(r["converged"] for r in cold + warm),
             "iterations": first["iterations"], "objective": first["objective"],
             "nlp_variables": first["nlp_variables"], "mesh_intervals": first["mesh_intervals"],
-            "muscles": first["n_muscles"],
+            "muscles": first["n_muscles"], "geometry_source": first.get("geometry_source"),
             "max_reserve_torque_Nm": first["max_reserve_torque_Nm"],
             "max_moment_error_Nm": first["max_moment_error_Nm"],
             "peak_memory_mb": max(r["maxrss_self_mb"] for r in cold + warm),

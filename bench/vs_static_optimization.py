@@ -18,12 +18,14 @@ temporary file). Timed: ``tool.run()``; the process wall (import, model processi
 
 Our side (its own processes, ``_ours_worker.py``), with matched settings (OpenSim curves,
 passive force ignored, width x1.5, reserves 1 N m with weight 1), from the user's files (3D:
-coordinates_assembled.sto + id_walk.sto; 2D: the 60 Hz IK + ID; muscle analysis by OpenSim in a
-subprocess): the command ``mrs solve CONFIG --static-optimization`` (every data sample of the
-window: 3D the same 1131 frames as OpenSim, 2D the 60 Hz samples), timed from process start to
-exit with a cold muscle-analysis cache (fresh MRS_CACHE_DIR) and a warm one; then, in Python,
-``load_trial`` + ``solve_static_optimization`` at OpenSim's frame times (warm cache): the SO call
-alone, and the activations compared with OpenSim's.
+coordinates_assembled.sto + id_walk.sto and the function-based paths, which the package
+evaluates itself, without OpenSim, so cold and warm are the same work; 2D: the 60 Hz IK + ID,
+muscle analysis by OpenSim in a subprocess): the command
+``mrs solve CONFIG --static-optimization`` (every data sample of the window: 3D the same 1131
+frames as OpenSim, 2D the 60 Hz samples), timed from process start to exit with a cold
+muscle-analysis cache (fresh MRS_CACHE_DIR) and a warm one; then, in Python, ``load_trial`` +
+``solve_static_optimization`` at OpenSim's frame times (warm cache): the SO call alone, and the
+activations compared with OpenSim's.
 
 Runs alternate (OpenSim, ours cold, ours warm, OpenSim, ...). Target: 3D >= 50x faster.
 """

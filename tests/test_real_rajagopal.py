@@ -30,7 +30,7 @@ from muscle_redundancy.problem.settings import Settings
 from muscle_redundancy.solving.solve import solve
 from muscle_redundancy.workflow import load_trial
 
-pytestmark = [pytest.mark.slow, pytest.mark.opensim]
+pytestmark = [pytest.mark.slow]
 
 SIDES = ("r", "l")
 COORDS = [
@@ -97,32 +97,61 @@ def _load(config: TrialConfig):
 
 
 @pytest.fixture(scope="module")
-def trial(shared_dir: Path, tmp_path_factory, opensim_required):
+def trial(shared_dir: Path, tmp_path_factory):
+    """The trial as users get it: its polynomial function-based paths evaluated here."""
     return _load(_config(shared_dir, tmp_path_factory.mktemp("rajagopal")))
 
 
 def test_all_80_muscles_span_the_leg_coordinates(trial):
     assert len(trial.muscles) == 80
+    assert trial.metadata["geometry_source"].startswith("function-based paths")
+    assert trial.metadata["muscle_analysis_posed"]["every_kth_frame"] == 1
 
 
-def test_strided_windowed_analysis_equals_posing_every_frame(trial, shared_dir, tmp_path):
-    """The default analysis of this 1 kHz motion poses every 5th frame of the window (plus a
-    margin) and splines the rest; posing every frame gives the same geometry to well below a
-    micrometre. (Unfiltered, so neither poses the frames far outside the window.)"""
-    every = _load(_config(shared_dir, tmp_path, "muscle_analysis_max_rate_hz = false\n"))
-    assert trial.muscle_names == every.muscle_names
-    assert trial.window_s == every.window_s
-    ours, full = trial.geometry, every.geometry
-    assert np.diff(ours.time_s).max() == pytest.approx(0.001, abs=1e-9)  # every frame, splined
-    for geometry in (ours, full):  # both cover the window, neither the whole 0.45-1.799 s file
+def _common_frames(a, b):
+    return np.intersect1d(np.round(a.time_s, 9), np.round(b.time_s, 9), return_indices=True)
+
+
+def test_function_based_paths_evaluated_here_equal_opensims(
+    trial, shared_dir, tmp_path, opensim_required
+):
+    """OpenSim's muscle analysis of the same paths, posing every frame, gives the lengths and
+    moment arms evaluated here to rounding, for all 80 muscles about the 10 coordinates."""
+    opensim = _load(
+        _config(
+            shared_dir,
+            tmp_path,
+            "function_based_paths_evaluation = 'opensim'\nmuscle_analysis_max_rate_hz = false\n",
+        )
+    )
+    assert opensim.metadata["geometry_source"].startswith("muscle analysis (OpenSim)")
+    assert trial.muscle_names == opensim.muscle_names
+    ours, theirs = trial.geometry, opensim.geometry
+    np.testing.assert_allclose(ours.time_s, theirs.time_s, rtol=0, atol=1e-12)
+    assert np.abs(ours.lengths_m - theirs.lengths_m).max() < 1e-12
+    assert np.abs(ours.moment_arms_m - theirs.moment_arms_m).max() < 1e-12
+    assert np.abs(ours.moment_arms_m).max() > 0.05  # the comparison is not of zeros
+
+
+def test_strided_windowed_analysis_equals_posing_every_frame(
+    trial, shared_dir, tmp_path, opensim_required
+):
+    """OpenSim's default analysis of this 1 kHz motion poses every 5th frame of the window (plus
+    a margin) and splines the rest: within a micrometre of the paths at every frame (evaluated
+    here). (Unfiltered, so neither covers the frames far outside the window.)"""
+    strided = _load(_config(shared_dir, tmp_path, "function_based_paths_evaluation = 'opensim'\n"))
+    assert strided.metadata["muscle_analysis_posed"]["every_kth_frame"] == 5
+    assert trial.muscle_names == strided.muscle_names
+    assert trial.window_s == strided.window_s
+    splined, exact = strided.geometry, trial.geometry
+    assert np.diff(splined.time_s).max() == pytest.approx(0.001, abs=1e-9)  # every frame
+    for geometry in (splined, exact):  # both cover the window, not the whole 0.45-1.799 s file
         assert geometry.time_s[0] <= trial.window_s[0] and geometry.time_s[-1] >= trial.window_s[1]
         assert geometry.time_s[-1] < 1.75
-    both, in_ours, in_full = np.intersect1d(
-        np.round(ours.time_s, 9), np.round(full.time_s, 9), return_indices=True
-    )
-    assert len(both) == len(full.time_s)  # ours spans at least every-frame's samples
-    assert np.abs(ours.lengths_m[in_ours] - full.lengths_m[in_full]).max() < 5e-7
-    assert np.abs(ours.moment_arms_m[in_ours] - full.moment_arms_m[in_full]).max() < 5e-7
+    both, in_splined, in_exact = _common_frames(splined, exact)
+    assert len(both) == len(exact.time_s)
+    assert np.abs(splined.lengths_m[in_splined] - exact.lengths_m[in_exact]).max() < 5e-7
+    assert np.abs(splined.moment_arms_m[in_splined] - exact.moment_arms_m[in_exact]).max() < 5e-7
 
 
 EDGE_S = 0.05

@@ -170,25 +170,37 @@ def _frames_in(time_s: np.ndarray, window) -> int:
 def prestart_muscle_analysis(config: TrialConfig | str | Path):
     """An OpenSim worker started now for this trial's muscle analysis (a ``PrestartedWorker``
     for ``load_trial``/``solve_config``'s ``opensim_worker``), or None when the trial reads a
-    MuscleAnalysis folder or its model file does not exist (then ``load_trial`` reports it).
+    MuscleAnalysis folder, its function-based paths are all polynomials (evaluated without
+    OpenSim) or its model file does not exist (then ``load_trial`` reports it).
     The worker imports OpenSim and loads the model while the caller goes on; it is stopped
     unused if the muscle analysis turns out to be cached."""
     config = _as_config(config)
     if config.muscle_analysis is not None or not Path(config.model).is_file():
         return None
+    if config.function_based_paths is not None and config.function_based_paths_evaluation == "auto":
+        from .io.function_based_paths import evaluates_natively
+
+        if evaluates_natively(config.function_based_paths):
+            return None  # evaluated without OpenSim (unless the model needs it: started then)
     from .io.muscle_analysis import PrestartedWorker
 
     return PrestartedWorker(config.model, config.function_based_paths)
 
 
 def _start_geometry(
-    config: TrialConfig, motion_time_s: np.ndarray, moments_time_s: np.ndarray, prestarted=None
+    config: TrialConfig,
+    motion_time_s: np.ndarray,
+    moments_time_s: np.ndarray,
+    prestarted=None,
+    model=None,
+    motion=None,
 ):
     """(pending, where, frame times, posed): the muscle geometry, read at once from a
-    MuscleAnalysis folder, or computed by OpenSim worker processes that run while the caller
-    reads the other inputs; frame times: the motion frames to spline a strided analysis onto
-    (or None); posed: which frames OpenSim poses (for the trial's metadata; None for a
-    folder)."""
+    MuscleAnalysis folder, evaluated here from a FunctionBasedPathSet of polynomials (given the
+    ``model`` and the ``motion`` table; see ``io.function_based_paths``), or computed by OpenSim
+    worker processes that run while the caller reads the other inputs; frame times: the motion
+    frames to spline a strided analysis onto (or None); posed: which frames OpenSim poses (for
+    the trial's metadata; None for a folder)."""
     from .io.muscle_analysis import (
         MuscleAnalysisError,
         PendingMuscleAnalysis,
@@ -213,8 +225,16 @@ def _start_geometry(
             raise TrialInputError(str(error)) from None
         return PendingMuscleAnalysis(geometry=geometry), where, None, None
 
-    where = f"muscle analysis (OpenSim) of {str(config.motion)!r}"
     window, stride = analysis_frames(config, motion_time_s, moments_time_s)
+    native_allowed = config.function_based_paths_evaluation == "auto" and motion is not None
+    needs_opensim = None
+    if config.function_based_paths is not None and native_allowed and model is not None:
+        every_frame = config.model_copy(update={"muscle_analysis_max_rate_hz": None})
+        native_window, _ = analysis_frames(every_frame, motion_time_s, moments_time_s)
+        native, needs_opensim = _native_geometry(config, model, motion, native_window)
+        if native is not None:
+            return native
+    where = f"muscle analysis (OpenSim) of {str(config.motion)!r}"
     frames = -(-_frames_in(np.asarray(motion_time_s, dtype=float), window) // stride)
     processes = min(analysis_processes(), max(1, -(-frames // FRAMES_PER_ANALYSIS_WORKER)))
     try:
@@ -236,7 +256,38 @@ def _start_geometry(
     except MuscleAnalysisError as error:
         raise _analysis_failed(error) from None
     posed = {"window_s": list(window) if window else None, "every_kth_frame": stride}
+    if needs_opensim is not None:
+        posed["function_based_paths_need_opensim"] = needs_opensim
     return pending, where, (motion_time_s if stride > 1 else None), posed
+
+
+def _native_geometry(config: TrialConfig, model, motion, window):
+    """(``_start_geometry``'s answer from the function-based paths evaluated here (every frame
+    in the window), None) or (None, why they need OpenSim)."""
+    from .io.function_based_paths import FunctionBasedPathsError, native_geometry
+    from .io.muscle_analysis import PendingMuscleAnalysis
+
+    try:
+        geometry, reason = native_geometry(
+            config.function_based_paths,
+            model,
+            motion,
+            list(config.coordinates),
+            window,
+            config.motion_in_degrees,
+        )
+    except (FunctionBasedPathsError, ValueError) as error:
+        raise TrialInputError(str(error)) from None
+    if geometry is None:
+        return None, reason
+    paths = str(config.function_based_paths)
+    where = f"function-based paths {paths!r} along {str(config.motion)!r}"
+    posed = {
+        "window_s": list(window) if window else None,
+        "every_kth_frame": 1,
+        "evaluated": "polynomial function-based paths, without OpenSim",
+    }
+    return (PendingMuscleAnalysis(geometry=geometry), where, None, posed), None
 
 
 def _finish_geometry(pending, where: str, frame_times_s=None) -> MuscleGeometry:
@@ -359,7 +410,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
     id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
     pending, where, frame_times, posed = _start_geometry(
-        config, motion.time_s, id_table.time_s, opensim_worker
+        config, motion.time_s, id_table.time_s, opensim_worker, model, motion
     )
     try:
         moments = _moment_columns(id_table, coords, config.moments)

@@ -131,6 +131,12 @@ class TrialConfig(BaseModel):
     function_based_paths: Path | None = Field(
         None, description="FunctionBasedPathSet .xml replacing the model's muscle paths"
     )
+    function_based_paths_evaluation: Literal["auto", "opensim"] = Field(
+        "auto",
+        description="auto: this package evaluates the function-based paths when every one is "
+        "a polynomial of independent coordinates (no OpenSim process; OpenSim's lengths and "
+        "moment arms to rounding), OpenSim otherwise; opensim: always OpenSim's muscle analysis",
+    )
     cache_dir: Path | None = Field(None, description="cache of OpenSim muscle analyses")
     muscle_analysis_max_rate_hz: float | None = Field(
         200.0,

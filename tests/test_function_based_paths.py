@@ -1,0 +1,338 @@
+"""Function-based paths evaluated without OpenSim (``io.function_based_paths``): OpenSim's
+coefficient order, lengths and moment arms against hand-written polynomials and finite
+differences, how coordinates are posed (degrees, locked and absent coordinates, full-path labels,
+the window), when OpenSim is needed instead, and bad files. The agreement with OpenSim's own
+muscle analysis on the Rajagopal walk is in test_real_rajagopal.py.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import warnings
+from dataclasses import dataclass
+from math import comb
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from muscle_redundancy.io.config import TrialConfig
+from muscle_redundancy.io.function_based_paths import (
+    FunctionBasedPathsError,
+    PolynomialPath,
+    evaluates_natively,
+    native_geometry,
+    polynomial_exponents,
+    read_function_based_paths,
+)
+from muscle_redundancy.io.osim_model import CoordinateInfo
+from muscle_redundancy.io.storage import StorageTable
+from muscle_redundancy.workflow import TrialInputError, load_trial, prestart_muscle_analysis
+
+
+def test_exponents_follow_opensims_order():
+    """'Ascending powers starting from the last independent component': for two coordinates
+    and order 2 the terms are 1, q2, q2^2, q1, q1 q2, q1^2."""
+    table = polynomial_exponents(2, 2)
+    assert table.tolist() == [[0, 0], [0, 1], [0, 2], [1, 0], [1, 1], [2, 0]]
+    assert polynomial_exponents(1, 3).tolist() == [[0], [1], [2], [3]]
+
+
+@pytest.mark.parametrize("dimension", [1, 2, 3, 4])
+@pytest.mark.parametrize("order", [0, 1, 3, 5])
+def test_exponent_table_has_every_term_once(dimension, order):
+    table = polynomial_exponents(dimension, order)
+    assert len(table) == comb(dimension + order, order)
+    assert len({tuple(row) for row in table}) == len(table)
+    assert table.sum(axis=1).max() == order and table.min() == 0
+
+
+def test_exponents_refuse_an_empty_polynomial():
+    with pytest.raises(ValueError, match="dimension 0"):
+        polynomial_exponents(0, 2)
+
+
+def test_length_and_moment_arm_of_a_hand_written_polynomial():
+    c = np.array([0.3, -0.02, 0.004, 0.05, -0.01, 0.007])
+    path = PolynomialPath("m", ("q1", "q2"), polynomial_exponents(2, 2), c)
+    q = np.array([[0.4, -1.1], [1.3, 0.2], [0.0, 0.0]])
+    q1, q2 = q[:, 0], q[:, 1]
+    expected = c[0] + c[1] * q2 + c[2] * q2**2 + c[3] * q1 + c[4] * q1 * q2 + c[5] * q1**2
+    np.testing.assert_allclose(path.length_m(q), expected, rtol=0, atol=1e-15)
+    d_q1 = c[3] + c[4] * q2 + 2 * c[5] * q1
+    d_q2 = c[1] + 2 * c[2] * q2 + c[4] * q1
+    np.testing.assert_allclose(
+        path.length_derivatives(q), np.column_stack([d_q1, d_q2]), rtol=0, atol=1e-15
+    )
+
+
+def test_derivatives_match_finite_differences():
+    rng = np.random.default_rng(7)
+    exponents = polynomial_exponents(4, 5)
+    path = PolynomialPath("m", ("a", "b", "c", "d"), exponents, rng.normal(size=len(exponents)))
+    q = rng.uniform(-1.2, 1.2, size=(6, 4))
+    h = 1e-6
+    for j in range(4):
+        step = np.zeros(4)
+        step[j] = h
+        numeric = (path.length_m(q + step) - path.length_m(q - step)) / (2 * h)
+        np.testing.assert_allclose(path.length_derivatives(q)[:, j], numeric, rtol=1e-7, atol=1e-8)
+
+
+# ---- files -------------------------------------------------------------------------------
+
+
+def _path_xml(name, coordinates, coefficients, dimension=None, order=2, function=None):
+    dimension = len(coordinates) if dimension is None else dimension
+    function = function or (
+        "<MultivariatePolynomialFunction>"
+        f"<coefficients>{' '.join(str(c) for c in coefficients)}</coefficients>"
+        f"<dimension>{dimension}</dimension><order>{order}</order>"
+        "</MultivariatePolynomialFunction>"
+    )
+    paths = " ".join(f"/jointset/j/{c}" for c in coordinates)
+    return (
+        f'<FunctionBasedPath name="/forceset/{name}"><coordinate_paths>{paths}'
+        f"</coordinate_paths><length_function>{function}</length_function></FunctionBasedPath>"
+    )
+
+
+def _set_file(folder: Path, *paths: str) -> Path:
+    file = folder / "paths.xml"
+    file.write_text(
+        '<?xml version="1.0"?><OpenSimDocument Version="40600"><Set_FunctionBasedPath_>'
+        f"<objects>{''.join(paths)}</objects></Set_FunctionBasedPath_></OpenSimDocument>"
+    )
+    return file
+
+
+C2 = [0.3, -0.02, 0.004, 0.05, -0.01, 0.007]  # two coordinates, order 2
+C1 = [0.2, 0.03, -0.001]  # one coordinate, order 2
+
+
+def test_reads_polynomials_and_sets_other_functions_apart(tmp_path):
+    constant = "<Constant><value>0.3</value></Constant>"
+    file = _set_file(
+        tmp_path,
+        _path_xml("m1", ["q1", "q2"], C2),
+        _path_xml("m2", ["q2"], C1),
+        _path_xml("m3", ["q1"], [], function=constant),
+    )
+    found = read_function_based_paths(file)
+    assert sorted(found.paths) == ["m1", "m2"]
+    assert found.paths["m1"].coordinates == ("q1", "q2")
+    assert found.other == {"/forceset/m3": "length_function ['Constant']"}
+    assert not evaluates_natively(file)
+    assert evaluates_natively(_set_file(tmp_path, _path_xml("m1", ["q1", "q2"], C2)))
+
+
+@pytest.mark.parametrize(
+    "paths, message",
+    [
+        ((_path_xml("m1", ["q1", "q2"], C2[:-1]),), "'/forceset/m1' has 5 coefficient"),
+        ((_path_xml("m1", ["q1", "q2"], C2, dimension=3),), "2 coordinate.*dimension 3"),
+        ((_path_xml("m1", ["q1"], ["0.1", "x", "0"]),), "'/forceset/m1': unreadable"),
+        ((_path_xml("m1", [], C1),), "'/forceset/m1' has no coordinate_paths"),
+        ((_path_xml("m1", ["q1"], C1), _path_xml("m1", ["q2"], C1)), "two paths for muscle"),
+        ((), "has no FunctionBasedPath"),
+    ],
+)
+def test_bad_sets_are_refused_naming_the_file_and_path(tmp_path, paths, message):
+    file = _set_file(tmp_path, *paths)
+    with pytest.raises(FunctionBasedPathsError, match=message) as caught:
+        read_function_based_paths(file)
+    assert str(file) in str(caught.value)
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(FunctionBasedPathsError, match="does not exist"):
+        read_function_based_paths(tmp_path / "absent.xml")
+    broken = tmp_path / "broken.xml"
+    broken.write_text("<OpenSimDocument><Set_FunctionBasedPath_>")
+    with pytest.raises(FunctionBasedPathsError, match="not valid XML.*line 1"):
+        read_function_based_paths(broken)
+    assert not evaluates_natively(broken)
+
+
+# ---- posing the coordinates ---------------------------------------------------------------
+
+
+@dataclass
+class _Model:  # what native_geometry reads of an OsimModel
+    muscle_names: tuple[str, ...]
+    coordinates: dict[str, CoordinateInfo]
+
+
+def _coordinate(name, motion_type="rotational", default=0.0, locked=False, coupled=False):
+    return CoordinateInfo(
+        name=name,
+        joint="j",
+        joint_type="CustomJoint",
+        motion_type=motion_type,
+        default_value=default,
+        range=None,
+        locked=locked,
+        has_coupler_constraint=coupled,
+    )
+
+
+def _motion(labels, values, degrees=True, declared=True):
+    time = np.arange(len(values)) * 0.01
+    header = {"inDegrees": "yes" if degrees else "no"} if declared else {}
+    return StorageTable(
+        Path("motion.sto"), "m", labels, time, np.asarray(values, float), degrees, header
+    )
+
+
+def test_degrees_locked_and_absent_coordinates_are_posed_as_opensim_does(tmp_path):
+    """Rotational values in degrees are converted, translations not; a locked coordinate and one
+    absent from the motion take the model's default; full-path '/value' labels are read and
+    '/speed' columns ignored; moment arms are -dlMT/dq about the chosen coordinates only."""
+    file = _set_file(
+        tmp_path,
+        _path_xml("m1", ["q1", "tx"], C2),
+        _path_xml("m2", ["q2"], C1),
+        _path_xml("m3", ["q3"], C1),
+    )
+    model = _Model(
+        ("m1", "m2", "m3"),
+        {
+            "q1": _coordinate("q1"),
+            "tx": _coordinate("tx", "translational"),
+            "q2": _coordinate("q2", default=0.25, locked=True),
+            "q3": _coordinate("q3", default=-0.5),
+        },
+    )
+    q1_deg, tx_m = np.array([10.0, 20.0, 30.0]), np.array([0.1, 0.2, 0.3])
+    motion = _motion(
+        ["/jointset/j/q1/value", "/jointset/j/q1/speed", "tx", "q2"],
+        np.column_stack([q1_deg, [9.0, 9.0, 9.0], tx_m, [50.0, 60.0, 70.0]]),
+    )
+    geometry, reason = native_geometry(file, model, motion, ["q1", "tx"])
+    assert reason is None
+    assert geometry.muscle_names == ("m1", "m2", "m3")
+    q1 = np.radians(q1_deg)
+    m1 = PolynomialPath("m1", ("q1", "tx"), polynomial_exponents(2, 2), np.array(C2))
+    np.testing.assert_allclose(geometry.lengths_m[:, 0], m1.length_m(np.column_stack([q1, tx_m])))
+    slopes = m1.length_derivatives(np.column_stack([q1, tx_m]))
+    np.testing.assert_allclose(geometry.moment_arms_m[:, 0, 0], -slopes[:, 0])
+    np.testing.assert_allclose(geometry.moment_arms_m[:, 0, 1], -slopes[:, 1])
+    at = {"m2": 0.25, "m3": -0.5}  # locked q2 (the file's 50-70 deg ignored), absent q3
+    for m, name in ((1, "m2"), (2, "m3")):
+        expected = C1[0] + C1[1] * at[name] + C1[2] * at[name] ** 2
+        np.testing.assert_allclose(geometry.lengths_m[:, m], expected)
+    assert not geometry.moment_arms_m[:, 1:].any()  # m2 and m3 span no chosen coordinate
+
+
+def test_window_and_radians(tmp_path):
+    file = _set_file(tmp_path, _path_xml("m1", ["q1"], C1))
+    model = _Model(("m1",), {"q1": _coordinate("q1")})
+    q = np.linspace(-1.0, 1.0, 11)
+    motion = _motion(["q1"], q[:, None], degrees=False)
+    geometry, _ = native_geometry(file, model, motion, ["q1"], time_window_s=(0.02, 0.05))
+    np.testing.assert_allclose(geometry.time_s, [0.02, 0.03, 0.04, 0.05])
+    np.testing.assert_allclose(
+        geometry.lengths_m[:, 0], C1[0] + C1[1] * q[2:6] + C1[2] * q[2:6] ** 2
+    )
+
+
+def test_undeclared_degrees_are_refused_unless_the_configuration_says(tmp_path):
+    file = _set_file(tmp_path, _path_xml("m1", ["q1"], C1))
+    model = _Model(("m1",), {"q1": _coordinate("q1")})
+    motion = _motion(["q1"], [[10.0], [45.0], [80.0]], degrees=False, declared=False)
+    with pytest.raises(ValueError, match="no inDegrees line.*'q1' reaches 80.0") as caught:
+        native_geometry(file, model, motion, ["q1"])
+    assert "motion.sto" in str(caught.value)
+    geometry, _ = native_geometry(file, model, motion, ["q1"], motion_in_degrees=True)
+    q = np.radians([10.0, 45.0, 80.0])
+    np.testing.assert_allclose(geometry.lengths_m[:, 0], C1[0] + C1[1] * q + C1[2] * q**2)
+
+
+@pytest.mark.parametrize(
+    "model, chosen, reason",
+    [
+        (_Model(("m1", "m9"), {"q1": _coordinate("q1")}), ["q1"], "no function-based path.*m9"),
+        (_Model(("m1",), {"q1": _coordinate("q1", coupled=True)}), ["q0"], "unknown, locked"),
+        (
+            _Model(("m1",), {"q1": _coordinate("q1", coupled=True), "q0": _coordinate("q0")}),
+            ["q0"],
+            "'q1' follows a coupler",
+        ),
+        (
+            _Model(("m1",), {"q1": _coordinate("q1", "coupled"), "q0": _coordinate("q0")}),
+            ["q0"],
+            "motion type 'coupled'",
+        ),
+        (_Model(("m1",), {"q0": _coordinate("q0")}), ["q0"], "'q1' is not in the model"),
+        (
+            _Model(("m1",), {"q1": _coordinate("q1"), "q0": _coordinate("q0", locked=True)}),
+            ["q0"],
+            "chosen coordinate 'q0'",
+        ),
+    ],
+)
+def test_what_only_opensim_evaluates(tmp_path, model, chosen, reason):
+    file = _set_file(tmp_path, _path_xml("m1", ["q1"], C1))
+    motion = _motion(["q1", "q0"], [[1.0, 2.0], [3.0, 4.0]])
+    geometry, why = native_geometry(file, model, motion, chosen)
+    assert geometry is None
+    assert why is not None and re.search(reason, why), why
+
+
+# ---- the workflow --------------------------------------------------------------------------
+
+
+def _walk3d_config(shared_dir: Path, folder: Path, paths_file: Path | None = None, extra=""):
+    d = shared_dir / "data" / "rajagopal_walking_3d"
+    paths_file = paths_file or d / "subject_walk_scaled_FunctionBasedPathSet.xml"
+    path = folder / "walk3d.toml"
+    path.write_text(
+        f"model = '{d / 'subject_walk_scaled.osim'}'\n"
+        f"motion = '{d / 'coordinates_assembled.sto'}'\nmoments = '{d / 'id_walk.sto'}'\n"
+        f"function_based_paths = '{paths_file}'\n"
+        "coordinates = ['knee_angle_r', 'ankle_angle_r']\nwindow_s = [0.6, 0.8]\n"
+        f"cache_dir = '{folder / 'cache'}'\n{extra}"
+    )
+    return TrialConfig.from_toml(path)
+
+
+def test_no_opensim_process_for_polynomial_paths(shared_dir, tmp_path):
+    config = _walk3d_config(shared_dir, tmp_path)
+    assert prestart_muscle_analysis(config) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        trial = load_trial(config)
+    assert trial.metadata["geometry_source"].startswith("function-based paths")
+    assert trial.metadata["muscle_analysis_posed"]["evaluated"].startswith("polynomial")
+    assert "soleus_r" in trial.muscle_names and "soleus_l" not in trial.muscle_names
+    assert not (tmp_path / "cache").exists()  # nothing cached: nothing to cache
+
+
+def test_a_broken_set_is_a_trial_input_error_naming_the_file(shared_dir, tmp_path):
+    source = shared_dir / "data" / "rajagopal_walking_3d"
+    broken = tmp_path / "paths.xml"
+    shutil.copy(source / "subject_walk_scaled_FunctionBasedPathSet.xml", broken)
+    text = broken.read_text()
+    start = text.index("<coefficients>") + len("<coefficients>")
+    broken.write_text(text[:start] + text[start:].split(" ", 1)[1])  # one coefficient fewer
+    with pytest.raises(TrialInputError, match="'/forceset/addbrev_r' has 55 coefficient") as e:
+        load_trial(_walk3d_config(shared_dir, tmp_path, broken))
+    assert str(broken) in str(e.value)
+
+
+def test_opensim_can_be_asked_for(shared_dir, tmp_path, opensim_required):
+    config = _walk3d_config(
+        shared_dir, tmp_path, extra="function_based_paths_evaluation = 'opensim'\n"
+    )
+    worker = prestart_muscle_analysis(config)
+    assert worker is not None
+    worker.discard()
+
+
+def test_the_evaluation_setting_is_validated(shared_dir, tmp_path):
+    with pytest.raises(
+        TrialInputError,
+        match="field .function_based_paths_evaluation.: Input should be .auto. or .opensim.",
+    ):
+        _walk3d_config(shared_dir, tmp_path, extra="function_based_paths_evaluation = 'numpy'\n")
