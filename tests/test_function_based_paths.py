@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 import shutil
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from math import comb
 from pathlib import Path
 
@@ -162,12 +162,18 @@ def test_missing_and_malformed_files(tmp_path):
 class _Model:  # what native_geometry reads of an OsimModel
     muscle_names: tuple[str, ...]
     coordinates: dict[str, CoordinateInfo]
+    other_constraints: tuple[str, ...] = ()
+    disabled_muscles: tuple[str, ...] = ()
+    other_forces: dict[str, str] = field(default_factory=dict)
+    path: Path = Path("model.osim")
 
 
-def _coordinate(name, motion_type="rotational", default=0.0, locked=False, coupled=False):
+def _coordinate(
+    name, motion_type="rotational", default=0.0, locked=False, coupled=False, joint="j"
+):
     return CoordinateInfo(
         name=name,
-        joint="j",
+        joint=joint,
         joint_type="CustomJoint",
         motion_type=motion_type,
         default_value=default,
@@ -177,9 +183,9 @@ def _coordinate(name, motion_type="rotational", default=0.0, locked=False, coupl
     )
 
 
-def _motion(labels, values, degrees=True, declared=True):
+def _motion(labels, values, degrees=True, declared=True, key="inDegrees"):
     time = np.arange(len(values)) * 0.01
-    header = {"inDegrees": "yes" if degrees else "no"} if declared else {}
+    header = {key: "yes" if degrees else "no"} if declared else {}
     return StorageTable(
         Path("motion.sto"), "m", labels, time, np.asarray(values, float), degrees, header
     )
@@ -238,46 +244,110 @@ def test_window_and_radians(tmp_path):
 
 
 def test_undeclared_degrees_are_refused_unless_the_configuration_says(tmp_path):
+    """As OpenSim's worker: any posed rotational coordinate of the motion beyond 2 pi, whether a
+    path uses it or not."""
     file = _set_file(tmp_path, _path_xml("m1", ["q1"], C1))
-    model = _Model(("m1",), {"q1": _coordinate("q1")})
-    motion = _motion(["q1"], [[10.0], [45.0], [80.0]], degrees=False, declared=False)
-    with pytest.raises(ValueError, match="no inDegrees line.*'q1' reaches 80.0") as caught:
+    model = _Model(("m1",), {"q1": _coordinate("q1"), "q0": _coordinate("q0")})
+    values = [[0.1, 10.0], [0.2, 45.0], [0.3, 80.0]]
+    motion = _motion(["q1", "q0"], values, degrees=False, declared=False)
+    with pytest.raises(FunctionBasedPathsError, match="no inDegrees line.*'q0' reaches 80.0") as e:
         native_geometry(file, model, motion, ["q1"])
-    assert "motion.sto" in str(caught.value)
+    assert "motion.sto" in str(e.value)
+    geometry, _ = native_geometry(file, model, motion, ["q1"], motion_in_degrees=False)
+    q = np.array([0.1, 0.2, 0.3])
+    np.testing.assert_allclose(geometry.lengths_m[:, 0], C1[0] + C1[1] * q + C1[2] * q**2)
     geometry, _ = native_geometry(file, model, motion, ["q1"], motion_in_degrees=True)
-    q = np.radians([10.0, 45.0, 80.0])
+    q = np.radians(q)
     np.testing.assert_allclose(geometry.lengths_m[:, 0], C1[0] + C1[1] * q + C1[2] * q**2)
 
 
+def test_the_degrees_flag_is_read_in_any_case(tmp_path):  # as OpenSim's worker reads it
+    file = _set_file(tmp_path, _path_xml("m1", ["q1"], C1))
+    model = _Model(("m1",), {"q1": _coordinate("q1")})
+    motion = _motion(["q1"], [[90.0], [180.0]], degrees=False, key="InDegrees")
+    motion.header["InDegrees"] = "Yes"
+    geometry, _ = native_geometry(file, model, motion, ["q1"])
+    q = np.radians([90.0, 180.0])
+    np.testing.assert_allclose(geometry.lengths_m[:, 0], C1[0] + C1[1] * q + C1[2] * q**2)
+
+
+def test_paths_sharing_coordinates_keep_their_own_coefficients(tmp_path):
+    """Muscles whose paths share coordinates are evaluated together; each keeps its own result,
+    in the model's muscle order (here not the file's), and the first of two columns for one
+    coordinate (a plain and a full-path label) is the one read."""
+    other = [0.1, 0.02, -0.03, 0.04, 0.005, -0.006]
+    file = _set_file(
+        tmp_path,
+        _path_xml("m1", ["q1", "q2"], C2),
+        _path_xml("m3", ["q2"], C1),
+        _path_xml("m2", ["q1", "q2"], other),
+    )
+    model = _Model(("m2", "m3", "m1"), {"q1": _coordinate("q1"), "q2": _coordinate("q2")})
+    values = np.array([[0.3, -0.4, 9.0], [0.6, 0.1, 9.0], [-0.2, 0.8, 9.0]])
+    motion = _motion(["q1", "q2", "/jointset/j/q1/value"], values, degrees=False)
+    geometry, _ = native_geometry(file, model, motion, ["q2", "q1"])
+    q = values[:, :2]
+    table = polynomial_exponents(2, 2)
+    for m, coefficients in ((0, other), (2, C2)):
+        path = PolynomialPath("m", ("q1", "q2"), table, np.array(coefficients))
+        np.testing.assert_allclose(geometry.lengths_m[:, m], path.length_m(q), atol=1e-15)
+        slopes = path.length_derivatives(q)
+        np.testing.assert_allclose(geometry.moment_arms_m[:, m, 0], -slopes[:, 1], atol=1e-15)
+        np.testing.assert_allclose(geometry.moment_arms_m[:, m, 1], -slopes[:, 0], atol=1e-15)
+    q2 = values[:, 1]
+    np.testing.assert_allclose(geometry.lengths_m[:, 1], C1[0] + C1[1] * q2 + C1[2] * q2**2)
+
+
 @pytest.mark.parametrize(
-    "model, chosen, reason",
+    "model, reason",
     [
-        (_Model(("m1", "m9"), {"q1": _coordinate("q1")}), ["q1"], "no function-based path.*m9"),
-        (_Model(("m1",), {"q1": _coordinate("q1", coupled=True)}), ["q0"], "unknown, locked"),
+        (_Model(("m1", "m9"), {"q1": _coordinate("q1")}), "no function-based path.*m9"),
+        (_Model(("m9",), {"q1": _coordinate("q1")}), r"for \['m1'\], which the model does not"),
+        (_Model(("m1",), {"q1": _coordinate("q1", coupled=True)}), "'q1' follows a coupler"),
+        (_Model(("m1",), {"q1": _coordinate("q1", "coupled")}), "motion type 'coupled'"),
+        (_Model(("m1",), {"q0": _coordinate("q0")}), "'/jointset/j/q1' of 'm1' is not in"),
+        (_Model(("m1",), {"q1": _coordinate("q1", joint="k")}), "'/jointset/j/q1' of 'm1'"),
         (
-            _Model(("m1",), {"q1": _coordinate("q1", coupled=True), "q0": _coordinate("q0")}),
-            ["q0"],
-            "'q1' follows a coupler",
-        ),
-        (
-            _Model(("m1",), {"q1": _coordinate("q1", "coupled"), "q0": _coordinate("q0")}),
-            ["q0"],
-            "motion type 'coupled'",
-        ),
-        (_Model(("m1",), {"q0": _coordinate("q0")}), ["q0"], "'q1' is not in the model"),
-        (
-            _Model(("m1",), {"q1": _coordinate("q1"), "q0": _coordinate("q0", locked=True)}),
-            ["q0"],
-            "chosen coordinate 'q0'",
+            _Model(("m1",), {"q1": _coordinate("q1")}, other_constraints=("WeldConstraint w",)),
+            "other constraints \\(WeldConstraint w\\)",
         ),
     ],
 )
-def test_what_only_opensim_evaluates(tmp_path, model, chosen, reason):
+def test_what_only_opensim_evaluates(tmp_path, model, reason):
     file = _set_file(tmp_path, _path_xml("m1", ["q1"], C1))
-    motion = _motion(["q1", "q0"], [[1.0, 2.0], [3.0, 4.0]])
-    geometry, why = native_geometry(file, model, motion, chosen)
+    motion = _motion(["q1"], [[1.0], [3.0]])
+    geometry, why = native_geometry(file, model, motion, [])
     assert geometry is None
     assert why is not None and re.search(reason, why), why
+
+
+def test_moment_arm_functions_are_left_to_opensim(tmp_path):
+    path = _path_xml("m1", ["q1"], C1).replace(
+        "</FunctionBasedPath>",
+        "<moment_arm_functions><MultivariatePolynomialFunction/></moment_arm_functions>"
+        "</FunctionBasedPath>",
+    )
+    file = _set_file(tmp_path, path)
+    assert read_function_based_paths(file).other == {"/forceset/m1": "has moment_arm_functions"}
+    geometry, why = native_geometry(
+        file, _Model(("m1",), {"q1": _coordinate("q1")}), _motion(["q1"], [[1.0]]), ["q1"]
+    )
+    assert geometry is None and "moment_arm_functions" in why
+
+
+@pytest.mark.parametrize(
+    "coordinate, window, message",
+    [
+        (_coordinate("q1", locked=True), None, "'q1' is locked in model 'model.osim'"),
+        (_coordinate("q1", coupled=True), None, "'q1' of model 'model.osim' is the dependent"),
+        (_coordinate("q1"), (5.0, 6.0), r"no frames of motion.sto \(times 0..0.01 s\) lie in"),
+    ],
+)
+def test_what_opensim_refuses_too_is_an_error(tmp_path, coordinate, window, message):
+    file = _set_file(tmp_path, _path_xml("m1", ["q1"], C1))
+    model = _Model(("m1",), {"q1": coordinate})
+    with pytest.raises(FunctionBasedPathsError, match=message):
+        native_geometry(file, model, _motion(["q1"], [[1.0], [2.0]]), ["q1"], window)
 
 
 # ---- the workflow --------------------------------------------------------------------------
@@ -327,7 +397,30 @@ def test_opensim_can_be_asked_for(shared_dir, tmp_path, opensim_required):
     )
     worker = prestart_muscle_analysis(config)
     assert worker is not None
-    worker.discard()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        trial = load_trial(config, opensim_worker=worker)
+    assert trial.metadata["geometry_source"].startswith("muscle analysis (OpenSim)")
+    assert "function_based_paths_need_opensim" not in trial.metadata["muscle_analysis_posed"]
+
+
+def test_a_set_that_needs_opensim_gets_it(shared_dir, tmp_path, opensim_required):
+    """A set without a path for soleus_r: OpenSim replaces the other paths and keeps soleus_r's
+    geometric one; the trial's metadata says why OpenSim ran."""
+    source = shared_dir / "data" / "rajagopal_walking_3d"
+    partial = tmp_path / "paths.xml"
+    text = (source / "subject_walk_scaled_FunctionBasedPathSet.xml").read_text()
+    start = text.index('<FunctionBasedPath name="/forceset/soleus_r">')
+    end = text.index("</FunctionBasedPath>", start) + len("</FunctionBasedPath>")
+    partial.write_text(text[:start] + text[end:])
+    config = _walk3d_config(shared_dir, tmp_path, partial)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        trial = load_trial(config, opensim_worker=prestart_muscle_analysis(config))
+    assert trial.metadata["geometry_source"].startswith("muscle analysis (OpenSim)")
+    reason = trial.metadata["muscle_analysis_posed"]["function_based_paths_need_opensim"]
+    assert "no function-based path for muscle(s) ['soleus_r']" in reason
+    assert "soleus_r" in trial.muscle_names
 
 
 def test_the_evaluation_setting_is_validated(shared_dir, tmp_path):

@@ -117,6 +117,26 @@ def test_rajagopal_millard_defaults_and_coupler(shared_dir):
     assert beta.coupler_independent_coordinates == ("knee_angle_r",)
     assert beta.motion_type == "coupled"
     assert not model.coordinates["knee_angle_r"].has_coupler_constraint
+    assert model.other_constraints == ()  # only the two patella couplers
+
+
+def test_enforced_constraints_other_than_couplers_are_listed(tmp_path):
+    constraints = (
+        "<ConstraintSet><objects>"
+        '<CoordinateCouplerConstraint name="c"><isEnforced>true</isEnforced>'
+        "<dependent_coordinate_name>b</dependent_coordinate_name>"
+        "<independent_coordinate_names>a</independent_coordinate_names>"
+        "</CoordinateCouplerConstraint>"
+        '<PointOnLineConstraint name="loop"/>'
+        '<WeldConstraint name="off"><isEnforced>false</isEnforced></WeldConstraint>'
+        '<WeldConstraint name="old_off"><isDisabled>true</isDisabled></WeldConstraint>'
+        "</objects></ConstraintSet>"
+    )
+    text = _model_xml([_muscle_xml("Thelen2003Muscle", "m")]).replace(
+        "</ForceSet>", "</ForceSet>" + constraints
+    )
+    model = read_osim_model(_write(tmp_path, text))
+    assert model.other_constraints == ("PointOnLineConstraint loop",)
 
 
 # --- small models --------------------------------------------------------------------------

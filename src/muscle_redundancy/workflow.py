@@ -188,19 +188,16 @@ def prestart_muscle_analysis(config: TrialConfig | str | Path):
 
 
 def _start_geometry(
-    config: TrialConfig,
-    motion_time_s: np.ndarray,
-    moments_time_s: np.ndarray,
-    prestarted=None,
-    model=None,
-    motion=None,
+    config: TrialConfig, model, motion, moments_time_s: np.ndarray, prestarted=None
 ):
     """(pending, where, frame times, posed): the muscle geometry, read at once from a
-    MuscleAnalysis folder, evaluated here from a FunctionBasedPathSet of polynomials (given the
-    ``model`` and the ``motion`` table; see ``io.function_based_paths``), or computed by OpenSim
-    worker processes that run while the caller reads the other inputs; frame times: the motion
-    frames to spline a strided analysis onto (or None); posed: which frames OpenSim poses (for
-    the trial's metadata; None for a folder)."""
+    MuscleAnalysis folder, evaluated here from a FunctionBasedPathSet of polynomials (see
+    ``io.function_based_paths``), or computed by OpenSim worker processes that run while the
+    caller reads the other inputs; ``model``: the ``OsimModel``, ``motion``: the motion's
+    ``StorageTable``; frame times: the motion frames to spline a strided analysis onto (or
+    None); posed: which frames OpenSim poses or the paths are evaluated at, and how (for the
+    trial's metadata; None for a folder)."""
+    motion_time_s = motion.time_s
     from .io.muscle_analysis import (
         MuscleAnalysisError,
         PendingMuscleAnalysis,
@@ -226,9 +223,8 @@ def _start_geometry(
         return PendingMuscleAnalysis(geometry=geometry), where, None, None
 
     window, stride = analysis_frames(config, motion_time_s, moments_time_s)
-    native_allowed = config.function_based_paths_evaluation == "auto" and motion is not None
     needs_opensim = None
-    if config.function_based_paths is not None and native_allowed and model is not None:
+    if config.function_based_paths is not None and config.function_based_paths_evaluation == "auto":
         every_frame = config.model_copy(update={"muscle_analysis_max_rate_hz": None})
         native_window, _ = analysis_frames(every_frame, motion_time_s, moments_time_s)
         native, needs_opensim = _native_geometry(config, model, motion, native_window)
@@ -276,7 +272,7 @@ def _native_geometry(config: TrialConfig, model, motion, window):
             window,
             config.motion_in_degrees,
         )
-    except (FunctionBasedPathsError, ValueError) as error:
+    except FunctionBasedPathsError as error:
         raise TrialInputError(str(error)) from None
     if geometry is None:
         return None, reason
@@ -410,7 +406,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
     id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
     pending, where, frame_times, posed = _start_geometry(
-        config, motion.time_s, id_table.time_s, opensim_worker, model, motion
+        config, model, motion, id_table.time_s, opensim_worker
     )
     try:
         moments = _moment_columns(id_table, coords, config.moments)

@@ -13,7 +13,7 @@ OpenSim's path is
 with n the path's ``coordinate_paths`` in their order. Both are evaluated here in NumPy for
 all frames at once: no OpenSim process, no cache needed (80 muscles x 1131 frames of the
 Rajagopal walk in a few milliseconds), and the same numbers as OpenSim's worker to rounding
-(3e-16 m in length on that walk; tested against it).
+(4e-16 m in length, 7e-17 m in moment arms on that walk; tested to 1e-12 m).
 
 Coefficient order (OpenSim's ``MultivariatePolynomialFunction``, "ascending powers starting
 from the last independent component"): the exponent of q_1 is the outermost loop, that of q_n
@@ -41,11 +41,18 @@ from pathlib import Path
 import numpy as np
 
 from ..problem.muscle_geometry import MuscleGeometry
-from .opensim_worker import coordinate_name_of_label
+from .opensim_worker import (
+    coordinate_name_of_label,
+    degrees_without_declaration,
+    frames_in_window,
+    means_yes,
+)
 
 __all__ = [
+    "FunctionBasedPathSet",
     "FunctionBasedPathsError",
     "PolynomialPath",
+    "evaluates_natively",
     "monomials",
     "native_geometry",
     "polynomial_exponents",
@@ -54,7 +61,8 @@ __all__ = [
 
 
 class FunctionBasedPathsError(ValueError):
-    """A FunctionBasedPathSet file that cannot be read (the message names the file and path)."""
+    """A FunctionBasedPathSet file that cannot be read (the message names the file and path),
+    or a motion or choice of coordinates that OpenSim's muscle analysis refuses too."""
 
 
 def polynomial_exponents(dimension: int, order: int) -> np.ndarray:
@@ -99,12 +107,14 @@ class PolynomialPath:
     coordinates: the coordinate names, in argument order.
     exponents: (n_terms, n_coordinates) from :func:`polynomial_exponents`.
     coefficients: (n_terms,) in m per unit^k.
+    coordinate_paths: the coordinates as the file names them (``/jointset/<joint>/<name>``).
     """
 
     muscle: str
     coordinates: tuple[str, ...]
     exponents: np.ndarray
     coefficients: np.ndarray
+    coordinate_paths: tuple[str, ...] = ()
 
     def derivative_coefficients(self) -> np.ndarray:
         """(n_terms, n_coordinates): column j holds dP/dq_j in the same terms (the term with
@@ -166,9 +176,8 @@ def read_function_based_paths(path: str | os.PathLike) -> FunctionBasedPathSet:
         if not name:
             raise FunctionBasedPathsError(f"{where}: a FunctionBasedPath has no name")
         muscle = name.rstrip("/").split("/")[-1]
-        coordinates = tuple(
-            c.rstrip("/").split("/")[-1] for c in (elem.findtext("coordinate_paths") or "").split()
-        )
+        coordinate_paths = tuple((elem.findtext("coordinate_paths") or "").split())
+        coordinates = tuple(c.rstrip("/").split("/")[-1] for c in coordinate_paths)
         if not coordinates:
             raise FunctionBasedPathsError(f"{where}: path {name!r} has no coordinate_paths")
         extra = [
@@ -207,7 +216,9 @@ def read_function_based_paths(path: str | os.PathLike) -> FunctionBasedPathSet:
             )
         if muscle in paths:
             raise FunctionBasedPathsError(f"{where}: two paths for muscle {muscle!r}")
-        paths[muscle] = PolynomialPath(muscle, coordinates, exponents, coefficients)
+        paths[muscle] = PolynomialPath(
+            muscle, coordinates, exponents, coefficients, coordinate_paths
+        )
     return FunctionBasedPathSet(file, paths, other)
 
 
@@ -237,47 +248,81 @@ def native_geometry(
     ``time_window_s``: only frames within it (as the OpenSim worker selects them);
     ``motion_in_degrees``: overrides the motion's ``inDegrees`` header.
 
-    Raises :class:`FunctionBasedPathsError` for an unreadable set, and ValueError when the
-    motion has no ``inDegrees`` line but a rotational coordinate a path uses exceeds 2 pi (the
-    OpenSim worker's check: degrees read as radians give wrong lengths silently).
+    OpenSim is needed for: paths that are not such polynomials, an enabled muscle without a
+    path, a path for a force the model does not have or on a coordinate path it does not have,
+    a path coordinate that follows a coupler or is neither rotational nor translational, and
+    models with other enforced constraints (OpenSim's assembly moves the coordinates then).
+
+    Raises :class:`FunctionBasedPathsError` for an unreadable set, and for what OpenSim's
+    worker refuses too, with its messages: a chosen coordinate that is locked or follows a
+    coupler, no motion frame in the window, a motion without an ``inDegrees`` line whose
+    rotational coordinates exceed 2 pi (degrees read as radians give wrong lengths silently).
     """
     found = read_function_based_paths(function_based_paths)
     if found.other:
         name, what = next(iter(found.other.items()))
         return None, f"path {name!r} {what}"
+    forces = set(model.muscle_names) | set(model.disabled_muscles) | set(model.other_forces)
+    strangers = [m for m in found.paths if m not in forces]
+    if strangers:
+        return None, f"path(s) for {strangers[:5]}, which the model does not have"
     missing = [m for m in model.muscle_names if m not in found.paths]
     if missing:
         return None, f"no function-based path for muscle(s) {missing[:5]}"
+    if model.other_constraints:
+        return None, f"the model has other constraints ({', '.join(model.other_constraints[:3])})"
     infos = model.coordinates
-    for name in coordinates:  # the OpenSim worker's refusals, with its messages
+    where = f"model {str(model.path)!r}"
+    for name in coordinates:
         info = infos.get(name)
-        if info is None or info.locked or info.has_coupler_constraint:
-            return None, f"chosen coordinate {name!r} is unknown, locked or coupled"
-    used = dict.fromkeys(c for m in model.muscle_names for c in found.paths[m].coordinates)
-    for name in used:
-        info = infos.get(name)
-        if info is None:
-            return None, f"coordinate {name!r} is not in the model"
-        if info.has_coupler_constraint:
-            return None, f"coordinate {name!r} follows a coupler constraint"
-        if info.motion_type not in ("rotational", "translational"):
-            return None, f"coordinate {name!r} has motion type {info.motion_type!r}"
+        if info is not None and info.has_coupler_constraint:
+            raise FunctionBasedPathsError(
+                f"coordinate {name!r} of {where} is the dependent coordinate of a coordinate "
+                "coupler constraint; choose its independent coordinate instead"
+            )
+        if info is not None and info.locked:
+            raise FunctionBasedPathsError(f"coordinate {name!r} is locked in {where}")
+    used: dict[str, None] = {}
+    for muscle in model.muscle_names:
+        poly = found.paths[muscle]
+        for name, full in zip(poly.coordinates, poly.coordinate_paths, strict=True):
+            info = infos.get(name)
+            if info is None or full.rstrip("/") != f"/jointset/{info.joint}/{name}":
+                return None, f"coordinate path {full!r} of {muscle!r} is not in the model"
+            if info.has_coupler_constraint:
+                return None, f"coordinate {name!r} follows a coupler constraint"
+            if info.motion_type not in ("rotational", "translational"):
+                return None, f"coordinate {name!r} has motion type {info.motion_type!r}"
+            used[name] = None
 
     time = np.asarray(motion.time_s, dtype=float)
-    keep = np.ones(len(time), dtype=bool)
-    if time_window_s is not None:
-        t0, t1 = (float(t) for t in time_window_s)
-        eps = 1e-9 * max(1.0, abs(t1))
-        keep = (time >= t0 - eps) & (time <= t1 + eps)
+    keep = frames_in_window(time, time_window_s)
     if not keep.any():
-        return None, "no motion frames in the window"
+        t0, t1 = time_window_s
+        raise FunctionBasedPathsError(
+            f"no frames of {motion.path} (times {time[0]:g}..{time[-1]:g} s) lie in the time "
+            f"window [{t0:g}, {t1:g}] s"
+        )
     column_of: dict[str, int] = {}
     for j, label in enumerate(motion.labels):
         name = coordinate_name_of_label(label)
         if name is not None and name in infos and name not in column_of:
             column_of[name] = j
-    declared = motion.in_degrees_declared
-    in_degrees = motion_in_degrees if motion_in_degrees is not None else motion.in_degrees
+    header = {key.strip().lower(): value for key, value in motion.header.items()}
+    declared = header.get("indegrees")
+    if motion_in_degrees is not None:
+        in_degrees = motion_in_degrees
+    else:
+        in_degrees = declared is not None and means_yes(declared)
+        for name, j in column_of.items():  # every coordinate OpenSim's worker would pose
+            info = infos[name]
+            posed = not (info.locked or info.has_coupler_constraint)
+            if declared is None and info.is_angle and posed:
+                peak = float(np.nanmax(np.abs(motion.values[keep, j])))
+                if peak > 2 * math.pi:
+                    raise FunctionBasedPathsError(
+                        degrees_without_declaration(motion.path, name, peak)
+                    )
     values: dict[str, np.ndarray] = {}
     for name in used:
         info = infos[name]
@@ -285,15 +330,6 @@ def native_geometry(
             values[name] = np.full(int(keep.sum()), info.default_value)
             continue
         column = motion.values[keep, column_of[name]]
-        if info.is_angle and not declared and motion_in_degrees is None:
-            peak = float(np.nanmax(np.abs(column)))
-            if peak > 2 * math.pi:
-                raise ValueError(
-                    f"motion file {str(motion.path)!r} has no inDegrees line, and rotational "
-                    f"coordinate {name!r} reaches {peak:.1f}: that looks like degrees, not "
-                    "radians. Set motion_in_degrees = true (or false) in the configuration, "
-                    "or add 'inDegrees=yes' to the file's header"
-                )
         values[name] = column * (math.pi / 180.0) if (in_degrees and info.is_angle) else column
 
     muscles = model.muscle_names

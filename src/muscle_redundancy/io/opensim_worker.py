@@ -95,7 +95,7 @@ def read_motion(path: str) -> tuple[list[str], np.ndarray, bool]:
     for i, line in enumerate(lines):
         s = line.strip()
         if s.lower().startswith("indegrees"):
-            in_degrees = s.split("=", 1)[-1].strip().lower() in ("yes", "true", "1")
+            in_degrees = means_yes(s.split("=", 1)[-1])
         if s.lower() == "endheader":
             header_end = i
             break
@@ -126,6 +126,31 @@ def read_motion(path: str) -> tuple[list[str], np.ndarray, bool]:
     if labels[0].lower() != "time":
         raise WorkerError(f"motion file {path}: first column is {labels[0]!r}, expected 'time'")
     return labels[1:], data, in_degrees
+
+
+def means_yes(text: str) -> bool:
+    """A header flag's value (``inDegrees=yes``) read as true: yes, true or 1, any case."""
+    return text.strip().lower() in ("yes", "true", "1")
+
+
+def frames_in_window(times: np.ndarray, window: tuple[float, float] | None) -> np.ndarray:
+    """Mask of the frames with t0 <= t <= t1, to 1e-9 relative (all frames for None)."""
+    if window is None:
+        return np.ones(len(times), dtype=bool)
+    t0, t1 = window
+    eps = 1e-9 * max(1.0, abs(t1))
+    return (times >= t0 - eps) & (times <= t1 + eps)
+
+
+def degrees_without_declaration(motion_path, name: str, peak: float) -> str:
+    """The refusal of a motion without an ``inDegrees`` line whose rotational coordinate
+    ``name`` reaches ``peak`` > 2 pi (degrees read as radians give wrong lengths silently)."""
+    return (
+        f"motion file {motion_path} has no inDegrees line, and rotational coordinate "
+        f"{name!r} reaches {peak:.1f}: that looks like degrees, not radians. Set "
+        "motion_in_degrees = true (or false) in the configuration, or add 'inDegrees=yes' to "
+        "the file's header"
+    )
 
 
 def coordinate_name_of_label(label: str) -> str | None:
@@ -292,8 +317,7 @@ def analyze(
         raise WorkerError(f"motion file {motion_path}: time column is not increasing")
     if time_window is not None:
         t0, t1 = time_window
-        eps = 1e-9 * max(1.0, abs(t1))
-        keep &= (times >= t0 - eps) & (times <= t1 + eps)
+        keep &= frames_in_window(times, time_window)
         if not keep.any():
             raise WorkerError(
                 f"no frames of {motion_path} (times {times[0]:g}..{times[-1]:g} s) lie in the "
@@ -341,12 +365,8 @@ def analyze(
             and in_degrees_override is None
             and np.nanmax(np.abs(data[:, column_of[name]])) > 2 * math.pi
         ):
-            raise WorkerError(
-                f"motion file {motion_path} has no inDegrees line, and rotational coordinate "
-                f"{name!r} reaches {np.nanmax(np.abs(data[:, column_of[name]])):.1f}: that looks "
-                "like degrees, not radians. Set motion_in_degrees = true (or false) in the "
-                "configuration, or add 'inDegrees=yes' to the file's header"
-            )
+            peak = float(np.nanmax(np.abs(data[:, column_of[name]])))
+            raise WorkerError(degrees_without_declaration(motion_path, name, peak))
         scale = math.pi / 180.0 if (in_degrees and is_rotation) else 1.0
         set_list.append((coord, column_of[name], scale))
     values = np.array([data[:, col] * scale for (_, col, scale) in set_list], dtype=float).reshape(

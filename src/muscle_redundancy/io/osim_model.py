@@ -145,6 +145,8 @@ class OsimModel:
     other_forces: name -> type of the ForceSet objects that are not muscles.
     defaulted_properties: muscle name -> properties absent from the file that took OpenSim's
         default (pennation_angle_at_optimal 0, max_contraction_velocity 10).
+    other_constraints: the enforced constraints of the ConstraintSet other than coordinate
+        couplers, as 'Type name' (e.g. closed loops, which OpenSim's assembly satisfies).
     """
 
     path: Path
@@ -157,6 +159,7 @@ class OsimModel:
     disabled_muscles: tuple[str, ...] = ()
     other_forces: dict[str, str] = field(default_factory=dict)
     defaulted_properties: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    other_constraints: tuple[str, ...] = ()
 
     @property
     def muscle_names(self) -> tuple[str, ...]:
@@ -332,14 +335,29 @@ def _derive_motion_types(joint: ET.Element, names: list[str]) -> dict[str, str]:
     return dict.fromkeys(names, "unknown")
 
 
+def _is_enforced(constraint: ET.Element) -> bool:
+    """OpenSim 4's ``isEnforced`` (default true) and OpenSim 3's ``isDisabled``."""
+    enforced = _bool(constraint.findtext("isEnforced"))
+    disabled = _bool(constraint.findtext("isDisabled"))
+    return enforced is not False and disabled is not True
+
+
+def _other_constraints(root: ET.Element) -> tuple[str, ...]:
+    found = []
+    for constraint_set in root.iter("ConstraintSet"):
+        for objects in constraint_set.findall("objects"):
+            for constraint in objects:
+                if constraint.tag != "CoordinateCouplerConstraint" and _is_enforced(constraint):
+                    found.append(f"{constraint.tag} {constraint.get('name') or '<unnamed>'}")
+    return tuple(found)
+
+
 def _read_coordinates(root: ET.Element) -> dict[str, CoordinateInfo]:
     parents = {child: parent for parent in root.iter() for child in parent}
 
     couplers: dict[str, tuple[str, ...]] = {}
     for con in root.iter("CoordinateCouplerConstraint"):
-        enforced = _bool(con.findtext("isEnforced"))
-        disabled = _bool(con.findtext("isDisabled"))
-        if enforced is False or disabled is True:
+        if not _is_enforced(con):
             continue
         dep = (con.findtext("dependent_coordinate_name") or "").strip()
         if dep:
@@ -452,6 +470,7 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
         muscle_types=types,
         tendon_strain_at_one_norm_force=strains,
         coordinates=_read_coordinates(root),
+        other_constraints=_other_constraints(root),
         disabled_muscles=tuple(disabled),
         other_forces=others,
         defaulted_properties=defaulted,
