@@ -16,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from muscle_redundancy.cli import app
 from muscle_redundancy.io.config import TrialConfig
 from muscle_redundancy.io.function_based_paths import (
     FunctionBasedPathsError,
@@ -429,3 +431,29 @@ def test_the_evaluation_setting_is_validated(shared_dir, tmp_path):
         match="field .function_based_paths_evaluation.: Input should be .auto. or .opensim.",
     ):
         _walk3d_config(shared_dir, tmp_path, extra="function_based_paths_evaluation = 'numpy'\n")
+
+
+def _flat(result) -> str:
+    return " ".join(result.output.split())
+
+
+def test_mrs_inspect_tells_whether_opensim_is_needed(shared_dir, tmp_path):
+    runner = CliRunner()
+    walk = shared_dir / "data" / "rajagopal_walking_3d"
+    result = runner.invoke(
+        app, ["inspect", str(walk / "subject_walk_scaled_FunctionBasedPathSet.xml"), "--all"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "80 paths" in _flat(result) and "no OpenSim needed" in _flat(result)
+    assert "soleus_r" in result.output and "knee_angle_r" in result.output
+    constant = "<Constant><value>0.3</value></Constant>"
+    mixed = _set_file(
+        tmp_path, _path_xml("m1", ["q1"], C1), _path_xml("m2", ["q1"], [], function=constant)
+    )
+    result = runner.invoke(app, ["inspect", str(mixed)])
+    assert result.exit_code == 0, result.output
+    assert "1 polynomial, 1 other (these need OpenSim's" in _flat(result)
+    broken = _set_file(tmp_path, _path_xml("m1", ["q1"], C1[:2]))
+    result = runner.invoke(app, ["inspect", str(broken)])
+    assert result.exit_code == 2
+    assert "'/forceset/m1' has 2 coefficient" in _flat(result)

@@ -275,10 +275,13 @@ def solve_command(
 
 @app.command("inspect")
 def inspect_command(
-    file: Path = typer.Argument(..., help="an .osim model or a .sto/.mot table"),
-    all_rows: bool = typer.Option(False, "--all", help="list every muscle/column"),
+    file: Path = typer.Argument(
+        ..., help="an .osim model, a .sto/.mot table or a FunctionBasedPathSet .xml"
+    ),
+    all_rows: bool = typer.Option(False, "--all", help="list every muscle/column/path"),
 ) -> None:
-    """Summarize an .osim model (muscles, types, coordinates) or a .sto/.mot table."""
+    """Summarize an .osim model (muscles, types, coordinates), a .sto/.mot table or a
+    FunctionBasedPathSet .xml (its paths, and whether OpenSim is needed to evaluate them)."""
     import warnings
 
     if not file.is_file():
@@ -302,8 +305,55 @@ def inspect_command(
         except StorageError as error:
             raise _fail(str(error)) from None
         _inspect_table(table, all_rows)
+    elif suffix == ".xml":
+        from .io.function_based_paths import FunctionBasedPathsError, read_function_based_paths
+
+        try:
+            found = read_function_based_paths(file)
+        except FunctionBasedPathsError as error:
+            raise _fail(str(error)) from None
+        _inspect_paths(found, all_rows)
     else:
-        raise _fail(f"{file}: unknown kind of file; give an .osim, .sto or .mot file")
+        raise _fail(
+            f"{file}: unknown kind of file; give an .osim, .sto, .mot or FunctionBasedPathSet "
+            ".xml file"
+        )
+
+
+def _inspect_paths(found, all_rows: bool) -> None:
+    from collections import Counter
+
+    total = len(found.paths) + len(found.other)
+    console.print(f"[bold]FunctionBasedPathSet[/bold] ({escape(str(found.path))}): {total} paths")
+    if found.other:
+        console.print(
+            f"{len(found.paths)} polynomial, {len(found.other)} other (these need OpenSim's "
+            "muscle analysis: "
+            + escape(", ".join(f"{name} {what}" for name, what in list(found.other.items())[:3]))
+            + (", ..." if len(found.other) > 3 else "")
+            + ")"
+        )
+    else:
+        console.print(
+            "all polynomials of the coordinates: evaluated by this package, no OpenSim needed "
+            "(unless the model has a muscle without a path, or constraints other than couplers)"
+        )
+    groups = Counter(path.coordinates for path in found.paths.values())
+    table = Table(title="coordinates of the polynomial paths")
+    for column in ("coordinates", "paths", "orders"):
+        table.add_column(column)
+    for coordinates, count in groups.most_common():
+        orders = sorted(
+            {
+                int(p.exponents.sum(axis=1).max())
+                for p in found.paths.values()
+                if p.coordinates == coordinates
+            }
+        )
+        table.add_row(", ".join(coordinates), str(count), ", ".join(map(str, orders)))
+    console.print(table)
+    if all_rows:
+        console.print("paths: " + ", ".join(found.paths))
 
 
 def _inspect_model(model, all_rows: bool) -> None:
