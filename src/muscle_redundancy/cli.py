@@ -321,8 +321,6 @@ def inspect_command(
 
 
 def _inspect_paths(found, all_rows: bool) -> None:
-    from collections import Counter
-
     total = len(found.paths) + len(found.other)
     console.print(f"[bold]FunctionBasedPathSet[/bold] ({escape(str(found.path))}): {total} paths")
     if found.other:
@@ -338,19 +336,15 @@ def _inspect_paths(found, all_rows: bool) -> None:
             "all polynomials of the coordinates: evaluated by this package, no OpenSim needed "
             "(unless the model has a muscle without a path, or constraints other than couplers)"
         )
-    groups = Counter(path.coordinates for path in found.paths.values())
+    groups: dict[tuple[str, ...], list] = {}
+    for path in found.paths.values():
+        groups.setdefault(path.coordinates, []).append(path)
     table = Table(title="coordinates of the polynomial paths")
     for column in ("coordinates", "paths", "orders"):
         table.add_column(column)
-    for coordinates, count in groups.most_common():
-        orders = sorted(
-            {
-                int(p.exponents.sum(axis=1).max())
-                for p in found.paths.values()
-                if p.coordinates == coordinates
-            }
-        )
-        table.add_row(", ".join(coordinates), str(count), ", ".join(map(str, orders)))
+    for coordinates, paths in sorted(groups.items(), key=lambda item: -len(item[1])):
+        orders = sorted({int(p.exponents.sum(axis=1).max()) for p in paths})
+        table.add_row(", ".join(coordinates), str(len(paths)), ", ".join(map(str, orders)))
     console.print(table)
     if all_rows:
         console.print("paths: " + ", ".join(found.paths))

@@ -32,6 +32,7 @@ caller runs OpenSim as before.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import xml.etree.ElementTree as ET
@@ -46,6 +47,7 @@ from .opensim_worker import (
     degrees_without_declaration,
     frames_in_window,
     means_yes,
+    no_frames_in_window,
 )
 
 __all__ = [
@@ -149,18 +151,26 @@ class FunctionBasedPathSet:
 
 
 def read_function_based_paths(path: str | os.PathLike) -> FunctionBasedPathSet:
-    """Read a FunctionBasedPathSet ``.xml`` (see the module docstring).
+    """Read a FunctionBasedPathSet ``.xml`` (see the module docstring). A file whose content
+    was parsed before gives the same (shared: do not modify it) set again.
 
     Raises :class:`FunctionBasedPathsError` naming the file (and the path) for a missing file,
     malformed XML, a path without a name or coordinates, a polynomial with a non-numeric
     dimension, order or coefficient, or a coefficient count that does not match them.
     """
     file = Path(path)
-    where = f"function-based path file {str(file)!r}"
     if not file.is_file():
-        raise FunctionBasedPathsError(f"{where} does not exist; check 'function_based_paths'")
+        raise FunctionBasedPathsError(
+            f"function-based path file {str(file)!r} does not exist; check 'function_based_paths'"
+        )
+    return _parse(file, file.read_bytes())
+
+
+@functools.lru_cache(maxsize=8)
+def _parse(file: Path, content: bytes) -> FunctionBasedPathSet:
+    where = f"function-based path file {str(file)!r}"
     try:
-        root = ET.parse(file).getroot()
+        root = ET.fromstring(content)
     except ET.ParseError as error:
         raise FunctionBasedPathsError(f"{where} is not valid XML ({error})") from None
     paths: dict[str, PolynomialPath] = {}
@@ -298,11 +308,7 @@ def native_geometry(
     time = np.asarray(motion.time_s, dtype=float)
     keep = frames_in_window(time, time_window_s)
     if not keep.any():
-        t0, t1 = time_window_s
-        raise FunctionBasedPathsError(
-            f"no frames of {motion.path} (times {time[0]:g}..{time[-1]:g} s) lie in the time "
-            f"window [{t0:g}, {t1:g}] s"
-        )
+        raise FunctionBasedPathsError(no_frames_in_window(motion.path, time, time_window_s))
     column_of: dict[str, int] = {}
     for j, label in enumerate(motion.labels):
         name = coordinate_name_of_label(label)
@@ -312,12 +318,13 @@ def native_geometry(
     declared = header.get("indegrees")
     if motion_in_degrees is not None:
         in_degrees = motion_in_degrees
+    elif declared is not None:
+        in_degrees = means_yes(declared)
     else:
-        in_degrees = declared is not None and means_yes(declared)
+        in_degrees = False
         for name, j in column_of.items():  # every coordinate OpenSim's worker would pose
             info = infos[name]
-            posed = not (info.locked or info.has_coupler_constraint)
-            if declared is None and info.is_angle and posed:
+            if info.is_angle and not (info.locked or info.has_coupler_constraint):
                 peak = float(np.nanmax(np.abs(motion.values[keep, j])))
                 if peak > 2 * math.pi:
                     raise FunctionBasedPathsError(

@@ -142,6 +142,14 @@ def frames_in_window(times: np.ndarray, window: tuple[float, float] | None) -> n
     return (times >= t0 - eps) & (times <= t1 + eps)
 
 
+def no_frames_in_window(motion_path, times: np.ndarray, window: tuple[float, float]) -> str:
+    """The refusal of a time window that holds no frame of the motion."""
+    return (
+        f"no frames of {motion_path} (times {times[0]:g}..{times[-1]:g} s) lie in the time "
+        f"window [{window[0]:g}, {window[1]:g}] s"
+    )
+
+
 def degrees_without_declaration(motion_path, name: str, peak: float) -> str:
     """The refusal of a motion without an ``inDegrees`` line whose rotational coordinate
     ``name`` reaches ``peak`` > 2 pi (degrees read as radians give wrong lengths silently)."""
@@ -316,13 +324,9 @@ def analyze(
     if not np.all(np.diff(times[keep]) > 0):
         raise WorkerError(f"motion file {motion_path}: time column is not increasing")
     if time_window is not None:
-        t0, t1 = time_window
         keep &= frames_in_window(times, time_window)
         if not keep.any():
-            raise WorkerError(
-                f"no frames of {motion_path} (times {times[0]:g}..{times[-1]:g} s) lie in the "
-                f"time window [{t0:g}, {t1:g}] s"
-            )
+            raise WorkerError(no_frames_in_window(motion_path, times, time_window))
     selected = np.flatnonzero(keep)
     if not len(selected):
         raise WorkerError(f"motion file {motion_path} has no frames")
