@@ -29,7 +29,7 @@ from muscle_redundancy.io.function_based_paths import (
     read_function_based_paths,
 )
 from muscle_redundancy.io.osim_model import CoordinateInfo
-from muscle_redundancy.io.storage import StorageTable
+from muscle_redundancy.io.storage import StorageTable, read_storage
 from muscle_redundancy.workflow import TrialInputError, load_trial, prestart_muscle_analysis
 
 
@@ -185,9 +185,9 @@ def _coordinate(
     )
 
 
-def _motion(labels, values, degrees=True, declared=True, key="inDegrees"):
+def _motion(labels, values, degrees=True, declared=True):
     time = np.arange(len(values)) * 0.01
-    header = {key: "yes" if degrees else "no"} if declared else {}
+    header = {"inDegrees": "yes" if degrees else "no"} if declared else {}
     return StorageTable(
         Path("motion.sto"), "m", labels, time, np.asarray(values, float), degrees, header
     )
@@ -266,9 +266,9 @@ def test_undeclared_degrees_are_refused_unless_the_configuration_says(tmp_path):
 def test_the_degrees_flag_is_read_in_any_case(tmp_path):  # as OpenSim's worker reads it
     file = _set_file(tmp_path, _path_xml("m1", ["q1"], C1))
     model = _Model(("m1",), {"q1": _coordinate("q1")})
-    motion = _motion(["q1"], [[90.0], [180.0]], degrees=False, key="InDegrees")
-    motion.header["InDegrees"] = "Yes"
-    geometry, _ = native_geometry(file, model, motion, ["q1"])
+    sto = tmp_path / "motion.sto"
+    sto.write_text("motion\nInDegrees=Yes\nendheader\ntime\tq1\n0\t90\n0.01\t180\n")
+    geometry, _ = native_geometry(file, model, read_storage(sto), ["q1"])
     q = np.radians([90.0, 180.0])
     np.testing.assert_allclose(geometry.lengths_m[:, 0], C1[0] + C1[1] * q + C1[2] * q**2)
 

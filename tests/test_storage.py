@@ -39,6 +39,21 @@ def _write(tmp_path, text, name="table.sto"):
     return path
 
 
+@pytest.mark.parametrize(
+    "line, degrees, declared",
+    [
+        ("inDegrees=yes", True, True),
+        ("InDegrees=Yes", True, True),
+        ("INDEGREES=no", False, True),
+        ("", False, False),
+    ],
+)
+def test_the_degrees_flag_is_read_in_any_case(tmp_path, line, degrees, declared):
+    """As OpenSim's worker reads it: the key and its value in any case."""
+    table = read_storage(_write(tmp_path, GOOD_V1.replace("inDegrees=yes", line)))
+    assert (table.in_degrees, table.in_degrees_declared) == (degrees, declared)
+
+
 # --- real shared files ---------------------------------------------------------------------
 
 

@@ -46,7 +46,6 @@ from .opensim_worker import (
     coordinate_name_of_label,
     degrees_without_declaration,
     frames_in_window,
-    means_yes,
     no_frames_in_window,
 )
 
@@ -314,12 +313,10 @@ def native_geometry(
         name = coordinate_name_of_label(label)
         if name is not None and name in infos and name not in column_of:
             column_of[name] = j
-    header = {key.strip().lower(): value for key, value in motion.header.items()}
-    declared = header.get("indegrees")
     if motion_in_degrees is not None:
         in_degrees = motion_in_degrees
-    elif declared is not None:
-        in_degrees = means_yes(declared)
+    elif motion.in_degrees_declared:
+        in_degrees = motion.in_degrees
     else:
         in_degrees = False
         for name, j in column_of.items():  # every coordinate OpenSim's worker would pose

@@ -92,7 +92,8 @@ class StorageTable:
     labels: the column labels as in the file, without ``time``.
     time_s: (n_times,) strictly increasing time stamps.
     values: (n_times, n_columns) the data, in the order of ``labels``.
-    in_degrees: ``inDegrees=yes`` in the header (angles in degrees); False if absent.
+    in_degrees: ``inDegrees=yes`` in the header, key in any case (angles in degrees); False if
+        absent.
     header: the ``key=value`` header lines, as strings.
     notes: the free text header lines (other than the name line).
     """
@@ -121,8 +122,9 @@ class StorageTable:
 
     @property
     def in_degrees_declared(self) -> bool:
-        """Whether the header says ``inDegrees`` at all (if not, ``in_degrees`` is a default)."""
-        return "inDegrees" in self.header
+        """Whether the header says ``inDegrees`` at all, in any case, as OpenSim's worker reads
+        it (if not, ``in_degrees`` is a default)."""
+        return _in_degrees_key(self.header) is not None
 
     @property
     def short_labels(self) -> tuple[str, ...]:
@@ -178,6 +180,11 @@ class StorageTable:
 
 
 _NAN_TOKENS = ("nan", "-nan", "+nan", "-nan(ind)", "nan(ind)", "1.#qnan", "-1.#ind", "1.#ind")
+
+
+def _in_degrees_key(header: dict[str, str]) -> str | None:
+    """The header's ``inDegrees`` key as the file spells it (any case), or None."""
+    return next((key for key in header if key.lower() == "indegrees"), None)
 
 
 def _parse_float(token: str) -> float:
@@ -251,7 +258,8 @@ def read_storage(
             notes.append(line)
     if name is None:
         name = path.stem
-    in_degrees = header.get("inDegrees", "no").strip().lower() in ("yes", "true", "1")
+    declared = _in_degrees_key(header)
+    in_degrees = declared is not None and header[declared].lower() in ("yes", "true", "1")
 
     # Label line: first non-blank line after endheader.
     label_i = next((i for i in range(end + 1, len(lines)) if lines[i].strip()), None)
