@@ -167,6 +167,13 @@ def _frames_in(time_s: np.ndarray, window) -> int:
     return int(np.count_nonzero((time_s >= window[0] - 1e-9) & (time_s <= window[1] + 1e-9)))
 
 
+def _paths_may_be_evaluated_here(config: TrialConfig) -> bool:
+    """Whether the trial has function-based paths that this package may evaluate itself."""
+    return config.function_based_paths is not None and (
+        config.function_based_paths_evaluation == "auto"
+    )
+
+
 def prestart_muscle_analysis(config: TrialConfig | str | Path):
     """An OpenSim worker started now for this trial's muscle analysis (a ``PrestartedWorker``
     for ``load_trial``/``solve_config``'s ``opensim_worker``), or None when the trial reads a
@@ -177,7 +184,7 @@ def prestart_muscle_analysis(config: TrialConfig | str | Path):
     config = _as_config(config)
     if config.muscle_analysis is not None or not Path(config.model).is_file():
         return None
-    if config.function_based_paths is not None and config.function_based_paths_evaluation == "auto":
+    if _paths_may_be_evaluated_here(config):
         from .io.function_based_paths import evaluates_natively
 
         if evaluates_natively(config.function_based_paths):
@@ -224,7 +231,7 @@ def _start_geometry(
 
     window, stride = analysis_frames(config, motion_time_s, moments_time_s)
     needs_opensim = None
-    if config.function_based_paths is not None and config.function_based_paths_evaluation == "auto":
+    if _paths_may_be_evaluated_here(config):
         every_frame = config.model_copy(update={"muscle_analysis_max_rate_hz": None})
         native_window, _ = analysis_frames(every_frame, motion_time_s, moments_time_s)
         native, needs_opensim = _native_geometry(config, model, motion, native_window)
