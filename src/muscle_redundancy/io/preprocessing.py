@@ -1,11 +1,12 @@
 """Preparing measured inputs for a solve: low-pass filtering, resampling onto common times,
 automatic muscle selection and per-muscle parameter overrides.
 
-Filtering is a zero-phase Butterworth low-pass (``scipy.signal.butter`` as second-order
-sections, applied forward and backward with ``sosfiltfilt``), 6 Hz by default as in the authors'
-MATLAB solver. Because the filter runs twice, the effective order is twice the designed order and
-the cutoff is where the combined gain is 0.5 (-6 dB) rather than -3 dB. The filter needs uniform
-sampling; unevenly sampled signals are first resampled onto a uniform grid of the median step.
+Filtering is a zero-phase Butterworth low-pass (second-order sections applied forward and
+backward: ``scipy.signal.butter`` with ``sosfiltfilt``, computed in :mod:`.butterworth` without
+importing ``scipy.signal``), 6 Hz by default as in the authors' MATLAB solver. Because the
+filter runs twice, the effective order is twice the designed order and the cutoff is where the
+combined gain is 0.5 (-6 dB) rather than -3 dB. The filter needs uniform sampling; unevenly
+sampled signals are first resampled onto a uniform grid of the median step.
 
 Nothing here imports casadi or opensim.
 """
@@ -19,6 +20,7 @@ from dataclasses import fields
 
 import numpy as np
 
+from muscle_redundancy.io.butterworth import padding_samples, zero_phase_lowpass
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 from muscle_redundancy.problem.muscles import Muscle
 
@@ -88,16 +90,13 @@ def lowpass(
             f"Nyquist frequency {nyquist:g} Hz of the data (sampled at {fs:g} Hz); lower the "
             "cutoff or switch the filter off"
         )
-    from scipy.signal import butter, sosfiltfilt  # imported here: 0.4-1.3 s at import time
-
-    sos = butter(order, cutoff_hz / nyquist, btype="low", output="sos")
-    padlen = 3 * (2 * len(sos) + 1)
+    padlen = padding_samples(order)
     if time.size <= padlen:
         raise TrialInputError(
             f"cannot filter the {what}: {time.size} samples, the order-{order} filter needs "
             f"more than {padlen}; use more data, a lower order, or switch the filter off"
         )
-    return sosfiltfilt(sos, data, axis=0)
+    return zero_phase_lowpass(data, order, cutoff_hz / nyquist)
 
 
 def resample(
