@@ -138,3 +138,26 @@ def test_an_error_of_this_process_is_raised(solution, tmp_path):
     tables = solution_files.solution_tables(solution)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         solution_files.write_tables(folder, solution.time_s, tables, {}, parallel=True)
+
+
+@pytest.mark.skipif(os.name != "posix", reason="file modes and the umask are POSIX")
+def test_result_files_are_readable_by_others_as_the_umask_allows(solution, tmp_path):
+    """Written through temporary files, yet with the permissions a plain open() gives, not
+    mkstemp's owner-only 0600 (colleagues on a shared file system must read the results)."""
+    from muscle_redundancy.batch import BatchSummary
+    from muscle_redundancy.io.solution_files import write_solution
+
+    previous = os.umask(0o022)
+    try:
+        folder = write_solution(solution, tmp_path / "results")
+        summary = BatchSummary(rows=[], output_root=tmp_path, wall_time_s=0.0)
+        written = [*folder.iterdir(), *summary.write()]
+        os.umask(0o077)
+        private = storage.write_storage(tmp_path / "private.sto", [0.0, 1.0], {"a": [0.0, 1.0]})
+    finally:
+        os.umask(previous)
+    assert any(p.suffix == ".sto" for p in written) and any(p.suffix == ".csv" for p in written)
+    for path in written:
+        assert path.stat().st_mode & 0o777 == 0o644, path.name
+    assert folder.stat().st_mode & 0o777 == 0o755
+    assert private.stat().st_mode & 0o777 == 0o600  # a stricter umask is respected

@@ -89,6 +89,7 @@ from pathlib import Path
 from typing import Any
 
 from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
+from .io.storage import create_temporary_file
 from .parallelism import in_daemonic_process
 from .problem.formulation import Formulation
 
@@ -820,19 +821,17 @@ class BatchSummary:
         folder = Path(folder) if folder is not None else self.output_root
         folder.mkdir(parents=True, exist_ok=True)
         csv_path, json_path = folder / SUMMARY_CSV, folder / SUMMARY_JSON
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".batch_summary.", suffix=".csv")
+        fd, tmp = create_temporary_file(folder, ".batch_summary.", ".csv")
         with os.fdopen(fd, "w", newline="", encoding="utf-8") as handle:
             writer = csv.DictWriter(handle, fieldnames=list(COLUMNS), extrasaction="ignore")
             writer.writeheader()
             for r in self.rows:
                 writer.writerow({c: ("" if r.get(c) is None else r.get(c)) for c in COLUMNS})
         os.replace(tmp, csv_path)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".batch_summary.", suffix=".json")
+        fd, tmp = create_temporary_file(folder, ".batch_summary.", ".json")
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
             json.dump(self.to_dict(), handle, indent=2, default=str)
         os.replace(tmp, json_path)
-        for path in (csv_path, json_path):
-            os.chmod(path, 0o644)
         self.csv_path, self.json_path = csv_path, json_path
         return csv_path, json_path
 

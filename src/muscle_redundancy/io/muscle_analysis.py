@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from muscle_redundancy.io.storage import create_temporary_file
 from muscle_redundancy.parallelism import available_cpus, in_daemonic_process
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 
@@ -521,7 +522,7 @@ def _store(result: Path, cached: Path) -> None:
     part = None
     try:
         cached.parent.mkdir(parents=True, exist_ok=True)
-        fd, part = tempfile.mkstemp(dir=cached.parent, prefix=".part-", suffix=".npz")
+        fd, part = create_temporary_file(cached.parent, ".part-", ".npz")
         os.close(fd)
         shutil.copyfile(result, part)
         os.replace(part, cached)

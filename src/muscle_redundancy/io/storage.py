@@ -26,7 +26,7 @@ from __future__ import annotations
 import difflib
 import math
 import os
-import tempfile
+import secrets
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -433,6 +433,23 @@ class ColumnFormatter:
         return list(map("\t".join, zip(*columns, strict=True)))
 
 
+def create_temporary_file(
+    directory: str | os.PathLike, prefix: str, suffix: str
+) -> tuple[int, str]:
+    """A new file in ``directory`` that no other call has opened (like ``tempfile.mkstemp``),
+    with the permissions a plain ``open`` gives (0666 less the umask), not mkstemp's owner-only
+    0600: it becomes a result file that colleagues on a shared file system must be able to
+    read. Returns the open descriptor (binary, for writing) and the path."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    for _ in range(100):
+        name = os.path.join(directory, f"{prefix}{secrets.token_hex(8)}{suffix}")
+        try:
+            return os.open(name, flags, 0o666), name
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"could not create a temporary file in {directory}")
+
+
 def _temporary_prefix(path: Path) -> str:
     return f".{path.name}."
 
@@ -561,9 +578,7 @@ def write_storage(
     out += (formatter or ColumnFormatter()).rows(time, values.reshape(time.size, -1))
     payload = "\n".join(out) + "\n"
 
-    fd, tmp_name = tempfile.mkstemp(
-        prefix=_temporary_prefix(path), suffix=_TEMPORARY_SUFFIX, dir=path.parent
-    )
+    fd, tmp_name = create_temporary_file(path.parent, _temporary_prefix(path), _TEMPORARY_SUFFIX)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
             handle.write(payload)
