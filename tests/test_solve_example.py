@@ -294,3 +294,34 @@ def test_reserve_control_limit_bounds_the_reserves(example):
         dynamic = solve(example.trial, settings)
         assert dynamic.max_reserve_torque_Nm <= limit + 1e-6
         assert "ipopt_time_s" in dynamic.info and dynamic.info["ipopt_time_s"]
+
+
+def test_the_padding_added_is_recorded_and_short_padding_is_noted(example):
+    """The CLI notes an end padded by less than 50 ms: the data end there, or the padding's
+    samples span less time (1 kHz data, 5 samples: 5 ms), with the samples that would do."""
+    from dataclasses import replace
+
+    from muscle_redundancy.cli import edge_notes
+    from muscle_redundancy.transcription.nlp import build_nlp
+
+    settings = Settings(transcription="trapezoidal", mesh_intervals=40)
+    assert build_nlp(example.trial, settings).padding_added_samples == (5, 5)
+    unpadded = replace(example.trial, window_s=(float(example.trial.time_s[0]), 1.0))
+    assert build_nlp(unpadded, settings).padding_added_samples == (0, 5)
+
+    window = [0.5, 1.5]
+    at_100_hz = {"window_s": window, "padded_window_s": [0.45, 1.55],
+                 "padding_added_samples": [5, 5]}
+    assert edge_notes(at_100_hz, 5) == []
+    at_1_khz = dict(at_100_hz, padded_window_s=[0.495, 1.505])
+    (note,) = edge_notes(at_1_khz, 5)
+    assert "padded by only 5 ms at its start and end" in note
+    assert "settings.padding_samples = 50 pads 50 ms" in note
+    data_end = dict(at_100_hz, padded_window_s=[0.5, 1.52], padding_added_samples=[0, 2])
+    (note,) = edge_notes(data_end, 5)
+    assert "could not be padded (fully) at its start and end (the data end there)" in note
+    both = dict(at_100_hz, padded_window_s=[0.5, 1.505], padding_added_samples=[0, 5])
+    first, second = edge_notes(both, 5)
+    assert "at its start (the data end there)" in first and "5 ms at its end" in second
+    assert edge_notes(at_1_khz, 0) == []  # no padding asked for, none noted
+    assert edge_notes({"window_s": window, "padded_window_s": [0.495, 1.505]}, 5)  # older info

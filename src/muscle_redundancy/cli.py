@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -101,6 +102,49 @@ def _split_names(values: list[str] | None) -> list[str] | None:
         return None
     names = [n.strip() for v in values for n in v.split(",") if n.strip()]
     return names or None
+
+
+#: how far the free initial / final state shapes the results (activation dynamics)
+EDGE_EFFECT_S = 0.05
+
+
+def edge_notes(info: dict, padding_samples: int) -> list[str]:
+    """Notes for the ends of the window padded by less than :data:`EDGE_EFFECT_S`, where the
+    free initial / final state shapes the results: the data end there, or the padding's samples
+    span less time than that (high sampling rates). None when no padding was asked for."""
+    padded, window = info.get("padded_window_s"), info.get("window_s")
+    added = info.get("padding_added_samples")
+    if not (padded and window) or padding_samples <= 0:
+        return []
+    notes, unreachable, short = [], [], []
+    for index, side, padding_s in (
+        (0, "start", window[0] - padded[0]),
+        (1, "end", padded[1] - window[1]),
+    ):
+        if padding_s >= EDGE_EFFECT_S - 1e-9:
+            continue
+        samples = added[index] if added else None
+        if padding_s < 1e-9 or (samples is not None and samples < padding_samples):
+            unreachable.append(side)
+        else:
+            short.append((side, padding_s, samples or padding_samples))
+    if unreachable:
+        notes.append(
+            f"the window could not be padded (fully) at its {' and '.join(unreachable)} (the "
+            f"data end there), so results within about {EDGE_EFFECT_S * 1000:.0f} ms of it are "
+            "affected by the free initial/final state"
+        )
+    if short:
+        _, padding_s, samples = min(short, key=lambda item: item[1])
+        needed = math.ceil(samples * EDGE_EFFECT_S / padding_s - 1e-9)
+        sides = " and ".join(side for side, _, _ in short)
+        notes.append(
+            f"the window is padded by only {padding_s * 1000:.3g} ms at its {sides} "
+            f"(padding_samples = {padding_samples} at these data's sampling), so results within "
+            f"about {EDGE_EFFECT_S * 1000:.0f} ms of it are affected by the free initial/final "
+            f"state; settings.padding_samples = {needed} pads {EDGE_EFFECT_S * 1000:.0f} ms"
+        )
+    return notes
 
 
 @app.command("solve")
@@ -233,19 +277,8 @@ def solve_command(
     except (TrialInputError, ValidationError, FileExistsError) as error:
         raise _fail(str(error)) from None
     folder = solution.info.get("output_folder")
-    padded, window = solution.info.get("padded_window_s"), solution.info.get("window_s")
-    if padded and window and cfg.settings.padding_samples > 0:
-        ends = [
-            side
-            for side, p, w in (("start", padded[0], window[0]), ("end", padded[1], window[1]))
-            if abs(p - w) < 1e-9
-        ]
-        if ends:
-            show_note(
-                f"the window could not be padded at its {' and '.join(ends)} (the data "
-                "end there), so results within about 50 ms of it are affected by the free "
-                "initial/final state"
-            )
+    for note in edge_notes(solution.info, cfg.settings.padding_samples):
+        show_note(note)
     if not solution.converged:
         console.print(
             f"[bold red]NOT CONVERGED[/bold red] [red]({escape(solution.status)} after "

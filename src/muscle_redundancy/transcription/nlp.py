@@ -291,6 +291,8 @@ class MuscleRedundancyNLP:
     ubg: np.ndarray
     padded_window_s: tuple[float, float]
     initial_activation_fixed: bool = False
+    #: data samples added before and after the window (fewer than asked where the data end)
+    padding_added_samples: tuple[int, int] = (0, 0)
 
     def is_as_built(self) -> bool:
         """False once the CasADi problem's cost or constraints were replaced (the escape
@@ -333,7 +335,7 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     curves = curves_for(settings)
     activation = activation_for(settings)
     params = muscle_parameters_for(trial, settings, curves)
-    (start, end), padded_before, _ = trial.padded_window_s(settings.padding_samples)
+    (start, end), padded_before, padded_after = trial.padded_window_s(settings.padding_samples)
     fix_initial = settings.initial_activation == "equals-excitation" or (
         settings.initial_activation == "auto" and padded_before < max(settings.padding_samples, 1)
     )
@@ -400,4 +402,5 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
         ubg=ubg,
         padded_window_s=(start, end),
         initial_activation_fixed=fix_initial,
+        padding_added_samples=(padded_before, padded_after),
     )
