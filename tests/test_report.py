@@ -373,3 +373,35 @@ def test_different_input_data_is_noted(report):
     assert make_report(primary, [rigid]).notes == []
     notes = make_report(primary, [shifted]).notes
     assert any("other data" in n and "not solved from the same data" in n for n in notes)
+
+
+def test_pngs_drawn_beside_the_pdf_equal_those_drawn_here(solved_folders, tmp_path, monkeypatch):
+    """A forked child draws the PNGs while this process draws the PDF (two CPUs), or this
+    process draws both; a child that does not finish costs a warning, never a page."""
+    from PIL import Image
+
+    import muscle_redundancy.report as report_module
+
+    primary = load_results(solved_folders["compliant"])
+
+    def pixels(folder):
+        return {p.name: np.asarray(Image.open(p)) for p in sorted(folder.glob("*.png"))}
+
+    monkeypatch.setattr(report_module, "may_fork_a_helper", lambda: True)
+    beside = make_report(primary, output_pdf=tmp_path / "a.pdf", png_dir=tmp_path / "a")
+    monkeypatch.setattr(report_module, "may_fork_a_helper", lambda: False)
+    here = make_report(primary, output_pdf=tmp_path / "b.pdf", png_dir=tmp_path / "b")
+    a, b = pixels(tmp_path / "a"), pixels(tmp_path / "b")
+    assert list(a) == list(b) == [p.name for p in beside.pngs] and len(a) == len(here)
+    for name in a:
+        assert np.array_equal(a[name], b[name]), name
+    assert pdf_page_count(tmp_path / "a.pdf") == pdf_page_count(tmp_path / "b.pdf") == len(here)
+    # the figures are laid out again when drawn later (the PDF reused the PNGs' layout)
+    assert all(page.figure.get_layout_engine() is not None for page in here)
+
+    monkeypatch.setattr(report_module, "may_fork_a_helper", lambda: True)
+    monkeypatch.setattr(report_module, "beside_forked_child",
+                        lambda child, own, timeout: own() or "it was killed")
+    with pytest.warns(RuntimeWarning, match="helper process did not work .it was killed"):
+        again = make_report(primary, output_pdf=tmp_path / "c.pdf", png_dir=tmp_path / "c")
+    assert pixels(tmp_path / "c").keys() == a.keys() and again.pdf == tmp_path / "c.pdf"

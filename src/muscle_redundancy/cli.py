@@ -516,7 +516,10 @@ def report_cli(
         "to overlay, each optionally 'label=path' (repeat the option)",
     ),
     output: Path | None = typer.Option(
-        None, "--output", "-o", help="the PDF (default RESULTS/report.pdf; PNGs beside it)"
+        None,
+        "--output",
+        "-o",
+        help="the PDF (default RESULTS/report.pdf); the PNGs go to <its stem>_png/ beside it",
     ),
     percent: bool = typer.Option(False, "--percent", help="time axis in % of the trial"),
 ) -> None:

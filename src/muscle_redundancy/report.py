@@ -24,6 +24,7 @@ import math
 import os
 import re
 import textwrap
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +32,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .forked_child import beside_forked_child
 from .io.results import LoadedResults, load_any
+from .parallelism import may_fork_a_helper
 
 __all__ = [
     "COORDINATE_GRID",
@@ -806,31 +809,70 @@ def make_report(
             for number, page in enumerate(report.pages, start=1):
                 counts[page.kind] = counts.get(page.kind, 0) + 1
                 suffix = f"_{counts[page.kind]}" if totals[page.kind] > 1 else ""
-                path = png_dir / f"page{number:02d}_{page.kind}{suffix}.png"
-                page.figure.savefig(path, dpi=PNG_DPI)
-                page.png = path
+                page.png = png_dir / f"page{number:02d}_{page.kind}{suffix}.png"
             report.png_dir = png_dir
         if output_pdf is not None:
-            from matplotlib.backends.backend_pdf import PdfPages
-
             output_pdf = Path(output_pdf)
             output_pdf.parent.mkdir(parents=True, exist_ok=True)
-            partial = output_pdf.with_name(f".{output_pdf.name}.partial")
-            try:
-                with PdfPages(
-                    partial,
-                    metadata={
-                        "Title": f"Muscle redundancy report: {trial}",
-                        "Creator": "muscle_redundancy",
-                    },
-                ) as pdf:
-                    for page in report.pages:
-                        pdf.savefig(page.figure)
-                os.replace(partial, output_pdf)
-            finally:
-                partial.unlink(missing_ok=True)
-            report.pdf = output_pdf
+        _write_pages(report, png_dir is not None, output_pdf, trial)
     return report
+
+
+#: a helper drawing the PNGs that takes longer than this is killed; this process draws them
+PNG_CHILD_TIMEOUT_S = 300.0
+
+
+def _write_pages(report: ReportFigures, pngs: bool, output_pdf: Path | None, trial: str) -> None:
+    """Draw every page as a PNG (``page.png``) and into one PDF. Each is a full draw of the
+    figure, its constrained layout included (hundreds of panels' tick labels measured, as
+    long as the drawing itself), so with both asked for and a second CPU a forked child draws
+    the PNGs while this process draws the PDF; otherwise the PDF reuses the layout found for
+    the PNGs. A child that fails or is killed costs time and a warning: the PNGs are then
+    drawn here."""
+    from matplotlib.backends import backend_agg, backend_pdf  # noqa: F401  (not in the child)
+
+    def write_pngs() -> None:
+        for page in report.pages:
+            page.figure.savefig(page.png, dpi=PNG_DPI)
+
+    def write_pdf() -> None:
+        partial = output_pdf.with_name(f".{output_pdf.name}.partial")
+        try:
+            with backend_pdf.PdfPages(
+                partial,
+                metadata={"Title": f"Muscle redundancy report: {trial}",
+                          "Creator": "muscle_redundancy"},
+            ) as pdf:
+                for page in report.pages:
+                    pdf.savefig(page.figure)
+            os.replace(partial, output_pdf)
+        finally:
+            partial.unlink(missing_ok=True)
+        report.pdf = output_pdf
+
+    if pngs and output_pdf is not None and may_fork_a_helper():
+        why_not = beside_forked_child(write_pngs, write_pdf, PNG_CHILD_TIMEOUT_S)
+        if why_not is not None:
+            warnings.warn(
+                f"drawing the PNGs in a helper process did not work ({why_not}); this process "
+                "drew them instead",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            write_pngs()
+        return
+    if pngs:
+        write_pngs()
+    if output_pdf is not None:
+        engines = [page.figure.get_layout_engine() for page in report.pages]
+        if pngs:  # laid out for the PNGs already
+            for page in report.pages:
+                page.figure.set_layout_engine("none")
+        try:
+            write_pdf()
+        finally:
+            for page, engine in zip(report.pages, engines, strict=True):
+                page.figure.set_layout_engine(engine)  # redrawn later: laid out again
 
 
 def report_command(
