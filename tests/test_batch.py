@@ -522,3 +522,20 @@ def test_mrs_batch_command_line_bad_manifest(tmp_path):
     result = CliRunner().invoke(app, ["batch", str(manifest), "--workers", "1"])
     assert result.exit_code == 2
     assert "broken.toml" in result.output
+
+
+def test_mrs_batch_passes_its_options_on(tmp_path, monkeypatch):
+    """--no-report reaches the batch (it was once dropped, and every trial got a report)."""
+    from typer.testing import CliRunner
+
+    import muscle_redundancy.batch as batch_module
+    from muscle_redundancy.cli import app
+
+    seen = []
+    monkeypatch.setattr(batch_module, "batch_command", lambda *a, **k: seen.append(k) or 0)
+    manifest = tmp_path / "m.toml"
+    runner = CliRunner()
+    assert runner.invoke(app, ["batch", str(manifest), "--no-report", "--force"]).exit_code == 0
+    assert runner.invoke(app, ["batch", str(manifest), "-w", "3"]).exit_code == 0
+    assert seen[0]["report"] is False and seen[0]["force"] is True
+    assert seen[1]["report"] is True and seen[1]["workers"] == 3 and seen[1]["force"] is False

@@ -501,6 +501,7 @@ def batch_cli(
         force=force,
         output_root=output_root,
         console=console,
+        report=report,
     )
     raise typer.Exit(code)
 
