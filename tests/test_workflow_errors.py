@@ -496,3 +496,29 @@ def test_console_script_exit_codes_and_output_survive_the_quick_exit(tmp_path, g
     summary = json.loads((out / "summary.json").read_text())
     assert summary["converged"] is True
     assert (out / "activations.sto").read_text().rstrip().endswith(tuple("0123456789"))
+
+
+def test_cli_inspect_says_a_files_quirks_as_notes(tmp_path):
+    bad = tmp_path / "quirky.sto"
+    bad.write_text("quirky\nversion=1\nnRows=2\nnColumns=5\ninDegrees=no\nendheader\n"
+                   "time\tq\n0\t1\n0.1\t2\n")
+    result = runner.invoke(app, ["inspect", str(bad)])
+    assert result.exit_code == 0, result.output
+    assert "note:" in result.output and "nColumns=5" in flat(result)
+    assert "UserWarning" not in result.output and "2 rows" in flat(result)
+
+
+def test_unknown_fields_get_the_close_names_of_their_section(tmp_path):
+    base = {"model": "m.osim", "motion": "q.mot", "moments": "id.sto", "coordinates": ["a"]}
+    with pytest.raises(TrialInputError) as caught:
+        TrialConfig.from_dict({**base, "windw_s": [0, 1], "zzz": 1})
+    message = str(caught.value)
+    assert "'windw_s': unknown field (did you mean window_s?)" in message
+    assert "'zzz': unknown field (check the spelling)" in message
+    config = TrialConfig.from_dict(base)
+    with pytest.raises(TrialInputError) as caught:
+        config.with_changes({"settings.solver.tolerence": 1e-3, "filter.cuttoff_hz": 8})
+    message = str(caught.value)
+    assert message.startswith("the configuration with these options is invalid")
+    assert "'settings.solver.tolerence': unknown field (did you mean tolerance?)" in message
+    assert "'filter.cuttoff_hz': unknown field (did you mean cutoff_hz?)" in message

@@ -334,9 +334,13 @@ def inspect_command(
         from .io.storage import StorageError, read_storage
 
         try:
-            table = read_storage(file)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                table = read_storage(file)
         except StorageError as error:
             raise _fail(str(error)) from None
+        for warning in caught:  # a quirk of the file, said as a note (not Python's warning)
+            console.print(f"[yellow]note:[/yellow] {escape(str(warning.message))}", soft_wrap=True)
         _inspect_table(table, all_rows)
     elif suffix == ".xml":
         from .io.function_based_paths import FunctionBasedPathsError, read_function_based_paths

@@ -28,8 +28,10 @@ Example (``trial.toml``; relative paths are relative to the TOML file's folder):
 
 from __future__ import annotations
 
+import difflib
 import json
 import os
+import typing
 from pathlib import Path
 from typing import Any, Literal
 
@@ -293,20 +295,56 @@ class TrialConfig(BaseModel):
         try:
             return TrialConfig.model_validate(data)
         except ValidationError as error:
-            raise TrialInputError(format_validation_error(error, "options")) from None
+            raise TrialInputError(
+                format_validation_error(error, "the configuration with these options")
+            ) from None
 
     def to_json(self) -> str:
         return json.dumps(self.model_dump(mode="json"), indent=2)
 
 
-def format_validation_error(error: ValidationError, where: str) -> str:
-    """A pydantic error as one message naming each field (``settings.formulation``)."""
+def _model_in(annotation) -> type[BaseModel] | None:
+    """The pydantic model an annotation holds (itself, or inside Optional, dict, list)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for argument in typing.get_args(annotation):
+        found = _model_in(argument)
+        if found is not None:
+            return found
+    return None
+
+
+def _fields_beside(model: type[BaseModel], loc: tuple) -> list[str]:
+    """The field names a configuration allows where ``loc``'s last part was found."""
+    current = model
+    for part in loc[:-1]:
+        if current is None:
+            return []
+        if str(part) in current.model_fields:
+            current = _model_in(current.model_fields[str(part)].annotation)
+        # else a key or an index into a container of models (overrides."soleus_r"): stay
+    return list(current.model_fields) if current is not None else []
+
+
+def format_validation_error(
+    error: ValidationError, where: str, model: type[BaseModel] | None = None
+) -> str:
+    """A pydantic error as one message naming each field (``settings.formulation``); an
+    unknown field gets the close names of its section (``model``, default
+    :class:`TrialConfig`, says what the sections hold)."""
     lines = []
     for item in error.errors():
-        loc = ".".join(str(p) for p in item.get("loc", ()) if not str(p).startswith("function-"))
+        parts = tuple(p for p in item.get("loc", ()) if not str(p).startswith("function-"))
+        loc = ".".join(str(p) for p in parts)
         message = item.get("msg", "invalid")
         if item.get("type") == "extra_forbidden":
-            message = "unknown field (check the spelling)"
+            known = _fields_beside(model or TrialConfig, parts) if parts else []
+            close = difflib.get_close_matches(str(parts[-1]), known, n=3) if parts else []
+            message = (
+                f"unknown field (did you mean {' or '.join(close)}?)"
+                if close
+                else "unknown field (check the spelling)"
+            )
         elif item.get("type") == "missing":
             message = "required field is missing"
         value = item.get("input")
