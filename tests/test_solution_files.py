@@ -161,3 +161,11 @@ def test_result_files_are_readable_by_others_as_the_umask_allows(solution, tmp_p
         assert path.stat().st_mode & 0o777 == 0o644, path.name
     assert folder.stat().st_mode & 0o777 == 0o755
     assert private.stat().st_mode & 0o777 == 0o600  # a stricter umask is respected
+
+
+def test_a_static_optimization_says_why_its_ipopt_log_is_empty(solution, tmp_path):
+    from muscle_redundancy.io.solution_files import write_solution
+
+    log = (write_solution(solution, tmp_path / "so") / "ipopt.log").read_text()
+    assert solution.formulation == "static-optimization" and not solution.ipopt_log
+    assert log.startswith("no IPOPT log: this static-optimization solution was not solved by")

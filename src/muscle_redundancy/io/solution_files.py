@@ -65,7 +65,11 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
         summary = solution.summary()
         summary["versions"] = _versions()
         (staging / SUMMARY).write_text(json.dumps(summary, indent=2, default=_json_default))
-        (staging / "ipopt.log").write_text(solution.ipopt_log or "")
+        (staging / "ipopt.log").write_text(
+            solution.ipopt_log
+            or f"no IPOPT log: this {solution.formulation} solution was not solved by IPOPT "
+            f"(status {solution.status})\n"
+        )
         os.chmod(staging, 0o755)
         if folder.exists():
             backup = folder.with_name(f".{folder.name}.old")
