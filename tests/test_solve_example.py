@@ -313,11 +313,15 @@ def test_the_padding_added_is_recorded_and_short_padding_is_noted(example):
     at_100_hz = {"window_s": window, "padded_window_s": [0.45, 1.55],
                  "padding_added_samples": [5, 5]}
     assert edge_notes(at_100_hz, 5) == []
+    # the window's edge between samples: 41 ms of padding at 100 Hz is the paper's, not noted
+    assert edge_notes(dict(at_100_hz, padded_window_s=[0.459, 1.541]), 5) == []
     at_1_khz = dict(at_100_hz, padded_window_s=[0.495, 1.505])
     (note,) = edge_notes(at_1_khz, 5)
     assert "padded by only 5 ms at its start and end" in note
     assert "settings.padding_samples = 50 pads 50 ms" in note
     data_end = dict(at_100_hz, padded_window_s=[0.5, 1.52], padding_added_samples=[0, 2])
+    assert "at its start and end" not in edge_notes(  # 30 ms of the 50 asked for: enough
+        dict(data_end, padded_window_s=[0.5, 1.53], padding_added_samples=[0, 3]), 5)[0]
     (note,) = edge_notes(data_end, 5)
     assert "could not be padded (fully) at its start and end (the data end there)" in note
     both = dict(at_100_hz, padded_window_s=[0.5, 1.505], padding_added_samples=[0, 5])

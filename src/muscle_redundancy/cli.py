@@ -106,12 +106,16 @@ def _split_names(values: list[str] | None) -> list[str] | None:
 
 #: how far the free initial / final state shapes the results (activation dynamics)
 EDGE_EFFECT_S = 0.05
+#: padding shorter than this is noted: the default 5 samples span 31-50 ms at 100-160 Hz (the
+#: paper's padding; a window edge between samples shortens it) and 25 ms or less from 200 Hz
+SHORT_PADDING_S = 0.03
 
 
 def edge_notes(info: dict, padding_samples: int) -> list[str]:
-    """Notes for the ends of the window padded by less than :data:`EDGE_EFFECT_S`, where the
+    """Notes for the ends of the window padded by less than :data:`SHORT_PADDING_S`, where the
     free initial / final state shapes the results: the data end there, or the padding's samples
-    span less time than that (high sampling rates). None when no padding was asked for."""
+    span little time (high sampling rates; the note says how many samples pad
+    :data:`EDGE_EFFECT_S`). None when no padding was asked for."""
     padded, window = info.get("padded_window_s"), info.get("window_s")
     added = info.get("padding_added_samples")
     if not (padded and window) or padding_samples <= 0:
@@ -121,7 +125,7 @@ def edge_notes(info: dict, padding_samples: int) -> list[str]:
         (0, "start", window[0] - padded[0]),
         (1, "end", padded[1] - window[1]),
     ):
-        if padding_s >= EDGE_EFFECT_S - 1e-9:
+        if padding_s >= SHORT_PADDING_S - 1e-9:
             continue
         samples = added[index] if added else None
         if padding_s < 1e-9 or (samples is not None and samples < padding_samples):
