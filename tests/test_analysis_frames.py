@@ -39,11 +39,14 @@ def test_stride_keeps_at_least_the_capped_rate(rate_hz, cap_hz, stride):
         assert rate_hz / got >= min(rate_hz, cap_hz) - 1e-9  # never coarser than the cap
 
 
-def test_unfiltered_analysis_covers_the_padded_window_and_a_margin():
+@pytest.mark.parametrize(("padding_min_s", "padding"), [(0.0, 5), (0.05, 50)])
+def test_unfiltered_analysis_covers_the_padded_window_and_a_margin(padding_min_s, padding):
+    # the padding in data samples (5, or 50 ms of them at 1 kHz), then posed frames beyond
     cfg = config(window_s=[0.5, 1.5], filter={"enabled": False},
-                 settings={"padding_samples": 5})
+                 settings={"padding_samples": 5, "padding_min_s": padding_min_s})
     window, stride = analysis_frames(cfg, frames(1000))
-    margin = (5 + ANALYSIS_MARGIN_FRAMES) * 0.001 * stride
+    assert stride == 5
+    margin = padding * 0.001 + ANALYSIS_MARGIN_FRAMES * 0.001 * stride
     assert window == pytest.approx((0.5 - margin, 1.5 + margin))
 
 

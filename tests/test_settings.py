@@ -26,12 +26,24 @@ def test_defaults_are_the_papers_but_the_uF_weight():
     assert s.solver.tolerance == 1e-6
     assert s.solver.max_iterations == 2000
     assert s.solver.hessian == "exact"
-    assert s.padding_samples == 5
+    assert s.padding_samples == 5 and s.padding_min_s == 0.05
     assert s.transcription == "radau"
     assert s.radau_degree == 3
     assert s.curve_set == "paper"
     assert s.number_of_intervals(1.4) == 100  # 100 in total, not per second
     assert s.number_of_intervals(3.0) == 100
+
+
+def test_padding_is_five_samples_and_at_least_50_ms():
+    s = Settings()
+    assert s.padding_samples_for(1 / 60) == 5  # 83 ms: the paper's padding unchanged
+    assert s.padding_samples_for(0.01) == 5  # exactly 50 ms
+    assert s.padding_samples_for(1 / 120) == 6
+    assert s.padding_samples_for(0.001) == 50  # 1 kHz: 50 ms, not 5
+    assert s.with_changes(padding_samples=80).padding_samples_for(0.001) == 80
+    assert s.with_changes(padding_min_s=0.0).padding_samples_for(0.001) == 5
+    assert s.with_changes(padding_samples=0).padding_samples_for(0.001) == 0  # none asked
+    assert s.padding_samples_for(0.0) == 5  # a single sample: no step to go by
 
 
 def test_interval_length_setting():

@@ -306,6 +306,10 @@ def test_the_padding_added_is_recorded_and_short_padding_is_noted(example):
 
     settings = Settings(transcription="trapezoidal", mesh_intervals=40)
     assert build_nlp(example.trial, settings).padding_added_samples == (5, 5)
+    step = example.trial.sample_interval_s
+    longer = settings.with_changes(padding_min_s=8.5 * step)  # dense data: more samples
+    assert build_nlp(example.trial, longer).padding_added_samples == (9, 9)
+    assert build_nlp(example.trial, longer).padding_asked_samples == 9
     unpadded = replace(example.trial, window_s=(float(example.trial.time_s[0]), 1.0))
     assert build_nlp(unpadded, settings).padding_added_samples == (0, 5)
 

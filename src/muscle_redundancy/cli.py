@@ -115,7 +115,8 @@ def edge_notes(info: dict, padding_samples: int) -> list[str]:
     """Notes for the ends of the window padded by less than :data:`SHORT_PADDING_S`, where the
     free initial / final state shapes the results: the data end there, or the padding's samples
     span little time (high sampling rates; the note says how many samples pad
-    :data:`EDGE_EFFECT_S`). None when no padding was asked for."""
+    :data:`EDGE_EFFECT_S`). ``padding_samples``: the samples asked for at each end
+    (``Settings.padding_samples_for``); none asked for, no note."""
     padded, window = info.get("padded_window_s"), info.get("window_s")
     added = info.get("padding_added_samples")
     if not (padded and window) or padding_samples <= 0:
@@ -163,7 +164,9 @@ def solve_command(
     radau_degree: int | None = typer.Option(None, help="collocation points per interval"),
     mesh_intervals: int | None = typer.Option(None, help="mesh intervals over the padded window"),
     mesh_interval_s: float | None = typer.Option(None, help="or the length of one interval (s)"),
-    padding_samples: int | None = typer.Option(None, help="data samples added at each end"),
+    padding_samples: int | None = typer.Option(
+        None, help="data samples added at each end (at least settings.padding_min_s long; 0: none)"
+    ),
     initial_guess: str | None = typer.Option(None, help="static-optimization or arbitrary"),
     curve_set: str | None = typer.Option(None, help="paper or opensim"),
     tendon_stiffness: float | None = typer.Option(None, help="kT of every muscle without its own"),
@@ -281,7 +284,8 @@ def solve_command(
     except (TrialInputError, ValidationError, FileExistsError) as error:
         raise _fail(str(error)) from None
     folder = solution.info.get("output_folder")
-    for note in edge_notes(solution.info, cfg.settings.padding_samples):
+    asked = solution.info.get("padding_asked_samples", cfg.settings.padding_samples)
+    for note in edge_notes(solution.info, asked):
         show_note(note)
     if not solution.converged:
         console.print(

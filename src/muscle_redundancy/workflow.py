@@ -21,8 +21,9 @@ Window at the edge of the data: a window edge that lies outside the data by less
 sample step is clipped to the data (with a warning, noted in the trial's metadata and the
 results' ``summary.json``); a window further outside is an error stating both ranges. For
 example, the gait2392 MuscleAnalysis starts at 0.51667 s (a 60 Hz sample), so the authors'
-window 0.516-1.95 s becomes 0.51667-1.95 s. Padding (``Settings.padding_samples``) is cut short
-where the data end.
+window 0.516-1.95 s becomes 0.51667-1.95 s. Padding (``Settings.padding_samples_for`` the
+data's step: ``padding_samples``, at least ``padding_min_s`` long) is cut short where the data
+end.
 """
 
 from __future__ import annotations
@@ -154,7 +155,8 @@ def analysis_frames(config: TrialConfig, motion_time_s: np.ndarray, moments_time
     if config.muscle_analysis_max_rate_hz is not None:
         stride = max(1, int(np.floor(1.0 / (step_s * config.muscle_analysis_max_rate_hz) + 1e-9)))
     if window is not None:
-        margin_s = (config.settings.padding_samples + ANALYSIS_MARGIN_FRAMES) * step_s * stride
+        padding_s = config.settings.padding_samples_for(step_s) * step_s  # data samples
+        margin_s = padding_s + ANALYSIS_MARGIN_FRAMES * step_s * stride  # then posed frames
         window = (max(time[0], window[0] - margin_s), min(time[-1], window[1] + margin_s))
     stride = min(stride, max(1, (_frames_in(time, window) - 1) // 9))  # at least 10 frames
     return window, stride

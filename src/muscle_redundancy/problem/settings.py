@@ -6,6 +6,7 @@ with a message naming the field and the reason (pydantic ``ValidationError``).
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from pydantic import (
@@ -121,7 +122,16 @@ class Settings(BaseModel):
         None, gt=0, description="alternatively, the length of one interval (MocoInverse: 0.02)"
     )
     padding_samples: int = Field(
-        5, ge=0, description="data samples added at each end of the window and discarded"
+        5,
+        ge=0,
+        description="data samples added at each end of the window and discarded (0: none)",
+    )
+    padding_min_s: float = Field(
+        0.05,
+        ge=0,
+        description="at least this long a padding where the samples are dense (1 kHz: 50 "
+        "samples), the time the free initial/final state shapes the results; 0: exactly "
+        "padding_samples",
     )
 
     initial_activation: Literal["auto", "free", "equals-excitation"] = Field(
@@ -262,6 +272,16 @@ class Settings(BaseModel):
             if name in type(self).model_fields:
                 self.__dict__[name] = old
             raise
+
+    def padding_samples_for(self, sample_interval_s: float) -> int:
+        """Data samples of padding at each end for data sampled every ``sample_interval_s``:
+        ``padding_samples``, or more where they span less than ``padding_min_s`` (none when
+        ``padding_samples`` is 0)."""
+        if self.padding_samples == 0:
+            return 0
+        if not sample_interval_s > 0:
+            return self.padding_samples
+        return max(self.padding_samples, math.ceil(self.padding_min_s / sample_interval_s - 1e-6))
 
     def number_of_intervals(self, duration_s: float) -> int:
         """Mesh intervals over a window of the given duration."""

@@ -89,6 +89,11 @@ class Trial:
         return self.geometry.time_s
 
     @property
+    def sample_interval_s(self) -> float:
+        """The data's median time step (s)."""
+        return float(np.median(np.diff(self.time_s))) if len(self.time_s) > 1 else 0.0
+
+    @property
     def cycle_s(self) -> tuple[float, float]:
         """The window to report (the whole data if no window was given)."""
         if self.window_s is None:

@@ -293,6 +293,8 @@ class MuscleRedundancyNLP:
     initial_activation_fixed: bool = False
     #: data samples added before and after the window (fewer than asked where the data end)
     padding_added_samples: tuple[int, int] = (0, 0)
+    #: data samples of padding asked for at each end (``Settings.padding_samples_for``)
+    padding_asked_samples: int = 0
 
     def is_as_built(self) -> bool:
         """False once the CasADi problem's cost or constraints were replaced (the escape
@@ -335,9 +337,10 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
     curves = curves_for(settings)
     activation = activation_for(settings)
     params = muscle_parameters_for(trial, settings, curves)
-    (start, end), padded_before, padded_after = trial.padded_window_s(settings.padding_samples)
+    padding = settings.padding_samples_for(trial.sample_interval_s)
+    (start, end), padded_before, padded_after = trial.padded_window_s(padding)
     fix_initial = settings.initial_activation == "equals-excitation" or (
-        settings.initial_activation == "auto" and padded_before < max(settings.padding_samples, 1)
+        settings.initial_activation == "auto" and padded_before < max(padding, 1)
     )
     n_intervals = settings.number_of_intervals(end - start)
     grid = make_grid(
@@ -403,4 +406,5 @@ def build_nlp(trial: Trial, settings: Settings) -> MuscleRedundancyNLP:
         padded_window_s=(start, end),
         initial_activation_fixed=fix_initial,
         padding_added_samples=(padded_before, padded_after),
+        padding_asked_samples=padding,
     )
