@@ -477,6 +477,20 @@ def test_check_results(fake_trial, tmp_path):
     assert "did not converge" in check_results(folder, trial.config)[1]
 
 
+def test_results_from_before_the_minimum_padding_are_solved_again(fake_trial, tmp_path):
+    """A config.json written before settings.padding_min_s existed was padded by exactly
+    padding_samples (5 ms of 1 kHz data): it is not taken for the new default's results."""
+    _, trial = fake_trial
+    folder = tmp_path / "old"
+    _fake_results(folder, trial.config)
+    written = json.loads((folder / "config.json").read_text())
+    del written["settings"]["padding_min_s"]
+    (folder / "config.json").write_text(json.dumps(written))
+    assert check_results(folder, trial.config) == (False, "configuration changed (settings)")
+    exact = trial.config.with_changes({"settings.padding_min_s": 0.0})
+    assert check_results(folder, exact) == (True, "complete results found")
+
+
 def test_half_written_folders_do_not_look_finished(fake_trial, tmp_path):
     _, trial = fake_trial
     # Killed after solve_config's rename but before the batch marker (never happens with the

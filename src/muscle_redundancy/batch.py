@@ -581,8 +581,12 @@ def check_results(folder: str | os.PathLike, config: TrialConfig) -> tuple[bool,
         return False, "the earlier solve did not converge"
     try:
         found = TrialConfig.from_json(folder / "config.json")
-    except (TrialInputError, OSError):
+        written = json.loads((folder / "config.json").read_text(encoding="utf-8"))
+    except (TrialInputError, OSError, json.JSONDecodeError):
         return False, "config.json missing or unreadable"
+    if "padding_min_s" not in (written.get("settings") or {}):
+        # solved before the setting existed: padded by exactly padding_samples
+        found = found.with_changes({"settings.padding_min_s": 0.0})
     if _comparable(found) != _comparable(config):
         a, b = _comparable(found), _comparable(config)
         changed = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
