@@ -310,6 +310,13 @@ def test_the_padding_added_is_recorded_and_short_padding_is_noted(example):
     longer = settings.with_changes(padding_min_s=8.5 * step)  # dense data: more samples
     assert build_nlp(example.trial, longer).padding_added_samples == (9, 9)
     assert build_nlp(example.trial, longer).padding_asked_samples == 9
+    # 'auto' ties a(t0) = e(t0) when the data before the window hold less than the padding
+    # asked for, which the minimum padding can raise: 7 samples are room for 5, not for 9
+    seven_before = replace(example.trial, window_s=(float(example.trial.time_s[7]), 1.0))
+    assert build_nlp(seven_before, settings).padding_added_samples[0] == 5
+    assert not build_nlp(seven_before, settings).initial_activation_fixed
+    assert build_nlp(seven_before, longer).padding_added_samples[0] == 7
+    assert build_nlp(seven_before, longer).initial_activation_fixed
     unpadded = replace(example.trial, window_s=(float(example.trial.time_s[0]), 1.0))
     assert build_nlp(unpadded, settings).padding_added_samples == (0, 5)
 
