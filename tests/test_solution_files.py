@@ -168,4 +168,4 @@ def test_a_static_optimization_says_why_its_ipopt_log_is_empty(solution, tmp_pat
 
     log = (write_solution(solution, tmp_path / "so") / "ipopt.log").read_text()
     assert solution.formulation == "static-optimization" and not solution.ipopt_log
-    assert log.startswith("no IPOPT log: this static-optimization solution was not solved by")
+    assert log.startswith("no IPOPT log was recorded for this static-optimization solution")

@@ -67,8 +67,8 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
         (staging / SUMMARY).write_text(json.dumps(summary, indent=2, default=_json_default))
         (staging / "ipopt.log").write_text(
             solution.ipopt_log
-            or f"no IPOPT log: this {solution.formulation} solution was not solved by IPOPT "
-            f"(status {solution.status})\n"
+            or f"no IPOPT log was recorded for this {solution.formulation} solution (static "
+            "optimization solves its frames by a Newton method, with a silent IPOPT fallback)\n"
         )
         os.chmod(staging, 0o755)
         if folder.exists():
