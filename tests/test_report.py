@@ -397,7 +397,10 @@ def test_pngs_drawn_beside_the_pdf_equal_those_drawn_here(solved_folders, tmp_pa
         assert np.array_equal(a[name], b[name]), name
     assert pdf_page_count(tmp_path / "a.pdf") == pdf_page_count(tmp_path / "b.pdf") == len(here)
     # the figures are laid out again when drawn later (the PDF reused the PNGs' layout)
-    assert all(page.figure.get_layout_engine() is not None for page in here)
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    assert all(isinstance(page.figure.get_layout_engine(), ConstrainedLayoutEngine)
+               for page in here)
 
     monkeypatch.setattr(report_module, "may_fork_a_helper", lambda: True)
     monkeypatch.setattr(report_module, "beside_forked_child",

@@ -830,6 +830,9 @@ def _write_pages(report: ReportFigures, pngs: bool, output_pdf: Path | None, tri
     the PNGs. A child that fails or is killed costs time and a warning: the PNGs are then
     drawn here."""
     from matplotlib.backends import backend_agg, backend_pdf  # noqa: F401  (not in the child)
+    from PIL import Image
+
+    Image.preinit()  # PIL's image plugins, imported at the first PNG otherwise: not in the child
 
     def write_pngs() -> None:
         for page in report.pages:
