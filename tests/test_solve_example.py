@@ -329,7 +329,7 @@ def test_the_padding_added_is_recorded_and_short_padding_is_noted(example):
     at_1_khz = dict(at_100_hz, padded_window_s=[0.495, 1.505])
     (note,) = edge_notes(at_1_khz, 5)
     assert "padded by only 5 ms at its start and end" in note
-    assert "settings.padding_samples = 50 pads 50 ms" in note
+    assert "settings.padding_samples = 50 (or padding_min_s = 0.05) pads 50 ms" in note
     data_end = dict(at_100_hz, padded_window_s=[0.5, 1.52], padding_added_samples=[0, 2])
     assert "at its start and end" not in edge_notes(  # 30 ms of the 50 asked for: enough
         dict(data_end, padded_window_s=[0.5, 1.53], padding_added_samples=[0, 3]), 5)[0]

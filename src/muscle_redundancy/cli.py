@@ -104,10 +104,17 @@ def _split_names(values: list[str] | None) -> list[str] | None:
     return names or None
 
 
-#: how far the free initial / final state shapes the results (activation dynamics)
+def show_note(message, *args, **kwargs) -> None:
+    """A warning or remark as a yellow note (also ``warnings.showwarning``'s signature)."""
+    console.print(f"[yellow]note:[/yellow] {escape(str(message))}", soft_wrap=True)
+
+
+#: how far the free initial / final state shapes the results (activation dynamics; the
+#: default of Settings.padding_min_s)
 EDGE_EFFECT_S = 0.05
-#: padding shorter than this is noted: the default 5 samples span 31-50 ms at 100-160 Hz (the
-#: paper's padding; a window edge between samples shortens it) and 25 ms or less from 200 Hz
+#: padding shorter than this is noted: the default padding (5 samples, at least 50 ms) loses
+#: up to one sample where a window edge falls between samples (40-50 ms at 100 Hz), so only a
+#: padding cut short by the data's end or a lowered padding_min_s comes below it
 SHORT_PADDING_S = 0.03
 
 
@@ -147,7 +154,8 @@ def edge_notes(info: dict, padding_samples: int) -> list[str]:
             f"the window is padded by only {padding_s * 1000:.3g} ms at its {sides} "
             f"(padding_samples = {padding_samples} at these data's sampling), so results within "
             f"about {EDGE_EFFECT_S * 1000:.0f} ms of it are affected by the free initial/final "
-            f"state; settings.padding_samples = {needed} pads {EDGE_EFFECT_S * 1000:.0f} ms"
+            f"state; settings.padding_samples = {needed} (or padding_min_s = {EDGE_EFFECT_S:g}) "
+            f"pads {EDGE_EFFECT_S * 1000:.0f} ms"
         )
     return notes
 
@@ -260,9 +268,6 @@ def solve_command(
             raise _fail(f"--set {item!r}: expected KEY=VALUE, e.g. settings.solver.tolerance=1e-4")
         changes[key.strip().replace("'", "").replace('"', "")] = _parse_value(text.strip())
 
-    def show_note(message, *args, **kwargs) -> None:
-        console.print(f"[yellow]note:[/yellow] {escape(str(message))}", soft_wrap=True)
-
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always")
@@ -348,7 +353,7 @@ def inspect_command(
         except StorageError as error:
             raise _fail(str(error)) from None
         for warning in caught:  # a quirk of the file, said as a note (not Python's warning)
-            console.print(f"[yellow]note:[/yellow] {escape(str(warning.message))}", soft_wrap=True)
+            show_note(warning.message)
         _inspect_table(table, all_rows)
     elif suffix == ".xml":
         from .io.function_based_paths import FunctionBasedPathsError, read_function_based_paths
