@@ -10,7 +10,7 @@ from scipy import signal
 
 from muscle_redundancy.io.butterworth import (
     butterworth_sections,
-    padding_samples,
+    edge_extension_samples,
     zero_phase_lowpass,
 )
 
@@ -56,7 +56,7 @@ def test_sections_match_scipy_butter(order, cutoff):
 @pytest.mark.parametrize("order", ORDERS)
 def test_filtered_signals_match_scipy_sosfiltfilt(order):
     rng = np.random.default_rng(order)
-    pad = padding_samples(order)
+    pad = edge_extension_samples(order)
     # lengths from the shortest allowed through several 64-sample blocks, exact multiples too
     for n in [pad + 1, pad + 2, 63, 64, 65, 128, 200, 1357]:
         for cutoff in CUTOFFS:

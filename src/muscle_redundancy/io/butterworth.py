@@ -26,7 +26,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["butterworth_sections", "padding_samples", "zero_phase_lowpass"]
+__all__ = ["butterworth_sections", "edge_extension_samples", "zero_phase_lowpass"]
 
 _BLOCK = 64
 
@@ -54,7 +54,7 @@ def butterworth_sections(order: int, normalized_cutoff: float) -> np.ndarray:
     return np.array(sections, dtype=float)
 
 
-def padding_samples(order: int) -> int:
+def edge_extension_samples(order: int) -> int:
     """Samples of odd extension at each end (``scipy.signal.sosfiltfilt``'s default for a
     Butterworth of this order): a signal must be longer than this to be filtered."""
     return 3 * (order + 1)
@@ -106,9 +106,9 @@ def zero_phase_lowpass(values: np.ndarray, order: int, normalized_cutoff: float)
     Butterworth low-pass of :func:`butterworth_sections`; the same signal as
     ``scipy.signal.sosfiltfilt(scipy.signal.butter(order, normalized_cutoff, output="sos"),
     values, axis=0)``. Raises ValueError for a signal not longer than
-    :func:`padding_samples`."""
+    :func:`edge_extension_samples`."""
     data = np.asarray(values, dtype=float)
-    pad = padding_samples(order)
+    pad = edge_extension_samples(order)
     if data.shape[0] <= pad:
         raise ValueError(f"{data.shape[0]} samples; the order-{order} filter needs more than "
                          f"{pad}")

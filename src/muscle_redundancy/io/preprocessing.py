@@ -20,7 +20,7 @@ from dataclasses import fields
 
 import numpy as np
 
-from muscle_redundancy.io.butterworth import padding_samples, zero_phase_lowpass
+from muscle_redundancy.io.butterworth import edge_extension_samples, zero_phase_lowpass
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 from muscle_redundancy.problem.muscles import Muscle
 
@@ -90,7 +90,7 @@ def lowpass(
             f"Nyquist frequency {nyquist:g} Hz of the data (sampled at {fs:g} Hz); lower the "
             "cutoff or switch the filter off"
         )
-    padlen = padding_samples(order)
+    padlen = edge_extension_samples(order)
     if time.size <= padlen:
         raise TrialInputError(
             f"cannot filter the {what}: {time.size} samples, the order-{order} filter needs "
