@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from muscle_redundancy.io.storage import create_temporary_file
+from muscle_redundancy.io.temporary_files import create_temporary_file
 from muscle_redundancy.parallelism import available_cpus, in_daemonic_process
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 
