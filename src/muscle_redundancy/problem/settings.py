@@ -129,9 +129,9 @@ class Settings(BaseModel):
     padding_min_s: float = Field(
         0.05,
         ge=0,
-        description="at least this long a padding where the samples are dense (1 kHz: 50 "
-        "samples), the time the free initial/final state shapes the results; 0: exactly "
-        "padding_samples",
+        description="at least this long a padding (to within the sample a window edge between "
+        "samples loses) where the samples are dense (1 kHz: 50 samples), the time the free "
+        "initial/final state shapes the results; 0: exactly padding_samples",
     )
 
     initial_activation: Literal["auto", "free", "equals-excitation"] = Field(
