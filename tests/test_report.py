@@ -408,3 +408,10 @@ def test_pngs_drawn_beside_the_pdf_equal_those_drawn_here(solved_folders, tmp_pa
     with pytest.warns(RuntimeWarning, match="helper process did not work .it was killed"):
         again = make_report(primary, output_pdf=tmp_path / "c.pdf", png_dir=tmp_path / "c")
     assert pixels(tmp_path / "c").keys() == a.keys() and again.pdf == tmp_path / "c.pdf"
+
+
+def test_the_summary_names_each_results_folder(report):
+    pages, _, _ = report
+    (table,) = pages[0].figure.axes[0].tables
+    texts = {cell.get_text().get_text() for cell in table.get_celld().values()}
+    assert {"results: compliant", "results: rigid"} <= texts  # not "results" twice

@@ -322,7 +322,7 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
     ax = fig.add_subplot(111)
     ax.axis("off")
     rows = [
-        ("source", lambda r: r.kind),
+        ("source", lambda r: r.kind if r.source is None else f"{r.kind}: {Path(r.source).name}"),
         ("trial", lambda r: r.summary.get("trial")),
         ("formulation", lambda r: r.summary.get("formulation")),
         ("transcription", lambda r: r.summary.get("transcription")),
