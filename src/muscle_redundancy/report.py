@@ -830,9 +830,6 @@ def _write_pages(report: ReportFigures, pngs: bool, output_pdf: Path | None, tri
     the PNGs. A child that fails or is killed costs time and a warning: the PNGs are then
     drawn here."""
     from matplotlib.backends import backend_agg, backend_pdf  # noqa: F401  (not in the child)
-    from PIL import Image
-
-    Image.preinit()  # PIL's image plugins, imported at the first PNG otherwise: not in the child
 
     def write_pngs() -> None:
         for page in report.pages:
@@ -854,6 +851,9 @@ def _write_pages(report: ReportFigures, pngs: bool, output_pdf: Path | None, tri
         report.pdf = output_pdf
 
     if pngs and output_pdf is not None and may_fork_a_helper():
+        from PIL import Image
+
+        Image.preinit()  # PIL's image plugins, else imported at the child's first PNG
         why_not = beside_forked_child(write_pngs, write_pdf, PNG_CHILD_TIMEOUT_S)
         if why_not is not None:
             warnings.warn(
