@@ -29,6 +29,21 @@ def test_radau_points_are_casadis(degree):
     assert radau_points(degree)[-1] == 1.0
 
 
+@pytest.mark.parametrize("degree", [2, 3, 5, 9])
+def test_radau_points_and_coefficients_are_real_without_a_casting_warning(degree):
+    """NumPy >= 2.5 returns the (real) Legendre roots as complex numbers."""
+    import warnings
+
+    radau_points.cache_clear()
+    radau_coefficients.cache_clear()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        points = radau_points(degree)
+        C, B = radau_coefficients(degree)
+    assert points.dtype == np.float64 and C.dtype == np.float64 and B.dtype == np.float64
+    np.testing.assert_allclose(B.sum(), 1.0, rtol=1e-10)  # the weights integrate 1 on [0, 1]
+
+
 @DEGREES
 def test_radau_differentiation_matrix_is_casadis(degree):
     tau = ca.collocation_points(degree, "radau")

@@ -30,6 +30,11 @@ def radau_points(degree: int) -> np.ndarray:
     coefficients[degree - 1] = -1.0
     # the roots of P_d(x) - P_{d-1}(x) on [-1, 1] include x = 1 (Radau IIA)
     roots = legendre.legroots(coefficients)
+    # real in exact arithmetic; NumPy >= 2.5 returns them as complex (zero imaginary parts)
+    if np.iscomplexobj(roots):
+        if np.max(np.abs(roots.imag)) > 1e-10:
+            raise ArithmeticError(f"Radau points of degree {degree}: complex roots {roots}")
+        roots = roots.real
     tau = np.sort((1.0 + roots) / 2.0)
     tau[-1] = 1.0
     return tau
