@@ -77,7 +77,9 @@ def test_warnings_of_parts_solved_in_processes_reach_the_caller(monkeypatch):
     with pytest.warns(UserWarning) as caught:
         results = independent_parts.solve_parts(["a", "b"], Settings(), workers=2)
     assert results == ["solved a", "solved b"]
-    assert sorted(str(w.message) for w in caught) == ["part a warned", "part b warned"]
+    # (Python >= 3.12 may add its DeprecationWarning about forking this threaded test process)
+    mine = sorted(str(w.message) for w in caught if issubclass(w.category, UserWarning))
+    assert mine == ["part a warned", "part b warned"]
 
 
 def test_auto_workers_stay_in_process_when_forking_is_unsafe():

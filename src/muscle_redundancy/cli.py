@@ -13,6 +13,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from .status_spinner import spinner
+
 app = typer.Typer(
     help="Muscle redundancy solver (De Groote et al. 2016): muscle excitations, activations and "
     "forces from OpenSim models and motions, by direct collocation.",
@@ -55,7 +57,7 @@ def demo(
     except ValueError as error:
         console.print(f"[red]error:[/red] {error}")
         raise typer.Exit(2) from None
-    with console.status("solving the built-in example..."):
+    with spinner(console, "solving the built-in example..."):
         try:
             report = run_demo(output, settings, overwrite=overwrite)
         except SolverDidNotConverge as error:
@@ -277,7 +279,8 @@ def solve_command(
                 cfg = cfg.with_changes(changes)
             # OpenSim (if needed) loads the model while the inputs are read and the solver loads
             opensim_worker = prestart_muscle_analysis(cfg)
-            with console.status(f"solving {cfg.trial_name} ({cfg.settings.formulation.value})..."):
+            doing = f"solving {cfg.trial_name} ({cfg.settings.formulation.value})..."
+            with spinner(console, doing):
                 solution = solve_config(
                     cfg,
                     output=output,

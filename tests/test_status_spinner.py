@@ -1,0 +1,78 @@
+"""The command line's spinner stops (its thread ended) before every fork and turns again after."""
+
+from __future__ import annotations
+
+import io
+import os
+import subprocess
+import sys
+import textwrap
+import threading
+
+from rich.console import Console
+
+from muscle_redundancy import status_spinner
+from muscle_redundancy.status_spinner import spinner
+
+
+def _spinner_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if type(t).__name__ == "_RefreshThread"]
+
+
+def test_the_fork_hooks_end_the_spinner_thread_and_start_a_new_one():
+    console = Console(file=io.StringIO(), force_terminal=True)
+    assert not _spinner_threads()
+    with spinner(console, "solving..."):
+        running = _spinner_threads()
+        assert len(running) == 1 and running[0].is_alive()
+        status_spinner._stop_before_fork()
+        assert not running[0].is_alive() and not _spinner_threads()
+        status_spinner._restart_after_fork()
+        again = _spinner_threads()
+        assert len(again) == 1 and again[0] is not running[0] and again[0].is_alive()
+    for thread in _spinner_threads():  # Rich's own stop does not wait for its thread
+        thread.join(1.0)
+    assert not _spinner_threads() and not status_spinner._showing
+
+
+def test_a_fork_under_the_spinner_leaves_the_parent_spinning_and_the_child_without():
+    console = Console(file=io.StringIO(), force_terminal=True)
+    with spinner(console, "solving..."):
+        read_fd, write_fd = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: no spinner thread, no spinner to restart
+            os.write(write_fd, f"{len(_spinner_threads())} {len(status_spinner._showing)}".encode())
+            os._exit(0)
+        os.close(write_fd)
+        reported = os.read(read_fd, 100).decode()
+        os.close(read_fd)
+        _, status = os.waitpid(pid, 0)
+        assert os.waitstatus_to_exitcode(status) == 0
+        assert reported == "0 0"
+        assert len(_spinner_threads()) == 1
+
+
+def test_no_threaded_fork_warning_from_parts_solved_under_the_spinner():
+    """Python >= 3.12 warns at a fork of a process with other threads; here the parts are
+    solved in forked workers while the spinner turns (on 3.11 this checks that they are)."""
+    code = textwrap.dedent(
+        """
+        import io, warnings
+        from rich.console import Console
+        from muscle_redundancy.status_spinner import spinner
+        from muscle_redundancy.solving import independent_parts
+
+        independent_parts._solve_part = lambda part, settings: part * 10  # inherited by fork
+        console = Console(file=io.StringIO(), force_terminal=True)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with spinner(console, "solving..."):  # (which also takes over print)
+                solved = independent_parts.solve_parts([1, 2], None, workers=2)
+        print(solved, [str(w.message) for w in caught if "multi-threaded" in str(w.message)])
+        """
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[10, 20] []"
