@@ -277,6 +277,36 @@ def test_missing_file_names_the_field(tmp_path, g2392):
         load_trial(cfg)
 
 
+def test_the_command_shows_warnings_as_notes_but_not_the_libraries_deprecations(
+    tmp_path, g2392, monkeypatch
+):
+    import muscle_redundancy.workflow as workflow
+
+    real = workflow.solve_config
+
+    def warning_solve_config(*args, **kwargs):
+        warnings.warn("a library's function is deprecated", DeprecationWarning, stacklevel=1)
+        warnings.warn("soon to go", PendingDeprecationWarning, stacklevel=1)
+        warnings.warn("something about the data", UserWarning, stacklevel=1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(workflow, "solve_config", warning_solve_config)
+    out = tmp_path / "results"
+    result = CliRunner().invoke(app, ["solve", str(small_toml(tmp_path, g2392)), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "note: something about the data" in result.output
+    assert "deprecated" not in result.output and "soon to go" not in result.output
+
+    from muscle_redundancy.batch import run_trial
+
+    config = TrialConfig.load(small_toml(tmp_path, g2392))
+    row = run_trial(
+        {"name": "t", "output": str(tmp_path / "batch" / "t"), "config": config.model_dump()}
+    )
+    assert row["status"] == "converged", row
+    assert row["note"] == "something about the data"  # a batch trial's notes: the same
+
+
 def test_config_errors_name_the_field_and_the_file(tmp_path, g2392):
     path = write_toml(tmp_path, g2392, windw_s="[0.6, 1.9]", settings={"formulation": "'F7'"})
     with pytest.raises(TrialInputError) as error:

@@ -675,6 +675,9 @@ def run_trial(payload: dict) -> dict:
             )
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
+            # the libraries' deprecations are addressed to their developers, not in the notes
+            warnings.simplefilter("ignore", DeprecationWarning)
+            warnings.simplefilter("ignore", PendingDeprecationWarning)
             solution = solve_config(to_solve, output=result)
             if payload.get("report"):
                 try:

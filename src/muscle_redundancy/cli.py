@@ -273,6 +273,9 @@ def solve_command(
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always")
+            # the libraries' deprecations are addressed to their developers, not to this user
+            warnings.simplefilter("ignore", DeprecationWarning)
+            warnings.simplefilter("ignore", PendingDeprecationWarning)
             warnings.showwarning = show_note  # restored on leaving the block
             cfg = TrialConfig.load(config)
             if changes:
