@@ -277,6 +277,29 @@ def test_missing_file_names_the_field(tmp_path, g2392):
         load_trial(cfg)
 
 
+def test_a_folder_given_as_an_input_file_is_named_as_a_folder(tmp_path, g2392):
+    cfg = config(tmp_path, g2392, model=f"'{tmp_path}'")
+    with pytest.raises(TrialInputError, match="model file .* is a folder, not a file.*'model'"):
+        load_trial(cfg)
+    cfg = config(tmp_path, g2392, motion=f"'{tmp_path}'")
+    with pytest.raises(TrialInputError, match="is a folder, not a file.*'motion'"):
+        load_trial(cfg)
+
+
+@pytest.mark.parametrize("option", ["--model", "--motion", "--moments", "--muscle-analysis",
+                                    "--function-based-paths"])
+def test_an_empty_path_option_is_refused_not_taken_as_the_current_folder(
+    tmp_path, g2392, option
+):
+    out = tmp_path / "results"
+    result = CliRunner().invoke(
+        app, ["solve", str(small_toml(tmp_path, g2392)), "--output", str(out), option, ""]
+    )
+    assert result.exit_code == 2
+    assert f"{option} was given an empty path" in " ".join(result.output.split())
+    assert not out.exists()
+
+
 def test_the_command_shows_warnings_as_notes_but_not_the_libraries_deprecations(
     tmp_path, g2392, monkeypatch
 ):

@@ -191,11 +191,15 @@ def solve_command(
     muscles: list[str] | None = typer.Option(
         None, "--muscle", "-m", help="a muscle (repeat, or comma-separate)"
     ),
-    model: Path | None = typer.Option(None, help=".osim model"),
-    motion: Path | None = typer.Option(None, help="inverse kinematics .mot/.sto"),
-    moments: Path | None = typer.Option(None, help="inverse dynamics .sto"),
-    muscle_analysis: Path | None = typer.Option(None, help="MuscleAnalysis output folder"),
-    function_based_paths: Path | None = typer.Option(None, help="FunctionBasedPathSet .xml"),
+    model: str | None = typer.Option(None, metavar="PATH", help=".osim model"),
+    motion: str | None = typer.Option(None, metavar="PATH", help="inverse kinematics .mot/.sto"),
+    moments: str | None = typer.Option(None, metavar="PATH", help="inverse dynamics .sto"),
+    muscle_analysis: str | None = typer.Option(
+        None, metavar="PATH", help="MuscleAnalysis output folder"
+    ),
+    function_based_paths: str | None = typer.Option(
+        None, metavar="PATH", help="FunctionBasedPathSet .xml"
+    ),
     filter_hz: float | None = typer.Option(None, help="low-pass cutoff of every signal (Hz)"),
     filter_order: int | None = typer.Option(None, help="Butterworth order"),
     no_filter: bool = typer.Option(False, "--no-filter", help="do not filter the inputs"),
@@ -257,7 +261,10 @@ def solve_command(
         ("function_based_paths", function_based_paths),
     ):
         if value is not None:
-            changes[key] = str(value.resolve())
+            if not value.strip():
+                raise _fail(f"--{key.replace('_', '-')} was given an empty path; name the file "
+                            "or folder, or leave the option out to use the configuration's")
+            changes[key] = str(Path(value).resolve())
     if mesh_intervals is not None:
         changes.setdefault("settings.mesh_interval_s", None)
     if mesh_interval_s is not None:

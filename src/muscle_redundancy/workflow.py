@@ -70,13 +70,19 @@ def _as_config(config) -> TrialConfig:
     return TrialConfig.load(config)
 
 
+def _missing_file(path: Path, what: str, field: str) -> TrialInputError:
+    """The error for an input file that is not there (or is a folder)."""
+    problem = "is a folder, not a file" if Path(path).is_dir() else "does not exist"
+    return TrialInputError(
+        f"{what} file {str(path)!r} {problem}; check '{field}' in the configuration"
+    )
+
+
 def _read_model(path: Path):
     from .io.osim_model import OsimModelError, read_osim_model
 
     if not Path(path).is_file():
-        raise TrialInputError(
-            f"model file {str(path)!r} does not exist; check 'model' in the configuration"
-        )
+        raise _missing_file(path, "model", "model")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -89,9 +95,7 @@ def _read_table(path: Path, what: str, field: str):
     from .io.storage import StorageError, read_storage
 
     if not Path(path).is_file():
-        raise TrialInputError(
-            f"{what} file {str(path)!r} does not exist; check '{field}' in the configuration"
-        )
+        raise _missing_file(path, what, field)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
