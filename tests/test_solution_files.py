@@ -13,6 +13,7 @@ import pytest
 import muscle_redundancy.io.solution_files as solution_files
 import muscle_redundancy.io.storage as storage
 from muscle_redundancy.examples.synthetic import make_example
+from muscle_redundancy.io.solution_files import check_replaceable
 from muscle_redundancy.io.storage import read_storage
 from muscle_redundancy.problem.settings import Settings
 from muscle_redundancy.solving.static_optimization import static_optimization_solution
@@ -169,3 +170,50 @@ def test_a_static_optimization_says_why_its_ipopt_log_is_empty(solution, tmp_pat
     log = (write_solution(solution, tmp_path / "so") / "ipopt.log").read_text()
     assert solution.formulation == "static-optimization" and not solution.ipopt_log
     assert log.startswith("no IPOPT log was recorded for this static-optimization solution")
+
+
+def _files(folder):
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_overwrite_replaces_a_results_folder_or_an_empty_one(solution, tmp_path):
+    results = solution.write(tmp_path / "results")
+    (results / "activations.sto").write_text("stale")
+    solution.write(results, overwrite=True)
+    assert (results / "activations.sto").read_text() != "stale"
+    (tmp_path / "empty").mkdir()
+    solution.write(tmp_path / "empty", overwrite=True)
+    assert "summary.json" in _files(tmp_path / "empty")
+
+
+def test_overwrite_refuses_a_folder_that_is_not_results_and_deletes_nothing(
+    solution, tmp_path, monkeypatch
+):
+    data = tmp_path / "subject01"
+    data.mkdir()
+    (data / "subject01.osim").write_text("<OpenSimDocument/>")
+    with pytest.raises(FileExistsError, match="not a results folder.*no summary.json"):
+        solution.write(data, overwrite=True)
+    assert _files(data) == ["subject01.osim"]
+    assert _files(tmp_path) == ["subject01"]  # no staging or backup folder left beside it
+    (tmp_path / "a_file").write_text("keep")
+    with pytest.raises(FileExistsError, match="is a file"):
+        solution.write(tmp_path / "a_file", overwrite=True)
+    assert (tmp_path / "a_file").read_text() == "keep"
+    results = solution.write(tmp_path / "results")
+    monkeypatch.chdir(results)
+    for folder in (results, tmp_path, "."):
+        with pytest.raises(FileExistsError, match="current folder"):
+            solution.write(folder, overwrite=True)
+    assert "summary.json" in _files(results)
+
+
+def test_a_results_folder_holding_an_input_is_not_replaced(solution, tmp_path):
+    results = solution.write(tmp_path / "results")
+    model = results / "model.osim"
+    model.write_text("<OpenSimDocument/>")
+    with pytest.raises(FileExistsError, match="holds this trial's input.*model.osim"):
+        check_replaceable(results, [model])
+    with pytest.raises(FileExistsError, match="holds this trial's input"):
+        check_replaceable(results, [results])  # a muscle-analysis folder given as the output
+    check_replaceable(results, [tmp_path / "elsewhere.osim"])

@@ -330,6 +330,35 @@ def test_the_command_shows_warnings_as_notes_but_not_the_libraries_deprecations(
     assert row["note"] == "something about the data"  # a batch trial's notes: the same
 
 
+def test_overwrite_never_deletes_the_trials_own_inputs(tmp_path, g2392, monkeypatch):
+    """`--output` pointed at the data folder with --overwrite: refused before solving, by the
+    command and by a batch trial, and every input file is still there."""
+    data = tmp_path / "subject"
+    data.mkdir()
+    for name in ("subject1.osim", "Walking_IK.mot", "Walking_ID.sto"):
+        shutil.copy(g2392 / name, data / name)
+    toml = small_toml(data, data)
+    before = sorted(p.name for p in data.iterdir())
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(app, ["solve", str(toml), "-o", str(data), "--overwrite"])
+    assert result.exit_code == 2
+    assert "holds this trial's input(s)" in " ".join(result.output.split())
+    assert "subject1.osim" in result.output
+    assert sorted(p.name for p in data.iterdir()) == before
+    # even once it looks like a results folder (the inputs copied into one)
+    (data / "summary.json").write_text("{}")
+    assert CliRunner().invoke(
+        app, ["solve", str(toml), "-o", str(data), "--overwrite"]
+    ).exit_code == 2
+    from muscle_redundancy.batch import run_trial
+
+    row = run_trial(
+        {"name": "t", "output": str(data), "config": TrialConfig.load(toml).model_dump()}
+    )
+    assert row["status"] == "input error" and "holds this trial's input" in row["error"]
+    assert sorted(p.name for p in data.iterdir()) == sorted([*before, "summary.json"])
+
+
 def test_config_errors_name_the_field_and_the_file(tmp_path, g2392):
     path = write_toml(tmp_path, g2392, windw_s="[0.6, 1.9]", settings={"formulation": "'F7'"})
     with pytest.raises(TrialInputError) as error:

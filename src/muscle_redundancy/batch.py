@@ -89,6 +89,7 @@ from pathlib import Path
 from typing import Any
 
 from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
+from .io.solution_files import check_replaceable
 from .io.temporary_files import create_temporary_file
 from .parallelism import in_daemonic_process
 from .problem.formulation import Formulation
@@ -538,12 +539,7 @@ def _digest_path(path: Path) -> str:
 
 def input_digests(config: TrialConfig) -> dict[str, str]:
     """SHA-256 of each input file (a folder: of its files) of a configuration."""
-    out = {}
-    for key in ("model", "motion", "moments", "function_based_paths", "muscle_analysis"):
-        value = getattr(config, key)
-        if value is not None:
-            out[key] = _digest_path(Path(value))
-    return out
+    return {key: _digest_path(path) for key, path in config.input_paths().items()}
 
 
 def _comparable(config: TrialConfig) -> dict:
@@ -646,6 +642,11 @@ def run_trial(payload: dict) -> dict:
     staging = None
     try:
         config = TrialConfig.model_validate(payload["config"])
+        if final.exists():  # replaced at the end: only a results folder without the inputs
+            try:
+                check_replaceable(final, config.input_paths().values())
+            except FileExistsError as error:
+                raise TrialInputError(str(error)) from None
         final.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(
             tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent)

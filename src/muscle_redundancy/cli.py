@@ -50,6 +50,13 @@ def demo(
             "with --output or pass --overwrite"
         )
         raise typer.Exit(2)
+    if output.exists():
+        from .io.solution_files import check_replaceable
+
+        try:
+            check_replaceable(output)
+        except FileExistsError as error:
+            raise _fail(str(error)) from None
     try:
         settings = Settings(
             formulation=formulation, transcription=transcription, initial_guess=initial_guess

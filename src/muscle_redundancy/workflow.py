@@ -554,12 +554,22 @@ def fiber_length_warnings(trial: Trial, settings) -> list[str]:
     return notes
 
 
-def _check_output(folder: Path, overwrite: bool) -> None:
-    if folder.exists() and not overwrite:
+def _check_output(folder: Path, overwrite: bool, config: TrialConfig) -> None:
+    """Before the solve: an existing output folder is an error, unless ``overwrite`` and it
+    may be replaced (``check_replaceable``: a results folder holding none of the inputs)."""
+    from .io.solution_files import check_replaceable
+
+    if not folder.exists():
+        return
+    if not overwrite:
         raise TrialInputError(
             f"output folder {str(folder)!r} already exists; nothing was overwritten. Choose "
             "another output folder (--output) or pass --overwrite to replace it."
         )
+    try:
+        check_replaceable(folder, config.input_paths().values())
+    except FileExistsError as error:
+        raise TrialInputError(str(error)) from None
 
 
 def _import_solver() -> None:
@@ -587,7 +597,7 @@ def solve_config(
     try:
         config = _as_config(config)
         folder = Path(output) if output is not None else config.output_folder()
-        _check_output(folder, overwrite)
+        _check_output(folder, overwrite, config)
         # the solver loads while OpenSim runs
         trial = load_trial(config, meanwhile=_import_solver, opensim_worker=opensim_worker)
     finally:
@@ -612,7 +622,7 @@ def solve_config(
             "filter_hz": trial.metadata.get("filter_hz"),
         }
     )
-    _check_output(folder, overwrite)
+    _check_output(folder, overwrite, config)
     solution.write(folder, overwrite=overwrite)
     effective = config.with_changes({"output": str(folder.resolve())})
     (folder / CONFIG_FILE).write_text(effective.to_json() + "\n", encoding="utf-8")

@@ -64,6 +64,8 @@ PATH_FIELDS = (
     "output",
     "cache_dir",
 )
+#: Of these, the trial's inputs.
+INPUT_FIELDS = ("model", "motion", "moments", "function_based_paths", "muscle_analysis")
 
 Cutoff = float | Literal["off"] | None
 
@@ -274,6 +276,11 @@ class TrialConfig(BaseModel):
     @property
     def trial_name(self) -> str:
         return self.name or Path(self.model).stem
+
+    def input_paths(self) -> dict[str, Path]:
+        """field -> path of each input file (or folder) this trial reads."""
+        paths = {key: getattr(self, key) for key in INPUT_FIELDS}
+        return {key: Path(value) for key, value in paths.items() if value is not None}
 
     def output_folder(self) -> Path:
         return Path(self.output) if self.output is not None else Path(f"{self.trial_name}_results")

@@ -3,7 +3,8 @@ file, ``summary.json`` and the IPOPT log.
 
 The folder is written under a temporary name beside its destination and moved into place at
 the end, so an interrupted write never leaves a folder that looks complete. An existing folder
-is refused unless ``overwrite=True``.
+is refused unless ``overwrite=True``, and even then only a results folder of this package (or
+an empty folder) is replaced: see :func:`check_replaceable`.
 """
 
 from __future__ import annotations
@@ -47,14 +48,47 @@ def _versions() -> dict:
     return {"muscle_redundancy": __version__, "casadi": casadi.__version__, "numpy": np.__version__}
 
 
+def check_replaceable(folder, inputs=()) -> None:
+    """Raise ``FileExistsError`` unless the existing ``folder`` may be replaced by new results
+    (``overwrite``): it must be a folder, either empty or a results folder of this package (it
+    has ``summary.json``), hold none of ``inputs`` (the trial's files, which replacing it
+    would delete), and be neither the current folder nor one that holds it."""
+    folder = Path(folder)
+    keep = "Nothing was overwritten or deleted; choose another output folder"
+    if not folder.is_dir():
+        raise FileExistsError(f"output {str(folder)!r} is a file, not a results folder. {keep}.")
+    resolved = folder.resolve()
+    here = Path.cwd().resolve()
+    if resolved == here or resolved in here.parents:
+        raise FileExistsError(
+            f"output folder {str(folder)!r} is (or holds) the current folder, which --overwrite "
+            f"cannot replace. {keep}."
+        )
+    inside = [str(p) for p in inputs
+              if resolved == Path(p).resolve() or resolved in Path(p).resolve().parents]
+    if inside:
+        raise FileExistsError(
+            f"output folder {str(folder)!r} holds this trial's input(s) {', '.join(inside)}, "
+            f"which --overwrite would delete with the folder. {keep}, apart from the inputs."
+        )
+    if any(folder.iterdir()) and not (folder / SUMMARY).is_file():
+        raise FileExistsError(
+            f"output folder {str(folder)!r} is not a results folder of muscle-redundancy (it has "
+            f"no {SUMMARY}), and --overwrite replaces only those. {keep}, or empty it yourself."
+        )
+
+
 def write_solution(solution, folder, overwrite: bool = False) -> Path:
-    """Write ``solution`` into ``folder`` (created); returns the folder."""
+    """Write ``solution`` into ``folder`` (created); returns the folder. An existing folder is
+    an error, unless ``overwrite`` and it may be replaced (:func:`check_replaceable`)."""
     folder = Path(folder)
     if folder.exists() and not overwrite:
         raise FileExistsError(
             f"output folder {folder} already exists; choose another folder or pass "
             "--overwrite (overwrite=True) to replace it"
         )
+    if folder.exists():
+        check_replaceable(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(
         tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".partial", dir=folder.parent)
