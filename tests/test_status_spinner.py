@@ -52,27 +52,30 @@ def test_a_fork_under_the_spinner_leaves_the_parent_spinning_and_the_child_witho
         assert len(_spinner_threads()) == 1
 
 
-def test_no_threaded_fork_warning_from_parts_solved_under_the_spinner():
-    """Python >= 3.12 warns at a fork of a process with other threads; here the parts are
-    solved in forked workers while the spinner turns (on 3.11 this checks that they are)."""
+def test_parts_solved_under_the_spinner_are_forked_from_a_single_thread():
+    """The forks of the independent parts, while the spinner turns, see this process's main
+    thread alone (a hook registered before the spinner's runs after it; Python 3.12 warns of
+    any other thread at that point, 3.13 only after its after-fork hooks, when the spinner
+    turns again)."""
     code = textwrap.dedent(
         """
-        import io, warnings
+        import io, os, threading
+        at_fork = []
+        os.register_at_fork(before=lambda: at_fork.append(threading.active_count()))
         from rich.console import Console
         from muscle_redundancy.status_spinner import spinner
         from muscle_redundancy.solving import independent_parts
 
         independent_parts._solve_part = lambda part, settings: part * 10  # inherited by fork
         console = Console(file=io.StringIO(), force_terminal=True)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            with spinner(console, "solving..."):  # (which also takes over print)
-                solved = independent_parts.solve_parts([1, 2], None, workers=2)
-        print(solved, [str(w.message) for w in caught if "multi-threaded" in str(w.message)])
+        with spinner(console, "solving..."):  # (which also takes over print)
+            turning = threading.active_count()
+            solved = independent_parts.solve_parts([1, 2], None, workers=2)
+        print(solved, turning, at_fork)
         """
     )
     result = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
     )
     assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "[10, 20] []"
+    assert result.stdout.strip() == "[10, 20] 2 [1, 1]"

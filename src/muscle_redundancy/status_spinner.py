@@ -5,7 +5,9 @@ thread holds a lock (the console's, the stream's) would inherit the lock taken, 
 3.12 warns at every fork of a process with another thread (the independent parts, the forked
 table writer and figure child all fork while the spinner turns). So while a spinner shows, an
 at-fork hook stops it and waits for its thread to end before the fork, and restarts it in the
-parent afterwards; the child has no spinner.
+parent afterwards; the child has no spinner. (Python 3.13 counts the threads only after the
+after-fork hooks, when the spinner turns again, and so still warns; the command line does not
+show deprecation warnings.)
 """
 
 from __future__ import annotations
