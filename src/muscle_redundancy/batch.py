@@ -81,6 +81,7 @@ import shutil
 import socket
 import tempfile
 import time
+import tomllib
 import traceback
 import warnings
 from collections.abc import Iterable, Mapping
@@ -93,11 +94,6 @@ from .io.solution_files import check_replaceable
 from .io.temporary_files import create_temporary_file
 from .parallelism import in_daemonic_process
 from .problem.formulation import Formulation
-
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10 with the tomli backport
-    import tomli as tomllib
 
 __all__ = [
     "BATCH_MARKER",

@@ -31,6 +31,7 @@ from __future__ import annotations
 import difflib
 import json
 import os
+import tomllib
 import typing
 from pathlib import Path
 from typing import Any, Literal
@@ -40,11 +41,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from muscle_redundancy.problem.settings import Settings
 
 from .preprocessing import DEFAULT_CUTOFF_HZ, DEFAULT_MOMENT_ARM_THRESHOLD_M, TrialInputError
-
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10 with the tomli backport
-    import tomli as tomllib
 
 __all__ = [
     "PATH_FIELDS",

@@ -11,10 +11,10 @@
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 
 
-class Formulation(str, Enum):
+class Formulation(StrEnum):
     TENDON_FORCE_EXPLICIT = "F1"
     FIBER_LENGTH_EXPLICIT = "F2"
     TENDON_FORCE_IMPLICIT = "F3"
