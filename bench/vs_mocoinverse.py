@@ -29,6 +29,12 @@ reserves), formulation 'rigid' or 'F3' (Moco's implicit tendon compliance = the 
 formulation 3) with extra_control_weight=1 on uF^2 (= Moco's 0.01 (dF~T/dt)^2, since
 dF~T/dt = 10 uF); trapezoidal and Radau (degree 3) transcriptions.
 
+Our stopping rule is the package's (IPOPT tol 1e-6, as in the paper), Moco's looser 1e-3
+(``set_convergence_tolerance`` and ``set_constraint_tolerance``) unless a transcription is
+given as ``NAME@moco-tolerance`` (``--transcriptions radau,radau@moco-tolerance``): then our
+IPOPT ``tol`` and ``constr_viol_tol`` are 1e-3 too, and the activations are also compared with
+ours at the package's tolerance (what the looser rule costs in accuracy).
+
 Order in each repeat of each case and variant: Moco, ours cold (each transcription), ours warm
 (each transcription). Ratios use the best time of each. Targets: 3D all compliant >= 50x faster
 than MocoInverse, 3D rigid >= 20x (Moco's solve() wall over our cold end-to-end process wall),
@@ -104,13 +110,31 @@ def case_specs(tmp: Path) -> dict:
     }
 
 
-def our_settings(variant: str, transcription: str) -> dict:
+#: a transcription label's suffix for Moco's stopping rule (``radau@moco-tolerance``)
+MOCO_TOLERANCE = "moco-tolerance"
+#: MocoInverse's convergence and constraint tolerances (docs/peers.md)
+MOCO_TOLERANCE_VALUE = 1e-3
+
+
+def split_label(label: str) -> tuple[str, bool]:
+    """'radau@moco-tolerance' -> ('radau', True); 'radau' -> ('radau', False)."""
+    transcription, _, rule = label.partition("@")
+    if rule not in ("", MOCO_TOLERANCE):
+        raise SystemExit(f"unknown stopping rule {rule!r} in {label!r} (only {MOCO_TOLERANCE})")
+    return transcription, bool(rule)
+
+
+def our_settings(variant: str, label: str) -> dict:
+    transcription, moco_tolerance = split_label(label)
     s = dict(MATCHED, transcription=transcription)
     if variant == "rigid":
         s["formulation"] = "rigid"
     else:
         s["formulation"] = "F3"
         s["extra_control_weight"] = 1.0
+    if moco_tolerance:
+        s["solver"] = {"tolerance": MOCO_TOLERANCE_VALUE,
+                       "options": {"constr_viol_tol": MOCO_TOLERANCE_VALUE}}
     return s
 
 
@@ -158,7 +182,9 @@ def main(argv=None) -> int:
     parser.add_argument("--case", choices=["3d", "2d", "all"], default="all")
     parser.add_argument("--variant", choices=["rigid", "compliant", "all"], default="all")
     parser.add_argument("--repeats", type=int, default=1)
-    parser.add_argument("--transcriptions", default="trapezoidal,radau")
+    parser.add_argument("--transcriptions", default="trapezoidal,radau",
+                        help="ours, comma-separated; NAME@moco-tolerance stops at Moco's "
+                             "tolerances (1e-3) instead of the package's (1e-6)")
     parser.add_argument("--warm-transcriptions", default=None,
                         help="transcriptions also run with a warm cache (default: all; "
                              "'none' for no warm runs)")
@@ -166,6 +192,8 @@ def main(argv=None) -> int:
     parser.add_argument("--mesh-interval", type=float, default=0.02)
     args = parser.parse_args(argv)
     transcriptions = args.transcriptions.split(",")
+    for label in transcriptions:
+        split_label(label)  # an unknown stopping rule stops here, before Moco runs
     warm_transcriptions = (transcriptions if args.warm_transcriptions is None else
                            [] if args.warm_transcriptions == "none" else
                            args.warm_transcriptions.split(","))
@@ -197,14 +225,15 @@ def main(argv=None) -> int:
                           f"{peer['process_wall_s']:.1f} s, {peer.get('iterations')} it, "
                           f"objective {peer.get('objective')}", flush=True)
                     print_failure(peer)
-                    caches = {t: tmp / f"cache_{case}_{variant}_{t}_{rep}" for t in
-                              transcriptions}
+                    caches = {t: tmp / f"cache_{case}_{variant}_{t}_{rep}".replace("@", "_")
+                              for t in transcriptions}
                     for warmth in ("cold", "warm"):
                         for t in (transcriptions if warmth == "cold" else warm_transcriptions):
                             config = dict(spec["ours"], settings=our_settings(variant, t))
-                            config_path = tmp / f"config_{case}_{variant}_{t}.json"
+                            config_path = tmp / f"config_{case}_{variant}_{t}.json".replace(
+                                "@", "_")
                             config_path.write_text(json.dumps(config), encoding="utf-8")
-                            output = tmp / f"out_{case}_{variant}_{t}_{warmth}"
+                            output = tmp / f"out_{case}_{variant}_{t}_{warmth}".replace("@", "_")
                             # the user's command: mrs solve CONFIG --output FOLDER
                             ours = run_mrs_command(
                                 ["solve", str(config_path), "--output", str(output),
@@ -236,9 +265,11 @@ def main(argv=None) -> int:
                                  s["agreement"].get("max_abs_difference")])
                     if case == "3d":
                         need = 20 if variant == "rigid" else 50
+                        rule = (" (both at Moco's tolerance 1e-3)" if split_label(t)[1]
+                                else "")
                         targets.append(target_line(
                             f"3D {'rigid' if variant == 'rigid' else 'all compliant'} {t}: "
-                            "Moco solve() / our cold end-to-end", s["ratio_solve_vs_cold"],
+                            f"Moco solve() / our cold end-to-end{rule}", s["ratio_solve_vs_cold"],
                             ">=", need, "x"))
                         targets.append(target_line(f"3D {variant} {t}: our peak memory",
                                                    s["peak_memory_mb"], "<=", 500, " MB"))
@@ -342,6 +373,13 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
         if ref is not None:
             s["agreement_vs_shared_reference"] = agreement(first["activations"], ref,
                                                            spec["main"])
+        transcription, moco_tolerance = split_label(t)
+        strict = [r for r in runs.get(f"{transcription}/cold", []) if r.get("ok")]
+        if moco_tolerance and strict:
+            # what stopping at 1e-3 changes: against ours at the package's tolerance
+            s["agreement_vs_package_tolerance"] = agreement(
+                first["activations"], strict[0]["activations"], spec["main"])
+            s["objective_vs_package_tolerance"] = first["objective"] / strict[0]["objective"] - 1
         out[t] = s
         a = s["agreement"]
         print(f"[{case}/{variant}] {t}: Moco {moco['solve_wall_s']:.1f} s / ours cold "
