@@ -340,3 +340,38 @@ def test_the_padding_added_is_recorded_and_short_padding_is_noted(example):
     assert "at its start (the data end there)" in first and "5 ms at its end" in second
     assert edge_notes(at_1_khz, 0) == []  # no padding asked for, none noted
     assert edge_notes({"window_s": window, "padded_window_s": [0.495, 1.505]}, 5)  # older info
+
+
+def test_ctrl_c_during_ipopt_is_an_interrupt_not_a_failed_solve(example, monkeypatch):
+    """CasADi turns the KeyboardInterrupt raised inside IPOPT into a failed solve; the solve
+    raises the interrupt again (the command line then exits 130 and writes nothing)."""
+    import os
+    import signal
+    import threading
+
+    import casadi as ca
+
+    import muscle_redundancy.solving.solve as solve_module
+
+    real_nlpsol = ca.nlpsol
+
+    def nlpsol_then_ctrl_c(*args, **kwargs):
+        solver = real_nlpsol(*args, **kwargs)
+
+        def solve_and_interrupt(**inputs):
+            timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+            timer.start()
+            try:
+                return solver(**inputs)
+            finally:
+                timer.cancel()
+
+        return solve_and_interrupt
+
+    monkeypatch.setattr(solve_module.ca, "nlpsol", nlpsol_then_ctrl_c)
+    # long enough to be interrupted: fine mesh, a large iteration budget, a tight tolerance
+    settings = Settings(formulation="F4", mesh_intervals=400, initial_guess="arbitrary",
+                        solver={"tolerance": 1e-12, "max_iterations": 100000})
+    with pytest.raises(KeyboardInterrupt, match="interrupted while IPOPT was solving"):
+        solve(example.trial, settings, raise_on_failure=False)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored

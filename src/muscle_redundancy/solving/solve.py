@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import os
+import signal
 import tempfile
+import threading
 import time as _time
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import casadi as ca
@@ -146,13 +150,16 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         solver = ca.nlpsol("muscle_redundancy", "ipopt", problem.nlp, options)
         build_s = _time.perf_counter() - build_started
         wall0, cpu0 = _time.perf_counter(), _time.process_time()
-        result = solver(
-            x0=prepared.initial_guess,
-            lbx=problem.lbw,
-            ubx=problem.ubw,
-            lbg=problem.lbg,
-            ubg=problem.ubg,
-        )
+        with _interrupts_recorded() as interrupts:
+            result = solver(
+                x0=prepared.initial_guess,
+                lbx=problem.lbw,
+                ubx=problem.ubw,
+                lbg=problem.lbg,
+                ubg=problem.ubg,
+            )
+        if interrupts:  # Ctrl-C: the user's, not a failure of the solve to report as one
+            raise KeyboardInterrupt("interrupted while IPOPT was solving")
         wall, cpu = _time.perf_counter() - wall0, _time.process_time() - cpu0
         stats = solver.stats()
         try:
@@ -179,6 +186,30 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     if raise_on_failure:
         solution.require_converged()
     return solution
+
+
+@contextmanager
+def _interrupts_recorded() -> Iterator[list]:
+    """A list that gets an entry when SIGINT arrives meanwhile. CasADi turns the
+    KeyboardInterrupt raised inside IPOPT into a failed solve ('NonIpopt_Exception_Thrown'),
+    which would be written as a non-converged result over the old one; the caller raises the
+    interrupt again instead. Only where Python handles SIGINT (the main thread, a handler of
+    its own set): elsewhere the list stays empty."""
+    caught: list = []
+    previous = signal.getsignal(signal.SIGINT)
+    if threading.current_thread() is not threading.main_thread() or not callable(previous):
+        yield caught
+        return
+
+    def record(signum, frame):
+        caught.append(signum)
+        previous(signum, frame)  # Python's own handler raises KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, record)
+    try:
+        yield caught
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def collect_solution(
