@@ -79,3 +79,25 @@ def test_parts_solved_under_the_spinner_are_forked_from_a_single_thread():
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "[10, 20] 2 [1, 1]"
+
+
+def test_a_spinner_its_owner_stopped_stays_stopped_and_a_failing_one_does_not_stop_the_fork():
+    console = Console(file=io.StringIO(), force_terminal=True)
+    with spinner(console, "solving...") as status:
+        status.stop()
+        for thread in _spinner_threads():
+            thread.join(1.0)
+        status_spinner._stop_before_fork()
+        status_spinner._restart_after_fork()
+        assert not _spinner_threads()  # not restarted by a fork
+        status.start()
+
+        def broken_stop():
+            raise SystemExit(1)  # what Rich raises on a broken pipe
+
+        status.stop, real_stop = broken_stop, status.stop
+        try:
+            status_spinner._stop_before_fork()  # does not raise
+            status_spinner._restart_after_fork()
+        finally:
+            status.stop = real_stop

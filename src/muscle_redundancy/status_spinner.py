@@ -21,27 +21,47 @@ from rich.status import Status
 
 #: the spinners showing now (innermost last)
 _showing: list[Status] = []
+#: those the current fork stopped (to start again after it)
+_stopped: list[Status] = []
 
 #: how long a stopped spinner's thread may take to end before a fork goes on (s)
 _THREAD_END_TIMEOUT_S = 1.0
 
 
+def _is_running(status: Status) -> bool:
+    live = getattr(status, "_live", None)
+    return bool(getattr(live, "is_started", True))
+
+
 def _stop_before_fork() -> None:
+    _stopped.clear()
     for status in reversed(_showing):
+        if not _is_running(status):  # stopped by its owner: left so
+            continue
         # Rich's Live.stop() tells its refresh thread to end but does not wait for it
         thread = getattr(getattr(status, "_live", None), "_refresh_thread", None)
-        status.stop()
-        if thread is not None:
-            thread.join(_THREAD_END_TIMEOUT_S)
+        try:
+            status.stop()
+            _stopped.append(status)
+        except BaseException:  # e.g. SystemExit from a broken pipe: fork anyway
+            pass
+        finally:
+            if thread is not None:
+                thread.join(_THREAD_END_TIMEOUT_S)
 
 
 def _restart_after_fork() -> None:
-    for status in _showing:
-        status.start()
+    for status in reversed(_stopped):
+        try:
+            status.start()
+        except BaseException:  # (the output is gone): go on without a spinner
+            pass
+    _stopped.clear()
 
 
 def _forget_in_child() -> None:
     _showing.clear()  # the parent's spinners; the child shows none
+    _stopped.clear()
 
 
 if hasattr(os, "register_at_fork"):
