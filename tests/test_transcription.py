@@ -34,14 +34,26 @@ def test_radau_points_and_coefficients_are_real_without_a_casting_warning(degree
     """NumPy >= 2.5 returns the (real) Legendre roots as complex numbers."""
     import warnings
 
-    radau_points.cache_clear()
-    radau_coefficients.cache_clear()
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        points = radau_points(degree)
-        C, B = radau_coefficients(degree)
-    assert points.dtype == np.float64 and C.dtype == np.float64 and B.dtype == np.float64
-    np.testing.assert_allclose(B.sum(), 1.0, rtol=1e-10)  # the weights integrate 1 on [0, 1]
+    import muscle_redundancy.transcription.radau as radau
+
+    real_roots = radau.legendre.legroots
+    expected = radau_points(degree)
+    try:
+        for roots in (real_roots, lambda c: real_roots(c).astype(complex)):  # NumPy < / >= 2.5
+            radau.legendre.legroots = roots
+            radau_points.cache_clear()
+            radau_coefficients.cache_clear()
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                points = radau_points(degree)
+                C, B = radau_coefficients(degree)
+            assert points.dtype == C.dtype == B.dtype == np.float64
+            np.testing.assert_array_equal(points, expected)
+            np.testing.assert_allclose(B.sum(), 1.0, rtol=1e-10)  # they integrate 1 on [0, 1]
+    finally:
+        radau.legendre.legroots = real_roots
+        radau_points.cache_clear()
+        radau_coefficients.cache_clear()
 
 
 @DEGREES
