@@ -358,12 +358,24 @@ def test_csv_manifest(tmp_path):
             "trial 2 ('x'): the same name 'x' as trial 1",
         ),
         ("base = 'base.toml'\n[[trials]]\nname = '../up'\n", "cannot be a folder name"),
+        (
+            "base = 'base.toml'\noutput_root = 'res'\n[[trials]]\nname = 'walk'\n"
+            "[[trials]]\nname = 'so'\noutput = 'res/walk/so'\n",
+            "trial 2 ('so'): its results folder",
+        ),
+        (
+            "base = 'base.toml'\noutput_root = 'res'\n[[trials]]\nname = 'a'\n"
+            "[[trials]]\nname = 'b'\noutput = 'alias/a'\n",
+            "are the same folder",
+        ),
         ("[[trials]\n", "is not valid TOML"),
         ("output_root = 'r'\n", "lists no trials"),
     ],
 )
 def test_manifest_errors_name_the_file_and_trial(tmp_path, text, expected):
     (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "res").mkdir()
+    (tmp_path / "alias").symlink_to(tmp_path / "res")  # the same folder under another name
     manifest = tmp_path / "bad_manifest.toml"
     manifest.write_text(text)
     with pytest.raises(ManifestError) as info:

@@ -212,8 +212,60 @@ def test_a_results_folder_holding_an_input_is_not_replaced(solution, tmp_path):
     results = solution.write(tmp_path / "results")
     model = results / "model.osim"
     model.write_text("<OpenSimDocument/>")
-    with pytest.raises(FileExistsError, match="holds this trial's input.*model.osim"):
+    with pytest.raises(FileExistsError, match="holds files of this trial.*model.osim"):
         check_replaceable(results, [model])
-    with pytest.raises(FileExistsError, match="holds this trial's input"):
+    with pytest.raises(FileExistsError, match="holds files of this trial"):
         check_replaceable(results, [results])  # a muscle-analysis folder given as the output
+    model.unlink()
     check_replaceable(results, [tmp_path / "elsewhere.osim"])
+
+
+def test_a_results_folder_holding_anything_else_is_not_replaced(solution, tmp_path):
+    results = solution.write(tmp_path / "results")
+    nested = solution.write(results / "static_optimization")  # results inside results
+    (results / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match=r"holds more than results.*notes.txt, "
+                                              "static_optimization"):
+        solution.write(results, overwrite=True)
+    assert (results / "notes.txt").read_text() == "mine" and (nested / "summary.json").exists()
+    (results / "notes.txt").unlink()
+    import shutil
+
+    shutil.rmtree(nested)
+    (results / "report_png").mkdir()  # what the package itself writes there is replaced
+    (results / "report.pdf").write_text("%PDF")
+    solution.write(results, overwrite=True)
+    assert not (results / "report.pdf").exists()
+
+
+def test_the_names_of_what_the_package_writes_are_known_to_the_guard():
+    from muscle_redundancy import batch, workflow
+
+    for name in (workflow.CONFIG_FILE, workflow.NOT_CONVERGED_FILE, batch.BATCH_MARKER,
+                 "report.pdf", "report_png", "demo.png", *solution_files.TABLES):
+        assert name in solution_files.RESULT_ENTRIES, name
+
+
+def test_a_symbolic_link_is_not_replaced_and_a_users_old_folder_is_kept(solution, tmp_path):
+    results = solution.write(tmp_path / "results")
+    link = tmp_path / "link"
+    link.symlink_to(results)
+    with pytest.raises(FileExistsError, match="is a symbolic link"):
+        solution.write(link, overwrite=True)
+    assert link.is_symlink() and (results / "summary.json").exists()
+    mine = tmp_path / ".results.old"  # the name the old results were once moved to
+    mine.mkdir()
+    (mine / "backup.txt").write_text("mine")
+    solution.write(results, overwrite=True)
+    assert (mine / "backup.txt").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".results.old", "link", "results"]
+
+
+def test_an_input_reached_through_a_link_is_still_held(solution, tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "model.osim").write_text("<OpenSimDocument/>")
+    results = solution.write(tmp_path / "results")
+    (results / "model.osim").symlink_to(data / "model.osim")  # the trial names the link
+    with pytest.raises(FileExistsError, match="holds files of this trial"):
+        check_replaceable(results, [results / "model.osim"])

@@ -342,7 +342,7 @@ def test_overwrite_never_deletes_the_trials_own_inputs(tmp_path, g2392, monkeypa
     monkeypatch.chdir(tmp_path)
     result = CliRunner().invoke(app, ["solve", str(toml), "-o", str(data), "--overwrite"])
     assert result.exit_code == 2
-    assert "holds this trial's input(s)" in " ".join(result.output.split())
+    assert "holds files of this trial" in " ".join(result.output.split())
     assert "subject1.osim" in result.output
     assert sorted(p.name for p in data.iterdir()) == before
     # even once it looks like a results folder (the inputs copied into one)
@@ -355,8 +355,43 @@ def test_overwrite_never_deletes_the_trials_own_inputs(tmp_path, g2392, monkeypa
     row = run_trial(
         {"name": "t", "output": str(data), "config": TrialConfig.load(toml).model_dump()}
     )
-    assert row["status"] == "input error" and "holds this trial's input" in row["error"]
+    assert row["status"] == "input error" and "holds files of this trial" in row["error"]
     assert sorted(p.name for p in data.iterdir()) == sorted([*before, "summary.json"])
+
+
+def test_the_configuration_file_and_the_cache_are_kept_and_archives_rerun_in_place(
+    tmp_path, g2392
+):
+    out = tmp_path / "results"
+    toml = small_toml(tmp_path, g2392)
+    assert CliRunner().invoke(app, ["solve", str(toml), "-o", str(out)]).exit_code == 0
+    inside = out / "trial.toml"  # a configuration kept in its results folder
+    inside.write_text(toml.read_text())
+    result = CliRunner().invoke(app, ["solve", str(inside), "-o", str(out), "--overwrite"])
+    assert result.exit_code == 2 and "holds files of this trial" in " ".join(result.output.split())
+    assert inside.exists()
+    inside.unlink()
+    # without --overwrite: the suggestion to pass it only where it would work
+    result = CliRunner().invoke(app, ["solve", str(toml), "-o", str(tmp_path)])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 2 and "--overwrite would not replace it" in text
+    # a results folder's config.json rerun from a copy of the folder (an archive)
+    archive = tmp_path / "archive" / "v1"
+    shutil.copytree(out, archive)
+    result = CliRunner().invoke(app, ["solve", str(archive / "config.json"), "--overwrite"])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 2 and "names" in text and "--output" in text
+    assert CliRunner().invoke(
+        app, ["solve", str(archive / "config.json"), "-o", str(archive), "--overwrite"]
+    ).exit_code == 0
+    rerun = CliRunner().invoke(app, ["solve", str(out / "config.json"), "--overwrite"])
+    assert rerun.exit_code == 0, rerun.output  # in place: its own folder
+    # OpenSim's muscle-analysis cache inside the results folder would be deleted with it
+    no_analysis = small_toml(tmp_path, g2392, muscle_analysis=None,
+                             cache_dir=f"'{out / 'cache'}'")
+    result = CliRunner().invoke(app, ["solve", str(no_analysis), "-o", str(out), "--overwrite"])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 2 and "muscle-analysis cache folder" in text
 
 
 def test_config_errors_name_the_field_and_the_file(tmp_path, g2392):

@@ -90,7 +90,6 @@ from pathlib import Path
 from typing import Any
 
 from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
-from .io.solution_files import check_replaceable
 from .io.temporary_files import create_temporary_file
 from .parallelism import in_daemonic_process
 from .problem.formulation import Formulation
@@ -349,15 +348,29 @@ def _build_trial(
 
 
 def _check_unique(trials: list[BatchTrial], path) -> None:
+    """Each trial its own name and its own results folder, none inside another's (through
+    symbolic links too): a trial's folder is replaced when it is solved again."""
+    from .io.solution_files import holds
+
     seen: dict = {}
     for t in trials:
-        for key, what in ((t.name, "name"), (str(t.output), "results folder")):
-            if (what, key) in seen:
+        if ("name", t.name) in seen:
+            raise ManifestError(
+                f"{_where(path, t.entry, t.name)}: the same name {t.name!r} as trial "
+                f"{seen[('name', t.name)]}; give each trial its own 'name'"
+            )
+        seen[("name", t.name)] = t.entry
+    for i, t in enumerate(trials):
+        for other in trials[:i]:
+            if holds(other.output, t.output) or holds(t.output, other.output):
+                same = holds(other.output, t.output) and holds(t.output, other.output)
                 raise ManifestError(
-                    f"{_where(path, t.entry, t.name)}: the same {what} {key!r} as trial "
-                    f"{seen[(what, key)]}; give each trial its own 'name' (or 'output')"
+                    f"{_where(path, t.entry, t.name)}: its results folder {str(t.output)!r} and "
+                    f"trial {other.entry}'s {str(other.output)!r} "
+                    f"{'are the same folder' if same else 'lie one inside the other'}; give "
+                    "each trial its own 'output' folder, apart from the others' (a trial's "
+                    "folder is replaced when it is solved again)"
                 )
-            seen[(what, key)] = t.entry
 
 
 def _load_toml_manifest(path: Path) -> tuple[list[dict], Any, Any]:
@@ -629,7 +642,7 @@ def _row(name: str, status: str, output=None, **values) -> dict:
 def run_trial(payload: dict) -> dict:
     """Solve one trial on a worker: build it from the JSON configuration, solve, write the
     results folder atomically; returns a small JSON-ready dict (never raises for a bad trial)."""
-    from .workflow import CONFIG_FILE, solve_config
+    from .workflow import CONFIG_FILE, check_output_folder, solve_config
 
     started = time.perf_counter()
     name, final = payload["name"], Path(payload["output"])
@@ -638,11 +651,8 @@ def run_trial(payload: dict) -> dict:
     staging = None
     try:
         config = TrialConfig.model_validate(payload["config"])
-        if final.exists():  # replaced at the end: only a results folder without the inputs
-            try:
-                check_replaceable(final, config.input_paths().values())
-            except FileExistsError as error:
-                raise TrialInputError(str(error)) from None
+        # replaced at the end: only a results folder that holds none of the inputs
+        check_output_folder(final, True, config)
         final.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(
             tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent)

@@ -308,6 +308,8 @@ def solve_command(
                 )
     except (TrialInputError, ValidationError, FileExistsError) as error:
         raise _fail(str(error)) from None
+    except OSError as error:  # the system refused a file operation (a special or full disk)
+        raise _fail(f"{error}; the results were not written") from None
     folder = solution.info.get("output_folder")
     asked = solution.info.get("padding_asked_samples", cfg.settings.padding_samples)
     for note in edge_notes(solution.info, asked):

@@ -29,6 +29,7 @@ end.
 from __future__ import annotations
 
 import difflib
+import os
 import warnings
 from pathlib import Path
 
@@ -554,22 +555,77 @@ def fiber_length_warnings(trial: Trial, settings) -> list[str]:
     return notes
 
 
-def _check_output(folder: Path, overwrite: bool, config: TrialConfig) -> None:
-    """Before the solve: an existing output folder is an error, unless ``overwrite`` and it
-    may be replaced (``check_replaceable``: a results folder holding none of the inputs)."""
-    from .io.solution_files import check_replaceable
+def check_output_folder(folder: Path, overwrite: bool, config: TrialConfig) -> None:
+    """Before the solve (and again before writing): an existing output folder is an error,
+    unless ``overwrite`` and it may be replaced (``check_replaceable``: a results folder
+    holding none of the trial's inputs, nor its configuration file unless that is the folder's
+    own config.json); and the OpenSim muscle-analysis cache must not be inside it."""
+    from .io.muscle_analysis import default_cache_dir
+    from .io.solution_files import check_replaceable, holds
 
+    if config.muscle_analysis is None:  # OpenSim may analyse, and cache, the muscle paths
+        cache = Path(config.cache_dir) if config.cache_dir is not None else default_cache_dir()
+        if holds(folder, cache):
+            raise TrialInputError(
+                f"the muscle-analysis cache folder {str(cache)!r} is inside the output folder "
+                f"{str(folder)!r}; set 'cache_dir' (or MRS_CACHE_DIR) to a folder apart from "
+                "the results, or choose another output folder"
+            )
     if not folder.exists():
+        _check_creatable(folder)
         return
+    keep = list(config.input_paths().values())
+    source = config.source_file
+    if source is not None and source != Path(os.path.abspath(folder / CONFIG_FILE)):
+        keep.append(source)  # (a results folder's own config.json is rewritten with it)
+    try:
+        check_replaceable(folder, keep)
+    except FileExistsError as error:
+        if overwrite:
+            raise TrialInputError(str(error)) from None
+        raise TrialInputError(
+            f"output folder {str(folder)!r} already exists, and --overwrite would not replace "
+            f"it: {error}"
+        ) from None
     if not overwrite:
         raise TrialInputError(
             f"output folder {str(folder)!r} already exists; nothing was overwritten. Choose "
             "another output folder (--output) or pass --overwrite to replace it."
         )
-    try:
-        check_replaceable(folder, config.input_paths().values())
-    except FileExistsError as error:
-        raise TrialInputError(str(error)) from None
+
+
+def _check_creatable(folder: Path) -> None:
+    """That the output folder can be made: its nearest existing parent is a folder we may
+    write in (said before the solve, not as a traceback after it)."""
+    parent = Path(os.path.abspath(folder)).parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise TrialInputError(
+            f"cannot make the output folder {str(folder)!r}: {str(parent)!r} is a file; choose "
+            "another output folder"
+        )
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise TrialInputError(
+            f"cannot make the output folder {str(folder)!r}: no permission to write in "
+            f"{str(parent)!r}; choose another output folder"
+        )
+
+
+def _check_moved_results_config(config: TrialConfig, folder: Path) -> None:
+    """A results folder's config.json records its output folder; rerun from a copy of that
+    folder (an archive), it would replace the results at the recorded place, not its own."""
+    from .io.solution_files import SUMMARY, holds
+
+    source = config.source_file
+    if source is None or source.name != CONFIG_FILE or not (source.parent / SUMMARY).is_file():
+        return
+    if folder.exists() and not (holds(folder, source.parent) and holds(source.parent, folder)):
+        raise TrialInputError(
+            f"{str(source)!r} is the configuration of the results in {str(source.parent)!r}, "
+            f"but it names {str(folder)!r} as its output, which --overwrite would replace; "
+            "nothing was overwritten. Say which folder to write with --output."
+        )
 
 
 def _import_solver() -> None:
@@ -597,7 +653,9 @@ def solve_config(
     try:
         config = _as_config(config)
         folder = Path(output) if output is not None else config.output_folder()
-        _check_output(folder, overwrite, config)
+        if output is None and overwrite:
+            _check_moved_results_config(config, folder)
+        check_output_folder(folder, overwrite, config)
         # the solver loads while OpenSim runs
         trial = load_trial(config, meanwhile=_import_solver, opensim_worker=opensim_worker)
     finally:
@@ -622,7 +680,7 @@ def solve_config(
             "filter_hz": trial.metadata.get("filter_hz"),
         }
     )
-    _check_output(folder, overwrite, config)
+    check_output_folder(folder, overwrite, config)
     solution.write(folder, overwrite=overwrite)
     effective = config.with_changes({"output": str(folder.resolve())})
     (folder / CONFIG_FILE).write_text(effective.to_json() + "\n", encoding="utf-8")

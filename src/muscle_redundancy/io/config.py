@@ -36,7 +36,15 @@ import typing
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from muscle_redundancy.problem.settings import Settings
 
@@ -117,6 +125,8 @@ class TrialConfig(BaseModel):
     """Everything a real-trial solve needs (see the module docstring for a TOML example)."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    #: the file this configuration was read from (None: built in Python)
+    _source_file: Path | None = PrivateAttr(default=None)
 
     name: str | None = Field(None, description="label for results (default: the TOML file stem)")
     model: Path = Field(description=".osim model (muscle parameters)")
@@ -263,10 +273,13 @@ class TrialConfig(BaseModel):
         if source is not None and not data.get("name"):
             data["name"] = Path(source).stem
         try:
-            return cls.model_validate(data)
+            config = cls.model_validate(data)
         except ValidationError as error:
             where = f"configuration file {str(source)!r}" if source else "configuration"
             raise TrialInputError(format_validation_error(error, where)) from None
+        if source is not None:
+            config._source_file = Path(os.path.abspath(source))
+        return config
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -296,11 +309,18 @@ class TrialConfig(BaseModel):
                 target = target[part]
             target[parts[-1]] = value
         try:
-            return TrialConfig.model_validate(data)
+            changed = TrialConfig.model_validate(data)
         except ValidationError as error:
             raise TrialInputError(
                 format_validation_error(error, "the configuration with these options")
             ) from None
+        changed._source_file = self._source_file
+        return changed
+
+    @property
+    def source_file(self) -> Path | None:
+        """The (absolute) file this configuration was read from; None if built in Python."""
+        return self._source_file
 
     def to_json(self) -> str:
         return json.dumps(self.model_dump(mode="json"), indent=2)

@@ -38,6 +38,22 @@ TABLES = {
 
 SUMMARY = "summary.json"
 MOCO_SOLUTION = "moco_solution.sto"
+IPOPT_LOG = "ipopt.log"
+#: what else the package writes into a results folder: the effective configuration and the
+#: non-convergence mark (``workflow``), the report and its pages (``report``), the demo's
+#: figure, a batch trial's marker (``batch``)
+OTHER_RESULT_ENTRIES = (
+    "config.json",
+    "NOT_CONVERGED.txt",
+    "report.pdf",
+    "report_png",
+    "demo.png",
+    "batch_trial.json",
+)
+#: every name a results folder of this package may hold: only such a folder is replaced
+RESULT_ENTRIES = frozenset(
+    [*TABLES, "moments_Nm.sto", MOCO_SOLUTION, SUMMARY, IPOPT_LOG, *OTHER_RESULT_ENTRIES]
+)
 
 
 def _versions() -> dict:
@@ -48,33 +64,62 @@ def _versions() -> dict:
     return {"muscle_redundancy": __version__, "casadi": casadi.__version__, "numpy": np.__version__}
 
 
-def check_replaceable(folder, inputs=()) -> None:
-    """Raise ``FileExistsError`` unless the existing ``folder`` may be replaced by new results
-    (``overwrite``): it must be a folder, either empty or a results folder of this package (it
-    has ``summary.json``), hold none of ``inputs`` (the trial's files, which replacing it
-    would delete), and be neither the current folder nor one that holds it."""
+def _locations(path) -> set[Path]:
+    """Where a path is: as written (absolute) and with its symbolic links resolved."""
+    return {Path(os.path.abspath(path)), Path(path).resolve()}
+
+
+def holds(folder, path) -> bool:
+    """Whether ``path`` is ``folder`` or inside it, through symbolic links or not."""
+    return any(f == p or f in p.parents for f in _locations(folder) for p in _locations(path))
+
+
+def check_replaceable(folder, keep=()) -> None:
+    """Raise ``FileExistsError`` unless the existing ``folder`` may be replaced by new results:
+    a real folder (not a symbolic link), either empty or a results folder of this package (it
+    has ``summary.json`` and nothing but what the package writes there, ``RESULT_ENTRIES``),
+    holding none of the paths in ``keep`` (the trial's inputs, its configuration file:
+    replacing the folder would delete them), neither the current folder nor one that holds
+    it."""
     folder = Path(folder)
-    keep = "Nothing was overwritten or deleted; choose another output folder"
-    if not folder.is_dir():
-        raise FileExistsError(f"output {str(folder)!r} is a file, not a results folder. {keep}.")
-    resolved = folder.resolve()
-    here = Path.cwd().resolve()
-    if resolved == here or resolved in here.parents:
+    nothing = "Nothing was overwritten or deleted"
+    if folder.is_symlink():
         raise FileExistsError(
-            f"output folder {str(folder)!r} is (or holds) the current folder, which --overwrite "
-            f"cannot replace. {keep}."
+            f"output folder {str(folder)!r} is a symbolic link; name the folder it points to, "
+            f"or another one. {nothing}."
         )
-    inside = [str(p) for p in inputs
-              if resolved == Path(p).resolve() or resolved in Path(p).resolve().parents]
+    if not folder.is_dir():
+        raise FileExistsError(
+            f"output {str(folder)!r} is a file, not a results folder. {nothing}; choose "
+            "another output folder."
+        )
+    if holds(folder, Path.cwd()):
+        raise FileExistsError(
+            f"output folder {str(folder)!r} is (or holds) the current folder, which cannot be "
+            f"replaced. {nothing}; choose another output folder."
+        )
+    inside = [str(p) for p in keep if holds(folder, p)]
     if inside:
         raise FileExistsError(
-            f"output folder {str(folder)!r} holds this trial's input(s) {', '.join(inside)}, "
-            f"which --overwrite would delete with the folder. {keep}, apart from the inputs."
+            f"output folder {str(folder)!r} holds files of this trial ({', '.join(inside)}); "
+            f"replacing the folder would delete them. {nothing}; choose an output folder that "
+            "does not contain them."
         )
-    if any(folder.iterdir()) and not (folder / SUMMARY).is_file():
+    entries = sorted(p.name for p in folder.iterdir())
+    if entries and SUMMARY not in entries:
         raise FileExistsError(
             f"output folder {str(folder)!r} is not a results folder of muscle-redundancy (it has "
-            f"no {SUMMARY}), and --overwrite replaces only those. {keep}, or empty it yourself."
+            f"no {SUMMARY}), and only those are replaced. {nothing}; choose another output "
+            "folder, or empty it yourself."
+        )
+    foreign = [name for name in entries if name not in RESULT_ENTRIES]
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5
+                                          else "")
+        raise FileExistsError(
+            f"output folder {str(folder)!r} holds more than results of muscle-redundancy "
+            f"({shown}); replacing the folder would delete them. {nothing}; move them out, or "
+            "choose another output folder."
         )
 
 
@@ -99,18 +144,23 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
         summary = solution.summary()
         summary["versions"] = _versions()
         (staging / SUMMARY).write_text(json.dumps(summary, indent=2, default=_json_default))
-        (staging / "ipopt.log").write_text(
+        (staging / IPOPT_LOG).write_text(
             solution.ipopt_log
             or f"no IPOPT log was recorded for this {solution.formulation} solution (static "
             "optimization solves its frames by a Newton method, with a silent IPOPT fallback)\n"
         )
         os.chmod(staging, 0o755)
         if folder.exists():
-            backup = folder.with_name(f".{folder.name}.old")
-            if backup.exists():
-                shutil.rmtree(backup)
+            # a fresh name for the old results (an existing '.NAME.old' may be the user's)
+            backup = Path(
+                tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent)
+            )
             os.replace(folder, backup)
-            os.replace(staging, folder)
+            try:
+                os.replace(staging, folder)
+            except BaseException:
+                os.replace(backup, folder)  # the old results back in their place
+                raise
             shutil.rmtree(backup)
         else:
             os.replace(staging, folder)
