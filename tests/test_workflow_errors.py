@@ -300,6 +300,34 @@ def test_an_empty_path_option_is_refused_not_taken_as_the_current_folder(
     assert not out.exists()
 
 
+@pytest.mark.parametrize("field", ["model", "moments", "muscle_analysis", "output"])
+def test_an_empty_path_in_the_configuration_is_refused(tmp_path, g2392, field):
+    with pytest.raises(TrialInputError, match=f"field '{field}'.*is an empty path"):
+        config(tmp_path, g2392, **{field: "''"})
+    with pytest.raises(TrialInputError, match=f"field '{field}'.*is an empty path"):
+        config(tmp_path, g2392).with_changes({field: " "})
+
+
+@pytest.mark.parametrize("field, source, column", [
+    ("moments", "Walking_ID.sto", "knee_angle_r_moment"),
+    ("motion", "Walking_IK.mot", "knee_angle_r"),
+])
+def test_a_column_given_twice_is_an_error_not_the_first_copy(tmp_path, g2392, field, source,
+                                                             column):
+    lines = (g2392 / source).read_text().splitlines()
+    header = next(i for i, line in enumerate(lines) if line.startswith("time"))
+    labels = lines[header].split("\t")
+    assert labels.count(column) == 1
+    labels[1] = column  # another coordinate's column under the same name
+    lines[header] = "\t".join(labels)
+    copy = tmp_path / f"twice_{source}"
+    copy.write_text("\n".join(lines) + "\n")
+    cfg = config(tmp_path, g2392, **{field: f"'{copy}'"})
+    with pytest.raises(TrialInputError, match=f"twice_{source}.*the column '{column}' appears 2 "
+                                              "times .columns 1, "):
+        load_trial(cfg)
+
+
 def test_the_command_shows_warnings_as_notes_but_not_the_libraries_deprecations(
     tmp_path, g2392, monkeypatch
 ):

@@ -45,6 +45,7 @@ from .io.preprocessing import (
     resample_geometry,
     spanned_coordinates,
 )
+from .io.storage import DuplicateColumnError
 from .problem.muscle_geometry import MuscleGeometry
 from .problem.trial import Trial
 
@@ -117,7 +118,10 @@ def _moment_columns(table, coordinates, path) -> np.ndarray:
                 f"{', '.join(available) or ', '.join(table.labels)}. Check the coordinate name "
                 "or run inverse dynamics for it."
             )
-        columns.append(table.column(label))
+        try:
+            columns.append(table.column(label))
+        except DuplicateColumnError as error:
+            raise TrialInputError(f"inverse-dynamics moments: {error}") from None
     return np.column_stack(columns)
 
 
@@ -410,7 +414,10 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
             )
 
     motion = _read_table(config.motion, "motion (inverse kinematics)", "motion")
-    absent = [c for c in coords if not motion.has_column(c)]
+    try:
+        absent = [c for c in coords if not motion.has_column(c)]
+    except DuplicateColumnError as error:
+        raise TrialInputError(f"motion (inverse kinematics): {error}") from None
     if absent:
         raise TrialInputError(
             f"motion file {str(config.motion)!r} has no column for coordinate(s) "

@@ -181,6 +181,14 @@ class TrialConfig(BaseModel):
     output: Path | None = Field(None, description="results folder (default: <name>_results)")
     settings: Settings = Field(default_factory=Settings)
 
+    @field_validator(*PATH_FIELDS, mode="before")
+    @classmethod
+    def _not_an_empty_path(cls, value):
+        # an empty path would mean the current folder
+        if isinstance(value, str) and not value.strip():
+            raise ValueError("is an empty path; name the file or folder, or leave the key out")
+        return value
+
     @field_validator("muscle_analysis_max_rate_hz", mode="before")
     @classmethod
     def _every_frame(cls, value):

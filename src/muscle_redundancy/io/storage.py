@@ -38,6 +38,7 @@ from muscle_redundancy.io.temporary_files import create_temporary_file
 __all__ = [
     "ColumnFormatter",
     "ColumnNotFoundError",
+    "DuplicateColumnError",
     "StorageError",
     "StorageTable",
     "leftover_temporary_files",
@@ -49,6 +50,10 @@ __all__ = [
 
 class StorageError(ValueError):
     """A storage (.mot/.sto) file that cannot be read, or data that cannot be written."""
+
+
+class DuplicateColumnError(StorageError):
+    """A column label asked for that a storage table has more than once."""
 
 
 class ColumnNotFoundError(KeyError):
@@ -142,7 +147,14 @@ class StorageTable:
 
     def _index(self, label: str) -> int:
         if label in self.labels:
-            return self.labels.index(label)
+            where = [i for i, name in enumerate(self.labels) if name == label]
+            if len(where) > 1:
+                raise DuplicateColumnError(
+                    f"{self._where()}: the column {label!r} appears {len(where)} times (columns "
+                    f"{', '.join(str(i + 1) for i in where)}), so which one holds the data is "
+                    "unclear; remove the extra copies from the file"
+                )
+            return where[0]
         shorts = self.short_labels
         wanted = short_label(label)
         hits = [i for i, s in enumerate(shorts) if s == wanted]
