@@ -348,6 +348,34 @@ def test_report_command_defaults(solved_folders, tmp_path):
         report_command(tmp_path / "missing_folder", [], None)
 
 
+def test_report_command_replaces_nothing_of_the_users(solved_folders, tmp_path):
+    results = solved_folders["rigid"]
+    mine = tmp_path / "mine.pdf"
+    mine.write_text("the user's own PDF")
+    with pytest.raises(FileExistsError, match="already exists; nothing was overwritten"):
+        report_command(results, [], mine)
+    assert mine.read_text() == "the user's own PDF"
+    (tmp_path / "folder.pdf").mkdir()
+    with pytest.raises(ValueError, match="is a folder"):
+        report_command(results, [], tmp_path / "folder.pdf")
+    (tmp_path / "a_file").write_text("x")
+    with pytest.raises(ValueError, match="is a file"):
+        report_command(results, [], tmp_path / "a_file" / "r.pdf")
+    (tmp_path / "theirs_png").mkdir()
+    (tmp_path / "theirs_png" / "holiday.png").write_text("x")
+    with pytest.raises(ValueError, match="holds other files .holiday.png"):
+        report_command(results, [], tmp_path / "theirs.pdf")
+    # --overwrite replaces the named PDF; pages of an earlier, longer report are removed
+    stale = tmp_path / "mine_png" / "page99_activations.png"
+    stale.parent.mkdir()
+    stale.write_text("an old page")
+    figures = report_command(results, [], mine, overwrite=True)
+    assert mine.read_bytes().startswith(b"%PDF") and not stale.exists()
+    assert sorted(p.name for p in stale.parent.iterdir()) == sorted(
+        p.name for p in figures.pngs
+    )
+
+
 def test_moco_overlay_on_its_own_muscles(shared_dir, tmp_path):
     moco = load_reference(shared_dir / "reference" / MOCO, label="MocoInverse")
     so = load_reference(shared_dir / "reference" / SO, label="Static optimization")

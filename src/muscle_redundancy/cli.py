@@ -562,13 +562,18 @@ def report_cli(
         help="the PDF (default RESULTS/report.pdf); the PNGs go to <its stem>_png/ beside it",
     ),
     percent: bool = typer.Option(False, "--percent", help="time axis in % of the trial"),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="replace an existing PDF named with --output"
+    ),
 ) -> None:
     """Figures of a solution: activations, tendon forces, reserves, moments, fiber lengths."""
     from .report import report_command
 
     try:
-        figures = report_command(results, compare, output, percent_of_trial=percent)
-    except (FileNotFoundError, ValueError) as error:
+        figures = report_command(
+            results, compare, output, percent_of_trial=percent, overwrite=overwrite
+        )
+    except (FileNotFoundError, FileExistsError, ValueError) as error:
         raise _fail(str(error)) from None
     console.print(
         f"wrote {len(figures.pages)} pages to [bold]{figures.pdf}[/bold] "

@@ -878,11 +878,49 @@ def _write_pages(report: ReportFigures, pngs: bool, output_pdf: Path | None, tri
                 page.figure.set_layout_engine(engine)  # redrawn later: laid out again
 
 
+#: the PNG pages a report writes (``page01_summary.png`` ...)
+PAGE_PNG = re.compile(r"page\d{2}_.*\.png")
+
+
+def _check_targets(output: Path, png_dir: Path, replace_pdf: bool) -> None:
+    """Where the report goes can take it, and nothing of the user's is replaced: an existing
+    PDF only if ``replace_pdf``, a PNG folder only if it holds nothing but report pages."""
+    if output.is_dir():
+        raise ValueError(f"report output {str(output)!r} is a folder; name a .pdf file")
+    if output.exists() and not replace_pdf:
+        raise FileExistsError(
+            f"report output {str(output)!r} already exists; nothing was overwritten. Name "
+            "another file, or pass --overwrite to replace it"
+        )
+    parent = Path(os.path.abspath(output)).parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(
+            f"cannot write the report {str(output)!r}: {str(parent)!r} is "
+            f"{'a file' if not parent.is_dir() else 'not writable'}; name another .pdf file"
+        )
+    if png_dir.exists():
+        if not png_dir.is_dir():
+            raise ValueError(
+                f"the report's PNG folder {str(png_dir)!r} is a file; move it, or name "
+                "another .pdf file"
+            )
+        other = sorted(p.name for p in png_dir.iterdir() if not PAGE_PNG.fullmatch(p.name))
+        if other:
+            shown = ", ".join(other[:5]) + (" ..." if len(other) > 5 else "")
+            raise ValueError(
+                f"the report's PNG folder {str(png_dir)!r} holds other files ({shown}); move "
+                "them, or name another .pdf file"
+            )
+
+
 def report_command(
     results_dir: str | os.PathLike,
     compare: Sequence[str | os.PathLike] = (),
     output: str | os.PathLike | None = None,
     percent_of_trial: bool = False,
+    overwrite: bool = False,
 ) -> ReportFigures:
     """What ``mrs report RESULTS_DIR --compare OTHER ... [--output report.pdf]`` does.
 
@@ -890,10 +928,14 @@ def report_command(
     MocoInverse solution or Static Optimization activation files, each optionally written
     ``label=path``. ``output``: the PDF (default ``<results_dir>/report.pdf``); the PNGs go to
     ``<output stem>_png/`` beside it. Returns the :class:`ReportFigures` (``.pdf``, ``.pngs``,
-    ``.titles``). Raises FileNotFoundError / ResultsError naming a path that cannot be read.
+    ``.titles``). Raises FileNotFoundError / ResultsError naming a path that cannot be read,
+    ValueError / FileExistsError where the report cannot go: an existing PDF named by
+    ``output`` is replaced only if ``overwrite`` (the default one always is), the PNG folder
+    only if it holds report pages alone (old pages not redrawn are removed).
     """
     source = Path(results_dir)
     primary = load_any(source)
+    replace_pdf = overwrite or output is None
     if output is None:
         output = source / "report.pdf" if source.is_dir() else source.with_suffix(".report.pdf")
     output = Path(output)
@@ -904,10 +946,16 @@ def report_command(
             else (output.with_suffix(".pdf"))
         )
     png_dir = output.with_name(f"{output.stem}_png")
-    return make_report(
+    _check_targets(output, png_dir, replace_pdf)
+    figures = make_report(
         primary,
         [load_any(c) for c in compare],
         output_pdf=output,
         png_dir=png_dir,
         percent_of_trial=percent_of_trial,
     )
+    drawn = {Path(p).name for p in figures.pngs}
+    for old in png_dir.iterdir():  # pages of an earlier, longer report
+        if PAGE_PNG.fullmatch(old.name) and old.name not in drawn:
+            old.unlink()
+    return figures
