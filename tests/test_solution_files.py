@@ -233,7 +233,12 @@ def test_a_results_folder_holding_anything_else_is_not_replaced(solution, tmp_pa
 
     shutil.rmtree(nested)
     (results / "report_png").mkdir()  # what the package itself writes there is replaced
+    (results / "report_png" / "page01_summary.png").write_bytes(b"\x89PNG")
     (results / "report.pdf").write_text("%PDF")
+    (results / "report_png" / "notes.txt").write_text("mine")  # but not the user's files
+    with pytest.raises(FileExistsError, match=r"holds more than results.*report_png/notes.txt"):
+        solution.write(results, overwrite=True)
+    (results / "report_png" / "notes.txt").unlink()
     solution.write(results, overwrite=True)
     assert not (results / "report.pdf").exists()
 

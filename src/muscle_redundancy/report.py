@@ -34,6 +34,7 @@ import pandas as pd
 
 from .forked_child import beside_forked_child
 from .io.results import LoadedResults, load_any
+from .io.solution_files import REPORT_PAGE_PNG
 from .parallelism import may_fork_a_helper
 
 __all__ = [
@@ -878,10 +879,6 @@ def _write_pages(report: ReportFigures, pngs: bool, output_pdf: Path | None, tri
                 page.figure.set_layout_engine(engine)  # redrawn later: laid out again
 
 
-#: the PNG pages a report writes (``page01_summary.png`` ...)
-PAGE_PNG = re.compile(r"page\d{2}_.*\.png")
-
-
 def _check_targets(output: Path, png_dir: Path, replace_pdf: bool) -> None:
     """Where the report goes can take it, and nothing of the user's is replaced: an existing
     PDF only if ``replace_pdf``, a PNG folder only if it holds nothing but report pages."""
@@ -906,7 +903,7 @@ def _check_targets(output: Path, png_dir: Path, replace_pdf: bool) -> None:
                 f"the report's PNG folder {str(png_dir)!r} is a file; move it, or name "
                 "another .pdf file"
             )
-        other = sorted(p.name for p in png_dir.iterdir() if not PAGE_PNG.fullmatch(p.name))
+        other = sorted(p.name for p in png_dir.iterdir() if not REPORT_PAGE_PNG.fullmatch(p.name))
         if other:
             shown = ", ".join(other[:5]) + (" ..." if len(other) > 5 else "")
             raise ValueError(
@@ -956,6 +953,6 @@ def report_command(
     )
     drawn = {Path(p).name for p in figures.pngs}
     for old in png_dir.iterdir():  # pages of an earlier, longer report
-        if PAGE_PNG.fullmatch(old.name) and old.name not in drawn:
+        if REPORT_PAGE_PNG.fullmatch(old.name) and old.name not in drawn:
             old.unlink()
     return figures

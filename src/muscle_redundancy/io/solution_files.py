@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import tempfile
 import warnings
@@ -54,6 +55,8 @@ OTHER_RESULT_ENTRIES = (
 RESULT_ENTRIES = frozenset(
     [*TABLES, "moments_Nm.sto", MOCO_SOLUTION, SUMMARY, IPOPT_LOG, *OTHER_RESULT_ENTRIES]
 )
+#: the report's page files (``page01_summary.png`` ...), all its PNG folder may hold
+REPORT_PAGE_PNG = re.compile(r"page\d{2}_.*\.png")
 
 
 def _versions() -> dict:
@@ -113,6 +116,12 @@ def check_replaceable(folder, keep=()) -> None:
             "folder, or empty it yourself."
         )
     foreign = [name for name in entries if name not in RESULT_ENTRIES]
+    pages = folder / "report_png"
+    if pages.is_dir() and not pages.is_symlink():
+        foreign += [f"report_png/{p.name}" for p in sorted(pages.iterdir())
+                    if not (REPORT_PAGE_PNG.fullmatch(p.name) and p.is_file())]
+    elif pages.exists():
+        foreign.append("report_png")
     if foreign:
         shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5
                                           else "")
