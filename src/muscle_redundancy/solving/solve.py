@@ -150,7 +150,7 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         solver = ca.nlpsol("muscle_redundancy", "ipopt", problem.nlp, options)
         build_s = _time.perf_counter() - build_started
         wall0, cpu0 = _time.perf_counter(), _time.process_time()
-        with _interrupts_recorded() as interrupts:
+        with _interrupt_is_raised():  # Ctrl-C: the user's, not a failed solve to report
             result = solver(
                 x0=prepared.initial_guess,
                 lbx=problem.lbw,
@@ -158,8 +158,6 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
                 lbg=problem.lbg,
                 ubg=problem.ubg,
             )
-        if interrupts:  # Ctrl-C: the user's, not a failure of the solve to report as one
-            raise KeyboardInterrupt("interrupted while IPOPT was solving")
         wall, cpu = _time.perf_counter() - wall0, _time.process_time() - cpu0
         stats = solver.stats()
         try:
@@ -189,17 +187,17 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
 
 
 @contextmanager
-def _interrupts_recorded() -> Iterator[list]:
-    """A list that gets an entry when SIGINT arrives meanwhile. CasADi turns the
-    KeyboardInterrupt raised inside IPOPT into a failed solve ('NonIpopt_Exception_Thrown'),
-    which would be written as a non-converged result over the old one; the caller raises the
-    interrupt again instead. Only where Python handles SIGINT (the main thread, a handler of
-    its own set): elsewhere the list stays empty."""
-    caught: list = []
+def _interrupt_is_raised() -> Iterator[None]:
+    """Raise KeyboardInterrupt on leaving if SIGINT arrived meanwhile, whatever the block did.
+    CasADi turns the KeyboardInterrupt raised inside IPOPT into a failed solve
+    ('NonIpopt_Exception_Thrown'; under Python 3.13 into a SystemError), which would be
+    written as a non-converged result over the old one. Only where Python handles SIGINT (the
+    main thread, a handler of its own set); elsewhere the block runs as it is."""
     previous = signal.getsignal(signal.SIGINT)
     if threading.current_thread() is not threading.main_thread() or not callable(previous):
-        yield caught
+        yield
         return
+    caught: list = []
 
     def record(signum, frame):
         caught.append(signum)
@@ -207,9 +205,15 @@ def _interrupts_recorded() -> Iterator[list]:
 
     signal.signal(signal.SIGINT, record)
     try:
-        yield caught
+        yield
+    except BaseException:
+        if caught:
+            raise KeyboardInterrupt("interrupted while IPOPT was solving") from None
+        raise
     finally:
         signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt("interrupted while IPOPT was solving")
 
 
 def collect_solution(
