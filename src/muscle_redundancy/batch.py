@@ -90,6 +90,7 @@ from pathlib import Path
 from typing import Any
 
 from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
+from .io.solution_files import BATCH_MARKER
 from .io.temporary_files import create_temporary_file
 from .parallelism import in_daemonic_process
 from .problem.formulation import Formulation
@@ -106,8 +107,8 @@ __all__ = [
     "solve_many",
 ]
 
-#: Written last into a trial's results folder by the batch: marks it complete.
-BATCH_MARKER = "batch_trial.json"
+#: BATCH_MARKER (from io.solution_files) is written last into a trial's results folder by the
+#: batch: it marks the folder complete.
 SUMMARY_CSV = "batch_summary.csv"
 SUMMARY_JSON = "batch_summary.json"
 #: Fields of a configuration that do not change a trial's results (ignored by resume).

@@ -34,7 +34,7 @@ import pandas as pd
 
 from .forked_child import beside_forked_child
 from .io.results import LoadedResults, load_any
-from .io.solution_files import REPORT_PAGE_PNG
+from .io.solution_files import REPORT_PAGE_PNG, check_creatable
 from .parallelism import may_fork_a_helper
 
 __all__ = [
@@ -889,14 +889,10 @@ def _check_targets(output: Path, png_dir: Path, replace_pdf: bool) -> None:
             f"report output {str(output)!r} already exists; nothing was overwritten. Name "
             "another file, or pass --overwrite to replace it"
         )
-    parent = Path(os.path.abspath(output)).parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(
-            f"cannot write the report {str(output)!r}: {str(parent)!r} is "
-            f"{'a file' if not parent.is_dir() else 'not writable'}; name another .pdf file"
-        )
+    try:
+        check_creatable(output, "the report")
+    except ValueError as error:
+        raise ValueError(f"{error}; name another .pdf file") from None
     if png_dir.exists():
         if not png_dir.is_dir():
             raise ValueError(

@@ -45,6 +45,7 @@ from .io.preprocessing import (
     resample_geometry,
     spanned_coordinates,
 )
+from .io.solution_files import CONFIG_FILE, NOT_CONVERGED_FILE
 from .io.storage import DuplicateColumnError
 from .problem.muscle_geometry import MuscleGeometry
 from .problem.trial import Trial
@@ -57,8 +58,6 @@ __all__ = [
     "solve_config",
 ]
 
-NOT_CONVERGED_FILE = "NOT_CONVERGED.txt"
-CONFIG_FILE = "config.json"
 
 
 def _close(name: str, names) -> str:
@@ -568,7 +567,7 @@ def check_output_folder(folder: Path, overwrite: bool, config: TrialConfig) -> N
     holding none of the trial's inputs, nor its configuration file unless that is the folder's
     own config.json); and the OpenSim muscle-analysis cache must not be inside it."""
     from .io.muscle_analysis import default_cache_dir
-    from .io.solution_files import check_replaceable, holds
+    from .io.solution_files import check_creatable, check_replaceable, holds
 
     if config.muscle_analysis is None:  # OpenSim may analyse, and cache, the muscle paths
         cache = Path(config.cache_dir) if config.cache_dir is not None else default_cache_dir()
@@ -579,7 +578,10 @@ def check_output_folder(folder: Path, overwrite: bool, config: TrialConfig) -> N
                 "the results, or choose another output folder"
             )
     if not folder.exists():
-        _check_creatable(folder)
+        try:
+            check_creatable(folder, "the output folder")
+        except ValueError as error:
+            raise TrialInputError(f"{error}; choose another output folder") from None
         return
     keep = list(config.input_paths().values())
     source = config.source_file
@@ -598,24 +600,6 @@ def check_output_folder(folder: Path, overwrite: bool, config: TrialConfig) -> N
         raise TrialInputError(
             f"output folder {str(folder)!r} already exists; nothing was overwritten. Choose "
             "another output folder (--output) or pass --overwrite to replace it."
-        )
-
-
-def _check_creatable(folder: Path) -> None:
-    """That the output folder can be made: its nearest existing parent is a folder we may
-    write in (said before the solve, not as a traceback after it)."""
-    parent = Path(os.path.abspath(folder)).parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise TrialInputError(
-            f"cannot make the output folder {str(folder)!r}: {str(parent)!r} is a file; choose "
-            "another output folder"
-        )
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise TrialInputError(
-            f"cannot make the output folder {str(folder)!r}: no permission to write in "
-            f"{str(parent)!r}; choose another output folder"
         )
 
 

@@ -40,16 +40,21 @@ TABLES = {
 SUMMARY = "summary.json"
 MOCO_SOLUTION = "moco_solution.sto"
 IPOPT_LOG = "ipopt.log"
-#: what else the package writes into a results folder: the effective configuration and the
-#: non-convergence mark (``workflow``), the report and its pages (``report``), the demo's
-#: figure, a batch trial's marker (``batch``)
+#: written beside the solution by ``workflow.solve_config``: the effective configuration (JSON,
+#: absolute paths), and the mark of a solve that did not converge
+CONFIG_FILE = "config.json"
+NOT_CONVERGED_FILE = "NOT_CONVERGED.txt"
+#: a batch trial's record of how its results came about (``batch``)
+BATCH_MARKER = "batch_trial.json"
+#: what else the package writes into a results folder: the report and its pages (``report``),
+#: the demo's figure
 OTHER_RESULT_ENTRIES = (
-    "config.json",
-    "NOT_CONVERGED.txt",
+    CONFIG_FILE,
+    NOT_CONVERGED_FILE,
+    BATCH_MARKER,
     "report.pdf",
     "report_png",
     "demo.png",
-    "batch_trial.json",
 )
 #: every name a results folder of this package may hold: only such a folder is replaced
 RESULT_ENTRIES = frozenset(
@@ -75,6 +80,22 @@ def _locations(path) -> set[Path]:
 def holds(folder, path) -> bool:
     """Whether ``path`` is ``folder`` or inside it, through symbolic links or not."""
     return any(f == p or f in p.parents for f in _locations(folder) for p in _locations(path))
+
+
+def check_creatable(path, what: str) -> None:
+    """Raise ``ValueError`` unless ``path`` (a folder or file to make) can be made: its nearest
+    existing parent is a folder this process may write in. ``what`` names it in the message
+    ("the output folder")."""
+    parent = Path(os.path.abspath(path)).parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        problem = "is a file"
+    elif not os.access(parent, os.W_OK | os.X_OK):
+        problem = "is not writable"
+    else:
+        return
+    raise ValueError(f"cannot make {what} {str(path)!r}: {str(parent)!r} {problem}")
 
 
 def check_replaceable(folder, keep=()) -> None:
