@@ -422,6 +422,17 @@ def test_the_configuration_file_and_the_cache_are_kept_and_archives_rerun_in_pla
     assert result.exit_code == 2 and "muscle-analysis cache folder" in text
 
 
+def test_an_output_folder_that_cannot_be_made_is_said_before_the_solve(
+    tmp_path, g2392, monkeypatch
+):
+    import muscle_redundancy.workflow as workflow
+
+    (tmp_path / "a_file").write_text("x")
+    monkeypatch.setattr(workflow, "load_trial", lambda *a, **k: pytest.fail("solved"))
+    with pytest.raises(TrialInputError, match="cannot make the output folder .*a_file' is a file"):
+        solve_config(small_toml(tmp_path, g2392), output=tmp_path / "a_file" / "sub" / "deeper")
+
+
 def test_config_errors_name_the_field_and_the_file(tmp_path, g2392):
     path = write_toml(tmp_path, g2392, windw_s="[0.6, 1.9]", settings={"formulation": "'F7'"})
     with pytest.raises(TrialInputError) as error:
