@@ -26,7 +26,7 @@ from muscle_redundancy.batch import (
     load_manifest,
     solve_many,
 )
-from muscle_redundancy.io.config import TrialConfig
+from muscle_redundancy.io.config import TrialConfig, TrialInputError
 
 MUSCLES = [
     "med_gas_r",
@@ -536,6 +536,17 @@ def test_finished_batch_skips_without_a_cluster_and_cleans_stale_staging(fake_tr
     assert other.exists()  # not this batch's
     written = json.loads((summary.output_root / "batch_summary.json").read_text())
     assert written["counts"] == {"skipped": 1} and written["all_succeeded"] is True
+
+
+def test_an_output_root_that_is_a_file_is_an_input_error(fake_trial, tmp_path):
+    manifest, _ = fake_trial
+    (tmp_path / "a_file").write_text("mine")
+    for root, message in ((tmp_path / "a_file", "is a file; name a folder"),
+                          (tmp_path / "a_file" / "x", "cannot make the batch's output root")):
+        with pytest.raises(TrialInputError, match=message):
+            solve_many(manifest, output_root=root, scheduler="tcp://127.0.0.1:9",
+                       progress=False)
+    assert (tmp_path / "a_file").read_text() == "mine"
 
 
 def test_mrs_batch_command_line_bad_manifest(tmp_path):

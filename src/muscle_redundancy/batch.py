@@ -90,7 +90,7 @@ from pathlib import Path
 from typing import Any
 
 from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
-from .io.solution_files import BATCH_MARKER
+from .io.solution_files import BATCH_MARKER, check_creatable
 from .io.temporary_files import create_temporary_file
 from .parallelism import in_daemonic_process
 from .problem.formulation import Formulation
@@ -1002,6 +1002,16 @@ def solve_many(
 
     started = time.perf_counter()
     manifest = _as_manifest(manifest_or_configs, output_root)
+    root = manifest.output_root
+    if root.exists() and not root.is_dir():
+        raise TrialInputError(
+            f"the batch's output root {str(root)!r} is a file; name a folder (output_root or "
+            "--output-root)"
+        )
+    try:
+        check_creatable(root, "the batch's output root")
+    except ValueError as error:
+        raise TrialInputError(f"{error}; name another folder (--output-root)") from None
     console = console or Console()
     rows: dict[str, dict] = {}
     todo: list[BatchTrial] = []
