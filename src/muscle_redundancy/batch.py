@@ -90,7 +90,7 @@ from pathlib import Path
 from typing import Any
 
 from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
-from .io.solution_files import BATCH_MARKER, check_creatable
+from .io.solution_files import BATCH_MARKER, CONFIG_FILE, check_creatable
 from .io.temporary_files import create_temporary_file
 from .parallelism import in_daemonic_process
 from .problem.formulation import Formulation
@@ -586,8 +586,8 @@ def check_results(folder: str | os.PathLike, config: TrialConfig) -> tuple[bool,
     if summary.get("converged") is not True or (folder / "NOT_CONVERGED.txt").exists():
         return False, "the earlier solve did not converge"
     try:
-        found = TrialConfig.from_json(folder / "config.json")
-        written = json.loads((folder / "config.json").read_text(encoding="utf-8"))
+        found = TrialConfig.from_json(folder / CONFIG_FILE)
+        written = json.loads((folder / CONFIG_FILE).read_text(encoding="utf-8"))
     except (TrialInputError, OSError, json.JSONDecodeError):
         return False, "config.json missing or unreadable"
     if "padding_min_s" not in (written.get("settings") or {}):
@@ -643,7 +643,7 @@ def _row(name: str, status: str, output=None, **values) -> dict:
 def run_trial(payload: dict) -> dict:
     """Solve one trial on a worker: build it from the JSON configuration, solve, write the
     results folder atomically; returns a small JSON-ready dict (never raises for a bad trial)."""
-    from .workflow import CONFIG_FILE, check_output_folder, solve_config
+    from .workflow import check_output_folder, solve_config
 
     started = time.perf_counter()
     name, final = payload["name"], Path(payload["output"])
