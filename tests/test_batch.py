@@ -368,6 +368,20 @@ def test_csv_manifest(tmp_path):
             "[[trials]]\nname = 'b'\noutput = 'alias/a'\n",
             "are the same folder",
         ),
+        (
+            "base = 'base.toml'\noutput_root = 'res'\n[[trials]]\nname = 'batch_summary.csv'\n",
+            "trial 1 ('batch_summary.csv'): its results folder",
+        ),
+        (
+            "base = 'base.toml'\noutput_root = 'res'\n[[trials]]\nname = 'a'\n"
+            "output = 'res/batch_summary.json/a'\n",
+            "the file where the batch writes its summary (batch_summary.json)",
+        ),
+        (
+            "base = 'base.toml'\noutput_root = 'res/all'\n[[trials]]\nname = 'a'\n"
+            "output = 'res'\n",
+            "holds the batch's output root",
+        ),
         ("[[trials]\n", "is not valid TOML"),
         ("output_root = 'r'\n", "lists no trials"),
     ],

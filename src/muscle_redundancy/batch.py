@@ -348,11 +348,27 @@ def _build_trial(
     return BatchTrial(name=name, config=config, output=Path(os.path.abspath(output)), entry=index)
 
 
-def _check_unique(trials: list[BatchTrial], path) -> None:
+def _check_unique(trials: list[BatchTrial], path, output_root: Path) -> None:
     """Each trial its own name and its own results folder, none inside another's (through
-    symbolic links too): a trial's folder is replaced when it is solved again."""
+    symbolic links too): a trial's folder is replaced when it is solved again. Nor may a
+    trial's folder be the batch's summary file or hold the output root."""
     from .io.solution_files import holds
 
+    for t in trials:
+        for own in (SUMMARY_CSV, SUMMARY_JSON):
+            if holds(output_root / own, t.output):
+                raise ManifestError(
+                    f"{_where(path, t.entry, t.name)}: its results folder {str(t.output)!r} is "
+                    f"(or lies under) the file where the batch writes its summary ({own}); "
+                    "rename the trial or give it another 'output' folder"
+                )
+        if holds(t.output, output_root):
+            raise ManifestError(
+                f"{_where(path, t.entry, t.name)}: its results folder {str(t.output)!r} holds "
+                f"the batch's output root {str(output_root)!r}, where the other trials' results "
+                "and the summary go; give the trial an 'output' folder of its own inside or "
+                "beside the output root"
+            )
     seen: dict = {}
     for t in trials:
         if ("name", t.name) in seen:
@@ -490,7 +506,7 @@ def load_manifest(
     trials = [
         _build_trial(e, i, path, folder, base, out_root) for i, e in enumerate(entries, start=1)
     ]
-    _check_unique(trials, path)
+    _check_unique(trials, path, out_root)
     return Manifest(path=path, trials=trials, output_root=out_root)
 
 
@@ -527,7 +543,7 @@ def _as_manifest(manifest_or_configs, output_root) -> Manifest:
         trials.append(BatchTrial(name=name, config=config, output=root / name, entry=i))
     if not trials:
         raise ManifestError("no trials given")
-    _check_unique(trials, None)
+    _check_unique(trials, None, root)
     return Manifest(path=None, trials=trials, output_root=root)
 
 
