@@ -443,3 +443,38 @@ def test_the_summary_names_each_results_folder(report):
     (table,) = pages[0].figure.axes[0].tables
     texts = {cell.get_text().get_text() for cell in table.get_celld().values()}
     assert {"results: compliant", "results: rigid"} <= texts  # not "results" twice
+
+
+def test_mrs_inspect_a_results_folder(solved_folders, tmp_path):
+    from typer.testing import CliRunner
+
+    from muscle_redundancy.cli import app
+
+    runner = CliRunner()
+    folder = solved_folders["compliant"]
+    peaks = load_results(folder).tables["activations"].max().sort_values(ascending=False)
+    result = runner.invoke(app, ["inspect", str(folder)])
+    flat = " ".join(result.output.split())
+    assert result.exit_code == 0, result.output
+    assert "converged (Solve_Succeeded)" in flat and "NOT CONVERGED" not in flat
+    assert f"{len(peaks)} muscles" in flat and "F3" in flat
+    assert f"{peaks.index[0]} {peaks.iloc[0]:.3f}" in " ".join(flat.replace("│", " ").split())
+    shown = [m for m in peaks.index if m in result.output]
+    assert len(shown) == min(10, len(peaks))
+    everything = runner.invoke(app, ["inspect", str(folder), "--all"])
+    assert all(m in everything.output for m in peaks.index)
+
+    failed = tmp_path / "failed"
+    shutil.copytree(folder, failed)
+    summary = json.loads((failed / "summary.json").read_text())
+    summary.update(converged=False, status="Maximum_Iterations_Exceeded")
+    (failed / "summary.json").write_text(json.dumps(summary))
+    result = runner.invoke(app, ["inspect", str(failed)])
+    assert result.exit_code == 0 and "NOT CONVERGED" in result.output
+    assert "not a solution" in " ".join(result.output.split())
+
+    (tmp_path / "empty").mkdir()
+    result = runner.invoke(app, ["inspect", str(tmp_path / "empty")])
+    flat = " ".join(result.output.split())
+    assert result.exit_code == 2 and "is not a muscle_redundancy results folder" in flat
+    assert "an .osim model" in flat

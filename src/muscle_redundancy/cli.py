@@ -344,16 +344,32 @@ def solve_command(
 @app.command("inspect")
 def inspect_command(
     file: Path = typer.Argument(
-        ..., help="an .osim model, a .sto/.mot table or a FunctionBasedPathSet .xml"
+        ...,
+        help="an .osim model, a .sto/.mot table, a FunctionBasedPathSet .xml or a results folder",
     ),
     all_rows: bool = typer.Option(False, "--all", help="list every muscle/column/path"),
 ) -> None:
-    """Summarize an .osim model (muscles, types, coordinates), a .sto/.mot table or a
-    FunctionBasedPathSet .xml (its paths, and whether OpenSim is needed to evaluate them)."""
+    """Summarize an .osim model (muscles, types, coordinates), a .sto/.mot table, a
+    FunctionBasedPathSet .xml (its paths, and whether OpenSim is needed to evaluate them) or a
+    results folder of 'mrs solve' (converged or not, objective, reserves, peak activations)."""
     import warnings
 
+    if file.is_dir():
+        from .io.results import ResultsError, load_results
+
+        try:
+            loaded = load_results(file)
+        except ResultsError as error:
+            raise _fail(
+                f"{error} 'mrs inspect' reads a results folder, or a file: an .osim model, a "
+                ".sto/.mot table or a FunctionBasedPathSet .xml."
+            ) from None
+        _inspect_results(loaded, all_rows)
+        return
+    if not file.exists():
+        raise _fail(f"{file} does not exist; check the path")
     if not file.is_file():
-        raise _fail(f"{file} does not exist (or is not a file)")
+        raise _fail(f"{file} is not a regular file; give an .osim, .sto, .mot or .xml file")
     suffix = file.suffix.lower()
     if suffix == ".osim":
         from .io.osim_model import OsimModelError, read_osim_model
@@ -390,6 +406,49 @@ def inspect_command(
             f"{file}: unknown kind of file; give an .osim, .sto, .mot or FunctionBasedPathSet "
             ".xml file"
         )
+
+
+def _inspect_results(loaded, all_rows: bool) -> None:
+    summary = loaded.summary
+    console.print(
+        f"[bold]results of {escape(str(summary.get('trial', loaded.source.name)))}[/bold] "
+        f"({escape(str(loaded.source))}): {summary.get('formulation', '?')}, "
+        f"{summary.get('transcription', '?')}, {len(loaded.muscles)} muscles, "
+        f"{len(loaded.coordinates)} coordinates"
+    )
+    iterations = summary.get("iterations", "?")
+    status = escape(str(summary.get("status", "?")))
+    if loaded.converged:
+        console.print(f"[green]converged[/green] ({status}) in {iterations} iterations")
+    else:
+        console.print(
+            f"[bold red]NOT CONVERGED[/bold red] [red]({status} after {iterations} iterations): "
+            "these tables are the solver's last iterate, not a solution[/red]",
+            soft_wrap=True,
+        )
+    figures = []
+    for key, text in (
+        ("objective", "objective {:.6g}"),
+        ("max_reserve_torque_Nm", "largest reserve torque {:.3f} N m"),
+        ("max_moment_error_Nm", "largest moment error {:.2e} N m"),
+        ("wall_time_s", "solver wall time {:.1f} s"),
+    ):
+        if isinstance(summary.get(key), int | float):
+            figures.append(text.format(summary[key]))
+    if figures:
+        console.print(", ".join(figures))
+    for note in loaded.notes:
+        show_note(note)
+    peaks = loaded.tables["activations"].max().sort_values(ascending=False)
+    shown = peaks if all_rows else peaks.head(10)
+    table = Table(title="peak activations" + ("" if all_rows else " (top 10)"))
+    table.add_column("muscle")
+    table.add_column("peak activation", justify="right")
+    for muscle, value in shown.items():
+        table.add_row(muscle, f"{value:.3f}")
+    console.print(table)
+    if len(shown) < len(peaks):
+        console.print(f"... {len(peaks) - len(shown)} more (use --all)")
 
 
 def _inspect_paths(found, all_rows: bool) -> None:
