@@ -590,3 +590,45 @@ def test_mrs_batch_passes_its_options_on(tmp_path, monkeypatch):
     assert runner.invoke(app, ["batch", str(manifest), "-w", "3"]).exit_code == 0
     assert seen[0]["report"] is False and seen[0]["force"] is True
     assert seen[1]["report"] is True and seen[1]["workers"] == 3 and seen[1]["force"] is False
+
+
+def test_ctrl_c_keeps_the_rows_of_trials_that_had_finished(fake_trial, monkeypatch):
+    """A trial that finished while the batch was being interrupted has its results: its row
+    says so, not 'cancelled' (only trials still running or waiting are cancelled)."""
+    import rich.progress
+    from distributed import Client
+
+    import muscle_redundancy.batch as batch_module
+
+    manifest, _ = fake_trial
+    text = manifest.read_text()
+    second = "[[trials]]\nname = 'b'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n"
+    manifest.write_text(text + second)
+
+    def finished_at_once(payload):
+        return batch_module._row(payload["name"], "converged", payload["output"], converged=True,
+                                 iterations=3)
+
+    monkeypatch.setattr(batch_module, "run_trial", finished_at_once)
+    cluster = dict(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=":0")
+    with Client(**cluster) as client:
+        real_update = rich.progress.Progress.update
+
+        def interrupted(self, *args, **kwargs):
+            if kwargs.get("advance"):  # the first trial counted: Ctrl-C once both are done
+                deadline = time.monotonic() + 30
+                while time.monotonic() < deadline and not (
+                    len(client.futures) == 2
+                    and all(f.status == "finished" for f in client.futures.values())
+                ):
+                    time.sleep(0.02)
+                raise KeyboardInterrupt
+            return real_update(self, *args, **kwargs)
+
+        monkeypatch.setattr(rich.progress.Progress, "update", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            solve_many(manifest, scheduler=client, progress=False)
+    written = json.loads((manifest.parent / "m_results" / "batch_summary.json").read_text())
+    statuses = {row["trial"]: row["status"] for row in written["trials"]}
+    assert statuses == {"a": "converged", "b": "converged"}
+    assert written["interrupted"] is True

@@ -1162,8 +1162,7 @@ def _run(
                     if pending:
                         submit_next()
             except KeyboardInterrupt:
-                for future in futures:
-                    future.cancel()
+                _harvest_finished(futures, rows)
                 for trial in todo:
                     if trial.name not in rows:
                         rows[trial.name] = _row(
@@ -1180,6 +1179,21 @@ def _run(
                 thing.close()
             except Exception:  # closing a broken cluster is best effort
                 pass
+
+
+def _harvest_finished(futures: dict, rows: dict) -> None:
+    """On Ctrl-C: the rows of trials that finished but were not yet counted (their results
+    are written: not 'cancelled'); the other futures are cancelled."""
+    for future, trial in futures.items():
+        if trial.name in rows:
+            continue
+        if future.done() and not future.cancelled():
+            try:
+                rows[trial.name] = future.result(timeout=5)
+                continue
+            except BaseException:  # it failed, or the client is gone: cancelled below
+                pass
+        future.cancel()
 
 
 def batch_command(
