@@ -180,24 +180,29 @@ def write_solution(solution, folder, overwrite: bool = False) -> Path:
             "optimization solves its frames by a Newton method, with a silent IPOPT fallback)\n"
         )
         os.chmod(staging, 0o755)
-        if folder.exists():
-            # a fresh name for the old results (an existing '.NAME.old' may be the user's)
-            backup = Path(
-                tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent)
-            )
-            os.replace(folder, backup)
-            try:
-                os.replace(staging, folder)
-            except BaseException:
-                os.replace(backup, folder)  # the old results back in their place
-                raise
-            shutil.rmtree(backup)
-        else:
-            os.replace(staging, folder)
+        replace_folder(staging, folder)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     return folder
+
+
+def replace_folder(staging: Path, folder: Path) -> None:
+    """Move the complete ``staging`` folder to ``folder``. An existing ``folder`` is moved
+    aside first, under a fresh name (an existing '.NAME.old' may be the user's), and deleted
+    once the new one is in place; if that move fails, the old folder goes back."""
+    folder = Path(folder)
+    if not folder.exists():
+        os.replace(staging, folder)
+        return
+    backup = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent))
+    os.replace(folder, backup)
+    try:
+        os.replace(staging, folder)
+    except BaseException:
+        os.replace(backup, folder)  # the old folder back in its place
+        raise
+    shutil.rmtree(backup)
 
 
 def solution_tables(solution) -> dict:
