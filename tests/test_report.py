@@ -376,6 +376,34 @@ def test_report_command_replaces_nothing_of_the_users(solved_folders, tmp_path):
     )
 
 
+def test_an_interrupted_report_leaves_the_old_pages_whole(solved_folders, tmp_path, monkeypatch):
+    """Ctrl-C while the pages are drawn: the PNG folder keeps the old report's pages, none of
+    the new ones, and no staging folder is left behind."""
+    import matplotlib.figure
+
+    folder = tmp_path / "copy"
+    shutil.copytree(solved_folders["rigid"], folder)
+    first = report_command(folder, [], None)
+    before = {p.name: p.read_bytes() for p in first.pngs}
+    real_savefig = matplotlib.figure.Figure.savefig
+    drawn = []
+
+    def interrupted(self, target, *args, **kwargs):
+        if str(target).endswith(".png") and drawn:
+            raise KeyboardInterrupt  # after the first new page
+        drawn.append(target)
+        return real_savefig(self, target, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", interrupted)
+    monkeypatch.setattr("muscle_redundancy.report.may_fork_a_helper", lambda: False)
+    with pytest.raises(KeyboardInterrupt):
+        report_command(folder, [f"compliant={solved_folders['compliant']}"], None)
+    assert drawn  # a new page had been drawn
+    after = {p.name: p.read_bytes() for p in (folder / "report_png").iterdir()}
+    assert after == before
+    assert sorted(p.name for p in folder.iterdir() if p.name.startswith(".")) == []
+
+
 def test_moco_overlay_on_its_own_muscles(shared_dir, tmp_path):
     moco = load_reference(shared_dir / "reference" / MOCO, label="MocoInverse")
     so = load_reference(shared_dir / "reference" / SO, label="Static optimization")

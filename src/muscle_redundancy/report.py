@@ -23,6 +23,8 @@ from __future__ import annotations
 import math
 import os
 import re
+import shutil
+import tempfile
 import textwrap
 import warnings
 from collections.abc import Iterable, Sequence
@@ -34,7 +36,7 @@ import pandas as pd
 
 from .forked_child import beside_forked_child
 from .io.results import LoadedResults, load_any
-from .io.solution_files import REPORT_PAGE_PNG, check_creatable
+from .io.solution_files import REPORT_PAGE_PNG, check_creatable, replace_folder
 from .parallelism import may_fork_a_helper
 
 __all__ = [
@@ -940,15 +942,23 @@ def report_command(
         )
     png_dir = output.with_name(f"{output.stem}_png")
     _check_targets(output, png_dir, replace_pdf)
-    figures = make_report(
-        primary,
-        [load_any(c) for c in compare],
-        output_pdf=output,
-        png_dir=png_dir,
-        percent_of_trial=percent_of_trial,
+    others = [load_any(c) for c in compare]
+    # the pages are drawn into a fresh folder that replaces the old one when all are drawn:
+    # an interrupted report leaves the old pages as they were, not old and new mixed
+    output.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(
+        tempfile.mkdtemp(prefix=f".{png_dir.name}.", suffix=".partial", dir=png_dir.parent)
     )
-    drawn = {Path(p).name for p in figures.pngs}
-    for old in png_dir.iterdir():  # pages of an earlier, longer report
-        if REPORT_PAGE_PNG.fullmatch(old.name) and old.name not in drawn:
-            old.unlink()
+    try:
+        figures = make_report(
+            primary, others, output_pdf=output, png_dir=staging, percent_of_trial=percent_of_trial
+        )
+        os.chmod(staging, 0o755)
+        replace_folder(staging, png_dir)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    for page in figures.pages:
+        if page.png is not None:
+            page.png = png_dir / page.png.name
+    figures.png_dir = png_dir
     return figures
