@@ -380,3 +380,36 @@ def test_time_varying_bounds_are_the_other_states_bounds(curves):
             )[:, None],
         )
         assert np.all(on_a_bound[interior])
+
+
+@CURVE_SETS
+@pytest.mark.parametrize(
+    "bounds, expected",
+    [
+        # every fiber of the example is shorter than 1.3 optimal lengths with a slack tendon
+        ({"lower": 1.3, "upper": 1.6}, "optimal lengths long (tendon force at its lower bound"),
+        # and some longer than 0.6 with the tendon at F~T = 3
+        ({"lower": 0.55, "upper": 0.6}, "optimal lengths long (tendon force at its upper bound"),
+    ],
+)
+def test_contradictory_fiber_and_tendon_force_bounds_are_an_error(curves, bounds, expected):
+    """Where no tendon force within its bounds puts the fiber within its bounds, every
+    compliant formulation is infeasible: said, naming the muscle, not clipped into a solution
+    that breaks the fiber bound. Rigid tendons have no fiber-length bounds."""
+    from muscle_redundancy.examples.synthetic import make_example
+    from muscle_redundancy.problem.formulation import Formulation
+    from muscle_redundancy.problem.settings import Settings
+    from muscle_redundancy.transcription.bounds import fiber_bound_conflicts, state_bounds
+
+    trial = make_example().trial
+    settings = Settings(fiber_length_bounds=bounds)
+    params = mt.MuscleParameters.from_muscles(trial.muscles, curves)
+    inputs = trial.splines().evaluate(trial.time_s)
+    conflicts = fiber_bound_conflicts(settings, trial, params, curves, inputs)
+    assert any(expected in c for c in conflicts)
+    assert all(c.startswith("muscle '") for c in conflicts)
+    for formulation in ("F1", "F2", "F3", "F4"):
+        with pytest.raises(ValueError, match="cannot both hold .the problem is infeasible"):
+            state_bounds(Formulation(formulation), settings, trial, params, curves, inputs)
+    state_bounds(Formulation.RIGID_TENDON, settings, trial, params, curves, inputs)
+    assert not fiber_bound_conflicts(Settings(), trial, params, curves, inputs)

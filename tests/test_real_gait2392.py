@@ -7,8 +7,9 @@ precomputed MuscleAnalysis folder), as in De Groote et al. (2016).
   60 Hz sample), so the start is clipped to it (within half a sample; a note says so). Padding
   is cut short at both ends, where the data end.
 * Fiber-length bounds [0.2, 1.8] (the authors' v2.1 solver) instead of the paper's [0.4, 1.6]:
-  with a slack tendon semimem_r's fiber reaches 0.37 optimal lengths in this MuscleAnalysis,
-  so the paper's bound makes F3 infeasible (IPOPT: Infeasible_Problem_Detected).
+  with a slack tendon semimem_r's fiber reaches 0.37 optimal lengths in this MuscleAnalysis
+  (1.21-1.64 s), so the paper's bounds contradict each other there, and a compliant-tendon
+  problem with them is refused before the solve.
 * F3 and F4 from both initial guesses (static optimization and arbitrary) with the
   TRAPEZOIDAL transcription (100 intervals), because Radau is slower here. Measured on 2 cores
   (2026-12-15, default uF weight): F3/SO 34 IPOPT iterations, 1.9 s; F3/arbitrary 27, 1.7 s;
@@ -95,10 +96,33 @@ def test_43_muscles_selected_and_window_clipped(trial):
     assert trial.padded_window_s(5)[0] == pytest.approx((0.51666667, 1.95))
 
 
-def test_paper_fiber_bounds_are_flagged_as_infeasible(trial):
+def test_paper_fiber_bounds_are_refused_before_the_solve(trial, shared_dir, tmp_path):
+    import dataclasses
+
+    from muscle_redundancy.io.config import TrialInputError
+    from muscle_redundancy.workflow import solve_config
+
     notes = fiber_length_warnings(trial, Settings())
-    assert any("semimem_r" in note for note in notes)
+    assert len(notes) == 1 and notes[0].startswith("muscle 'semimem_r': at 1.4")
     assert not fiber_length_warnings(trial, Settings(fiber_length_bounds=BOUNDS))
+    assert not fiber_length_warnings(trial, Settings(formulation="rigid"))  # no fiber bounds
+    # only the (padded) window counts: the short fiber is outside 0.6-1.2 s
+    assert not fiber_length_warnings(dataclasses.replace(trial, window_s=(0.6, 1.2)), Settings())
+    d = shared_dir / "data" / "gait2392_walking"
+    config = TrialConfig.from_dict(
+        {
+            "model": str(d / "subject1.osim"),
+            "motion": str(d / "Walking_IK.mot"),
+            "moments": str(d / "Walking_ID.sto"),
+            "muscle_analysis": str(d / "muscle_analysis"),
+            "coordinates": COORDS,
+            "window_s": [0.516, 1.95],
+        }
+    )
+    with pytest.raises(TrialInputError, match="bounds cannot both hold") as caught:
+        solve_config(config, output=tmp_path / "out")
+    assert "'semimem_r'" in str(caught.value) and "fiber_length_bounds.lower" in str(caught.value)
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("formulation,guess", CASES)

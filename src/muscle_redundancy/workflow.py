@@ -534,31 +534,31 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
 
 
 def fiber_length_warnings(trial: Trial, settings) -> list[str]:
-    """Muscles whose fiber would be shorter than its lower bound even with a slack tendon.
+    """Muscles whose fiber-length and tendon-force bounds cannot both hold within the (padded)
+    window, one message each (``transcription.bounds.fiber_bound_conflicts``, at the data
+    samples): with a compliant tendon such a problem is infeasible. Empty for rigid tendons,
+    which have no fiber-length bounds."""
+    from .problem.formulation import Formulation
+    from .problem.trial import TrialInputs
+    from .transcription.bounds import fiber_bound_conflicts
+    from .transcription.nlp import curves_for, muscle_parameters_for
 
-    Rigid-tendon estimate: l~M = sqrt((lMT - lTs)^2 + w^2) / lM0 with the tendon at slack
-    length (a tendon force of zero stretches it only ~0.1 %). Below the per-muscle lower bound
-    (``fiber_length_bounds.lower``, raised to sin(alpha0) + margin) the problem is infeasible.
-    """
-    notes = []
-    lengths = trial.geometry.lengths_m
-    for i, m in enumerate(trial.muscles):
-        lower = max(
-            settings.fiber_length_bounds.lower,
-            np.sin(m.pennation_angle_at_optimal_rad) + settings.fiber_length_margin_above_width,
-        )
-        along = np.maximum(lengths[:, i] - m.tendon_slack_length_m, 0.0)
-        fiber = np.sqrt(along**2 + m.fiber_width_m**2) / m.optimal_fiber_length_m
-        k = int(np.argmin(fiber))
-        if fiber[k] < lower - 1e-3:
-            notes.append(
-                f"muscle {m.name!r}: at {trial.time_s[k]:g} s its fiber would be at "
-                f"{fiber[k]:.3f} optimal lengths even with a slack tendon, below its lower bound "
-                f"{lower:.3f}; the problem is probably infeasible there. Lower "
-                "settings.fiber_length_bounds.lower (the authors' v2.1 solver uses 0.2), or "
-                "check the muscle's tendon slack length"
-            )
-    return notes
+    if not Formulation(settings.formulation).has_contraction_state:
+        return []
+    padding = settings.padding_samples_for(trial.sample_interval_s)
+    (start, end), _, _ = trial.padded_window_s(padding)
+    inside = (trial.time_s >= start - 1e-9) & (trial.time_s <= end + 1e-9)
+    geometry = trial.geometry
+    inputs = TrialInputs(
+        time_s=trial.time_s[inside],
+        lengths_m=geometry.lengths_m[inside],
+        velocities_m_per_s=np.zeros_like(geometry.lengths_m[inside]),
+        moment_arms_m=geometry.moment_arms_m[inside],
+        moments_Nm=np.asarray(trial.moments_Nm, dtype=float)[inside],
+    )
+    curves = curves_for(settings)
+    params = muscle_parameters_for(trial, settings, curves)
+    return fiber_bound_conflicts(settings, trial, params, curves, inputs)
 
 
 def check_output_folder(folder: Path, overwrite: bool, config: TrialConfig) -> None:
@@ -655,9 +655,13 @@ def solve_config(
     from .solving.solve import solve
     from .solving.static_optimization import static_optimization_solution
 
-    for note in fiber_length_warnings(trial, config.settings):
-        warnings.warn(note, stacklevel=2)
-        trial.metadata.setdefault("notes", []).append(note)
+    conflicts = [] if static_optimization else fiber_length_warnings(trial, config.settings)
+    if conflicts:
+        raise TrialInputError(
+            f"{config.trial_name}: the fiber-length and tendon-force bounds cannot both hold, so "
+            "the problem is infeasible (every formulation with a compliant tendon keeps both): "
+            + "; ".join(conflicts)
+        )
     if static_optimization:
         solution = static_optimization_solution(trial, config.settings)
     else:

@@ -50,10 +50,73 @@ def _tendon_length_for_fiber_length_m(params, lMT_m, l_m_norm):
     return lMT_m - along
 
 
+#: normalized fiber length by which the two states' bounds may miss each other (the state's
+#: bound is then clipped to the other's) before the bounds are called contradictory
+BOUND_CONFLICT_TOLERANCE = 1e-3
+
+
+def _fiber_length_at_tendon_force(curves, params, lMT_m, force):
+    """l~M (n, M) of a fiber whose tendon carries the normalized force ``force`` (0 where the
+    tendon alone is longer than the muscle-tendon unit)."""
+    l_t = curves.tendon.inverse(np.full_like(lMT_m, force), params.tendon_stiffness)
+    l_t = l_t * params.tendon_slack_length_m
+    l_m, _ = mt.geometry_from_tendon_length(params, lMT_m, l_t)
+    return np.where(lMT_m - l_t > 0, l_m / params.optimal_fiber_length_m, 0.0)
+
+
+def fiber_bound_conflicts(
+    settings: Settings, trial: Trial, params, curves, inputs: TrialInputs
+) -> list[str]:
+    """Where the fiber-length and tendon-force bounds of a compliant tendon cannot both hold,
+    one message per muscle (its worst time): the fiber is shorter than its lower bound even
+    with the least tendon force allowed (a slack tendon), or longer than its upper bound even
+    with the most. Every formulation keeps both bounds, so such a problem is infeasible."""
+    lMT = inputs.lengths_m
+    fl_low = fiber_length_lower_bounds(settings, trial)[None, :]
+    fl_high = settings.fiber_length_bounds.upper
+    ft_low, ft_high = settings.tendon_force_bounds.lower, settings.tendon_force_bounds.upper
+    with np.errstate(over="ignore", invalid="ignore"):
+        longest = _fiber_length_at_tendon_force(curves, params, lMT, ft_low)
+        shortest = _fiber_length_at_tendon_force(curves, params, lMT, ft_high)
+    too_short = np.where(longest > 0, fl_low - longest, 0.0)  # > 0: below the lower bound
+    too_long = shortest - fl_high
+    messages = []
+    for i, name in enumerate(trial.muscle_names):
+        k = int(np.argmax(too_short[:, i]))
+        j = int(np.argmax(too_long[:, i]))
+        if too_short[k, i] > BOUND_CONFLICT_TOLERANCE:
+            messages.append(
+                f"muscle {name!r}: at {inputs.time_s[k]:g} s its fiber is at most "
+                f"{longest[k, i]:.3f} optimal lengths long (tendon force at its lower bound "
+                f"{ft_low:g}), below its lower bound {fl_low[0, i]:.3f}. Lower "
+                "settings.fiber_length_bounds.lower (the authors' v2.1 solver uses 0.2), leave "
+                "the muscle out, or check its tendon slack length"
+            )
+        if too_long[j, i] > BOUND_CONFLICT_TOLERANCE:
+            messages.append(
+                f"muscle {name!r}: at {inputs.time_s[j]:g} s its fiber is at least "
+                f"{shortest[j, i]:.3f} optimal lengths long (tendon force at its upper bound "
+                f"{ft_high:g}), above its upper bound {fl_high:g}. Raise "
+                "settings.fiber_length_bounds.upper (the authors' v2.1 solver uses 1.8), leave "
+                "the muscle out, or check its optimal fiber and tendon slack lengths"
+            )
+    return messages
+
+
 def state_bounds(
     formulation: Formulation, settings: Settings, trial: Trial, params, curves, inputs: TrialInputs
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper), each (n_states, n_nodes), at the times of ``inputs``."""
+    """(lower, upper), each (n_states, n_nodes), at the times of ``inputs``.
+
+    Raises ValueError (``fiber_bound_conflicts``) where a compliant tendon's two bounds cannot
+    both hold."""
+    if formulation.has_contraction_state:
+        conflicts = fiber_bound_conflicts(settings, trial, params, curves, inputs)
+        if conflicts:
+            raise ValueError(
+                "the fiber-length and tendon-force bounds cannot both hold (the problem is "
+                "infeasible): " + "; ".join(conflicts)
+            )
     n, M = inputs.lengths_m.shape
     lMT = inputs.lengths_m  # (n, M)
     lower = [np.full((n, M), settings.activation_lower_bound)]
@@ -77,10 +140,7 @@ def state_bounds(
     elif formulation.state_is_fiber_length:
         # F~T <= high  <=>  lT <= lTs ft^-1(high)  <=>  lM >= the fiber length there
         def fiber_length_for_tendon_force(force):
-            l_t = curves.tendon.inverse(np.full_like(lMT, force), kT) * lts
-            l_m, _ = mt.geometry_from_tendon_length(params, lMT, l_t)
-            along = lMT - l_t
-            return np.where(along > 0, l_m / params.optimal_fiber_length_m, 0.0)
+            return _fiber_length_at_tendon_force(curves, params, lMT, force)
 
         lower.append(
             np.clip(np.maximum(fl_low, fiber_length_for_tendon_force(ft_high)), fl_low, fl_high)
