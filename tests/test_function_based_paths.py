@@ -457,3 +457,45 @@ def test_mrs_inspect_tells_whether_opensim_is_needed(shared_dir, tmp_path):
     result = runner.invoke(app, ["inspect", str(broken)])
     assert result.exit_code == 2
     assert "'/forceset/m1' has 2 coefficient" in _flat(result)
+
+
+def test_motion_units_that_contradict_the_file_are_refused(shared_dir, tmp_path):
+    """motion_in_degrees against the file's own inDegrees line, and a file that says radians
+    but holds degrees, are errors naming the file (not 2000 iterations of wrong geometry)."""
+    from muscle_redundancy.io.storage import read_storage, write_storage
+
+    config = _walk3d_config(shared_dir, tmp_path)
+    said = config.with_changes({"motion_in_degrees": True})  # the file says inDegrees=no
+    with pytest.raises(TrialInputError, match="says inDegrees=no, but the configuration sets"):
+        load_trial(said)
+    table = read_storage(config.motion)
+    in_degrees = np.where(
+        [label.endswith(("_tx", "_ty", "_tz")) for label in table.labels],
+        table.values,
+        np.degrees(table.values),
+    )
+    wrong = tmp_path / "degrees_said_radians.sto"
+    write_storage(wrong, table.time_s, (table.labels, in_degrees), in_degrees=False)
+    mislabelled = config.with_changes({"motion": str(wrong)})
+    with pytest.raises(TrialInputError, match="says inDegrees=no .radians., but rotational") as e:
+        load_trial(mislabelled)
+    assert str(wrong) in str(e.value) and "looks like degrees" in str(e.value)
+    # the configuration may insist: the file's radians then stand as they are
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        insisted = load_trial(mislabelled.with_changes({"motion_in_degrees": False}))
+        right = load_trial(config)
+    assert not np.allclose(insisted.geometry.lengths_m, right.geometry.lengths_m)
+
+
+def test_a_disabled_muscle_asked_for_is_said_to_be_disabled(shared_dir, tmp_path):
+    source = shared_dir / "data" / "rajagopal_walking_3d" / "subject_walk_scaled.osim"
+    model = tmp_path / "soleus_off.osim"
+    tag = '<Millard2012EquilibriumMuscle name="soleus_r">'
+    model.write_text(source.read_text().replace(tag, tag + "<appliesForce>false</appliesForce>"))
+    config = _walk3d_config(shared_dir, tmp_path).with_changes(
+        {"model": str(model), "muscles": ["soleus_r", "gasmed_r"]}
+    )
+    with pytest.raises(TrialInputError, match="'soleus_r' are disabled there") as e:
+        load_trial(config)
+    assert str(model) in str(e.value) and "appliesForce" in str(e.value)

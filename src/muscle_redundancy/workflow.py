@@ -46,7 +46,7 @@ from .io.preprocessing import (
     spanned_coordinates,
 )
 from .io.solution_files import CONFIG_FILE, NOT_CONVERGED_FILE
-from .io.storage import DuplicateColumnError
+from .io.storage import ColumnNotFoundError, DuplicateColumnError
 from .problem.muscle_geometry import MuscleGeometry
 from .problem.trial import Trial
 
@@ -393,6 +393,39 @@ def load_trial(
             opensim_worker.discard()  # not taken: a folder, a cached result or an error
 
 
+def _check_motion_units(config: TrialConfig, model, motion) -> None:
+    """A ``motion_in_degrees`` that contradicts the file's inDegrees line is an error (it is
+    for files without one), and so are angles far beyond a turn in a file that says radians
+    (degrees read as radians give wrong lengths and moment arms silently), where the motion
+    poses the model (no MuscleAnalysis folder)."""
+    header = "inDegrees=yes" if motion.in_degrees else "inDegrees=no"
+    if config.motion_in_degrees is not None and motion.in_degrees_declared:
+        if bool(config.motion_in_degrees) != bool(motion.in_degrees):
+            raise TrialInputError(
+                f"motion file {str(config.motion)!r} says {header}, but the configuration sets "
+                f"motion_in_degrees = {str(config.motion_in_degrees).lower()}. That setting is "
+                "for files without an inDegrees line: remove it, or correct the file's header"
+            )
+        return
+    if not motion.in_degrees_declared or motion.in_degrees or config.muscle_analysis is not None:
+        return
+    for name, info in model.coordinates.items():
+        if not info.is_angle or info.locked or info.has_coupler_constraint:
+            continue
+        try:
+            column = motion.column(name)
+        except (ColumnNotFoundError, DuplicateColumnError):  # not posed, or said elsewhere
+            continue
+        peak = float(np.max(np.abs(column[np.isfinite(column)]), initial=0.0))
+        if peak > 2 * np.pi:
+            raise TrialInputError(
+                f"motion file {str(config.motion)!r} says {header} (radians), but rotational "
+                f"coordinate {name!r} reaches {peak:.1f}: that looks like degrees. Correct the "
+                "file's header to inDegrees=yes (or, if these really are radians, set "
+                "motion_in_degrees = false in the configuration)"
+            )
+
+
 def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     model = _read_model(config.model)
     coords = list(config.coordinates)
@@ -404,6 +437,13 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
             + f". Its coordinates are: {', '.join(model.coordinates)}."
         )
     if config.muscles is not None:
+        disabled = [m for m in config.muscles if m in model.disabled_muscles]
+        if disabled:
+            raise TrialInputError(
+                f"model file {str(config.model)!r}: muscle(s) {', '.join(map(repr, disabled))} "
+                "are disabled there (appliesForce false or isDisabled true); enable them in the "
+                "model, or leave them out of 'muscles'"
+            )
         missing = [m for m in config.muscles if m not in model.muscle_names]
         if missing:
             raise TrialInputError(
@@ -423,6 +463,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
             + ", ".join(f"{c!r}{_close(c, motion.short_labels)}" for c in absent)
             + f". Its columns are: {', '.join(motion.labels)}."
         )
+    _check_motion_units(config, model, motion)
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
     id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
     pending, where, frame_times, posed = _start_geometry(
