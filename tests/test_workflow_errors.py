@@ -213,6 +213,18 @@ def test_nan_values_name_the_column(tmp_path, g2392):
     assert "ankle_angle_r_moment" in str(error.value) and str(bad) in str(error.value)
 
 
+def test_nan_in_a_moment_nobody_uses_is_no_error(tmp_path, g2392):
+    """NaN in the moments of a coordinate left out (pelvis_tx_force) does not matter."""
+    gaps = modified_copy(
+        g2392 / "Walking_ID.sto", tmp_path / "ID.sto", nan_at=(30, "pelvis_tx_force")
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        trial = load_trial(config(tmp_path, g2392, moments=f"'{gaps}'"))
+    assert np.isfinite(trial.moments_Nm).all() and list(trial.coordinate_names) == COORDS
+    # (NaN in a chosen coordinate's moment: test_nan_values_name_the_column)
+
+
 def test_window_outside_the_data_states_both_ranges(tmp_path, g2392):
     cfg = config(tmp_path, g2392, window_s="[0.3, 2.2]")
     with pytest.raises(TrialInputError) as error:

@@ -92,7 +92,7 @@ def _read_model(path: Path):
         raise TrialInputError(str(error)) from None
 
 
-def _read_table(path: Path, what: str, field: str):
+def _read_table(path: Path, what: str, field: str, nan_checked_columns=None):
     from .io.storage import StorageError, read_storage
 
     if not Path(path).is_file():
@@ -100,7 +100,7 @@ def _read_table(path: Path, what: str, field: str):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return read_storage(path)
+            return read_storage(path, nan_checked_columns=nan_checked_columns)
     except StorageError as error:
         raise TrialInputError(f"{what}: {error}") from None
 
@@ -465,7 +465,13 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
         )
     _check_motion_units(config, model, motion)
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
-    id_table = _read_table(config.moments, "inverse-dynamics moments", "moments")
+    # NaN only matters in the moments used (an unused coordinate's column may hold NaN)
+    id_table = _read_table(
+        config.moments,
+        "inverse-dynamics moments",
+        "moments",
+        nan_checked_columns=[f"{c}_moment" for c in coords],
+    )
     pending, where, frame_times, posed = _start_geometry(
         config, model, motion, id_table.time_s, opensim_worker
     )

@@ -218,6 +218,7 @@ def read_storage(
     path: str | os.PathLike,
     *,
     drop_duplicate_times: bool = False,
+    nan_checked_columns=None,
 ) -> StorageTable:
     """Read an OpenSim ``.mot``/``.sto`` file (version 1 or 3 header) into a :class:`StorageTable`.
 
@@ -227,6 +228,8 @@ def read_storage(
     drop_duplicate_times: if True, a row whose time stamp equals the previous row's is dropped
         (the later duplicate is dropped; the warning says whether its values differed) with a
         ``warnings.warn`` naming the file. If False (default), repeated time stamps are an error.
+    nan_checked_columns: labels (full or short) of the columns that must not hold NaN; None
+        (default): every column. The others may (a column nobody uses).
 
     Raises
     ------
@@ -352,6 +355,12 @@ def read_storage(
             f"{where}, line {row_lines[k]}: the time stamp is NaN; fix or remove that row."
         )
     nan_cols = np.flatnonzero(np.isnan(values).any(axis=0))
+    if nan_checked_columns is not None:
+        checked = {short_label(str(label)) for label in nan_checked_columns}
+        nan_cols = np.array(
+            [c for c in nan_cols if labels[c] in checked or short_label(labels[c]) in checked],
+            dtype=int,
+        )
     if nan_cols.size:
         details = []
         for c in nan_cols[:10]:
