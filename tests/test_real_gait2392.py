@@ -120,7 +120,9 @@ def test_paper_fiber_bounds_are_refused_before_the_solve(trial, shared_dir, tmp_
         }
     )
     with pytest.raises(TrialInputError, match="bounds cannot both hold") as caught:
-        solve_config(config, output=tmp_path / "out")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the window's start is clipped (said elsewhere)
+            solve_config(config, output=tmp_path / "out")
     assert "'semimem_r'" in str(caught.value) and "fiber_length_bounds.lower" in str(caught.value)
     assert not (tmp_path / "out").exists()
 

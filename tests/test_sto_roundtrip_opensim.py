@@ -76,3 +76,51 @@ def test_opensim_reads_our_sto_files(written):
         assert np.isfinite(values).all()
     moco = tables[str(written / MOCO_SOLUTION)]
     assert any(label.endswith("/activation") for label in moco["labels"])
+
+
+TRAJECTORY = textwrap.dedent(
+    """
+    import json, sys
+    import opensim as osim
+    out = {}
+    for path in sys.argv[1:]:
+        trajectory = osim.MocoTrajectory(path)
+        out[path] = {
+            "states": list(trajectory.getStateNames()),
+            "controls": list(trajectory.getControlNames()),
+            "times": trajectory.getNumTimes(),
+            "soleus": list(trajectory.getStateMat("/forceset/soleus_r/activation")),
+        }
+    json.dump(out, sys.stdout)
+    """
+)
+
+
+def test_moco_reads_our_moco_solution_as_a_trajectory(written, tmp_path):
+    """moco_solution.sto opens as a MocoTrajectory (to visualize it, or as a guess): states are
+    the activations and, with compliant tendons, the normalized tendon forces; controls the
+    excitations and reserves."""
+    rigid = solve(make_example().trial, Settings(formulation="rigid", mesh_intervals=30))
+    rigid_folder = rigid.write(tmp_path / "rigid")
+    files = [written / MOCO_SOLUTION, rigid_folder / MOCO_SOLUTION]
+    proc = subprocess.run(
+        [opensim_python(), "-c", TRAJECTORY, *map(str, files)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    read = json.loads(proc.stdout)
+    compliant, rigid_read = read[str(files[0])], read[str(files[1])]
+    muscles = list(read_storage(written / "activations.sto").labels)
+    assert compliant["states"] == [
+        f"/forceset/{m}/{s}" for m in muscles for s in ("activation", "normalized_tendon_force")
+    ]
+    assert rigid_read["states"] == [f"/forceset/{m}/activation" for m in muscles]
+    for trajectory in (compliant, rigid_read):
+        assert trajectory["controls"][: len(muscles)] == [f"/forceset/{m}" for m in muscles]
+        reserves = trajectory["controls"][len(muscles) :]
+        assert reserves and all(c.startswith("/forceset/reserve_") for c in reserves)
+    activations = read_storage(written / "activations.sto")
+    assert compliant["times"] == len(activations.time_s)
+    np.testing.assert_array_equal(compliant["soleus"], activations.column("soleus_r"))

@@ -206,7 +206,8 @@ def replace_folder(staging: Path, folder: Path) -> None:
 
 
 def solution_tables(solution) -> dict:
-    """file name -> (table name, {label: (n_times,) values}) of every .sto file of a solution."""
+    """file name -> (table name, {label: (n_times,) values}[, header]) of every .sto file of a
+    solution (the header: keys of that file's own, besides those all files get)."""
     tables = {}
     for file_name, (attribute, title) in TABLES.items():
         table = getattr(solution, attribute)
@@ -217,7 +218,8 @@ def solution_tables(solution) -> dict:
         moments[f"{coordinate}_moment_muscles"] = solution.muscle_moments_Nm[coordinate].to_numpy()
         moments[f"{coordinate}_moment_reserve"] = solution.reserve_torques_Nm[coordinate].to_numpy()
     tables["moments_Nm.sto"] = ("joint moments (N m)", moments)
-    tables[MOCO_SOLUTION] = ("muscle_redundancy solution", moco_columns(solution))
+    moco = moco_columns(solution)
+    tables[MOCO_SOLUTION] = ("muscle_redundancy solution", moco, moco_header(moco))
     return tables
 
 
@@ -252,7 +254,7 @@ def write_tables(folder: Path, time_s, tables: dict, header: dict, parallel: boo
     Files of the same names in ``folder`` are replaced: it is meant for a fresh staging folder.
     """
     if parallel is None:
-        size = sum(len(time_s) * len(columns) for _, columns in tables.values())
+        size = sum(len(time_s) * len(table[1]) for table in tables.values())
         parallel = size >= PARALLEL_MIN_VALUES and may_fork_a_helper()
     child_part = [name for name in tables if name in CHILD_TABLES] if parallel else []
     own_part = [name for name in tables if name not in child_part]
@@ -260,13 +262,13 @@ def write_tables(folder: Path, time_s, tables: dict, header: dict, parallel: boo
     def write(names) -> None:
         formatter = ColumnFormatter()  # the files share columns: each is formatted once
         for name in names:
-            title, columns = tables[name]
+            title, columns, *own = tables[name]  # (title, columns[, the file's own header])
             write_storage(
                 folder / name,
                 time_s,
                 columns,
                 name=title,
-                extra_header=header,
+                extra_header={**header, **(own[0] if own else {})},
                 overwrite=True,  # a file of a failed child, in our own staging folder
                 formatter=formatter,
             )
@@ -299,16 +301,23 @@ def _remove_temporary_files(folder: Path, names) -> None:
             leftover.unlink(missing_ok=True)
 
 
+#: formulations whose solution has no tendon state (MocoInverse's rigid tendon has none)
+RIGID_FORMULATIONS = ("rigid", "static-optimization")
+
+
 def moco_columns(solution) -> dict:
-    """Columns labelled as in a MocoSolution: /forceset/<muscle>/activation (state),
-    /forceset/<muscle> (excitation, the control), /forceset/<muscle>/normalized_tendon_force,
+    """Columns labelled and ordered as in a MocoTrajectory file: the states
+    /forceset/<muscle>/activation and, for a compliant tendon, /forceset/<muscle>/
+    normalized_tendon_force; then the controls /forceset/<muscle> (excitation) and
     /forceset/reserve_<coordinate> (reserve control)."""
     columns = {}
+    compliant = str(solution.formulation) not in RIGID_FORMULATIONS
     for muscle in solution.activations.columns:
         columns[f"/forceset/{muscle}/activation"] = solution.activations[muscle].to_numpy()
-        columns[f"/forceset/{muscle}/normalized_tendon_force"] = solution.tendon_forces_normalized[
-            muscle
-        ].to_numpy()
+        if compliant:
+            columns[f"/forceset/{muscle}/normalized_tendon_force"] = (
+                solution.tendon_forces_normalized[muscle].to_numpy()
+            )
     for muscle in solution.excitations.columns:
         columns[f"/forceset/{muscle}"] = solution.excitations[muscle].to_numpy()
     scale = solution.settings.get("reserve_scale_Nm", 1.0)
@@ -317,6 +326,22 @@ def moco_columns(solution) -> dict:
             solution.reserve_torques_Nm[coordinate].to_numpy() / scale
         )
     return columns
+
+
+def moco_header(columns) -> dict:
+    """The header keys that let ``opensim.MocoTrajectory(path)`` read ``moco_columns``: how
+    many of the columns are states, controls, and (none) multipliers, derivatives, slacks and
+    parameters."""
+    state_names = ("/activation", "/normalized_tendon_force")
+    states = sum(1 for label in columns if label.endswith(state_names))
+    return {
+        "num_states": states,
+        "num_controls": len(columns) - states,
+        "num_multipliers": 0,
+        "num_derivatives": 0,
+        "num_slacks": 0,
+        "num_parameters": 0,
+    }
 
 
 def _json_default(value):
