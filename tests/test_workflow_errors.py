@@ -704,3 +704,33 @@ def test_unknown_fields_get_the_close_names_of_their_section(tmp_path):
     assert message.startswith("the configuration with these options is invalid")
     assert "'settings.solver.tolerence': unknown field (did you mean tolerance?)" in message
     assert "'filter.cuttoff_hz': unknown field (did you mean cutoff_hz?)" in message
+
+
+def test_activation_that_only_cancels_a_negative_passive_force_is_noted():
+    """A short fiber (0.4 optimal lengths) with a slack tendon: the paper's passive curve is
+    negative there, so the muscle is active at no force; the note names it. Not with the
+    OpenSim curves, nor for a muscle whose tendon carries force, nor for a long fiber."""
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    from muscle_redundancy.problem.settings import Settings
+    from muscle_redundancy.workflow import cancelled_passive_force_notes
+
+    time = pd.Index(np.linspace(0.0, 1.0, 11), name="time")
+    frame = lambda **columns: pd.DataFrame(columns, index=time)  # noqa: E731
+    ones = np.ones(len(time))
+    solution = SimpleNamespace(
+        formulation="F3",
+        activations=frame(short=0.7 * ones, pulling=0.7 * ones, long=0.7 * ones),
+        tendon_forces_normalized=frame(short=0.0 * ones, pulling=0.3 * ones, long=0.0 * ones),
+        fiber_lengths_normalized=frame(short=0.4 * ones, pulling=0.4 * ones, long=1.2 * ones),
+    )
+    notes = cancelled_passive_force_notes(solution, Settings(curve_set="paper"))
+    assert len(notes) == 1 and notes[0].startswith("1 muscle(s) are active")
+    assert "short (up to 0.70, fiber 0.40 optimal lengths, 0-1 s)" in notes[0]
+    assert "pulling (" not in notes[0] and "long (" not in notes[0]
+    assert "curve_set = 'opensim'" in notes[0]
+    assert cancelled_passive_force_notes(solution, Settings(curve_set="opensim")) == []
+    ignored = Settings(curve_set="paper", ignore_passive_fiber_force=True)
+    assert cancelled_passive_force_notes(solution, ignored) == []

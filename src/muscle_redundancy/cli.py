@@ -312,7 +312,7 @@ def solve_command(
         raise _fail(f"{error}; the results were not written") from None
     folder = solution.info.get("output_folder")
     asked = solution.info.get("padding_asked_samples", cfg.settings.padding_samples)
-    for note in edge_notes(solution.info, asked):
+    for note in [*edge_notes(solution.info, asked), *solution.info.get("solution_notes", [])]:
         show_note(note)
     if not solution.converged:
         console.print(

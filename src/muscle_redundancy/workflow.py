@@ -609,6 +609,58 @@ def fiber_length_warnings(trial: Trial, settings) -> list[str]:
     return fiber_bound_conflicts(settings, trial, params, curves, inputs)
 
 
+#: a muscle "active" for ``cancelled_passive_force_notes``: activation above this ...
+IDLE_ACTIVATION = 0.1
+#: ... while its tendon carries less than this (normalized, F~T) ...
+IDLE_TENDON_FORCE = 0.005
+#: ... and its passive fiber force is below minus this (normalized)
+NEGATIVE_PASSIVE_FORCE = 0.005
+
+
+def cancelled_passive_force_notes(solution, settings) -> list[str]:
+    """A note on muscles that are active while their tendon carries (almost) no force,
+    because their activation cancels a negative passive fiber force: the paper's passive
+    force-length curve is negative below the optimal fiber length (down to -0.019 FM0), so a
+    short fiber with a slack tendon (F~T >= 0) must be activated to hold it. Such activation
+    moves no joint. Empty if there are none."""
+    from .transcription.nlp import curves_for
+
+    fiber = solution.fiber_lengths_normalized
+    if fiber.empty:
+        return []
+    curves = curves_for(settings)
+    found = []
+    for muscle in solution.activations.columns:
+        lengths = fiber[muscle].to_numpy()
+        passive = np.asarray(curves.passive_force_length(lengths), dtype=float)
+        activation = solution.activations[muscle].to_numpy()
+        force = solution.tendon_forces_normalized[muscle].to_numpy()
+        idle = (
+            (activation > IDLE_ACTIVATION)
+            & (force < IDLE_TENDON_FORCE)
+            & (passive < -NEGATIVE_PASSIVE_FORCE)
+        )
+        if idle.any():
+            times = solution.activations.index.to_numpy()[idle]
+            worst = int(np.argmax(np.where(idle, activation, -np.inf)))
+            found.append((activation[worst], muscle, lengths[worst], times[0], times[-1]))
+    if not found:
+        return []
+    found.sort(reverse=True)
+    listed = ", ".join(
+        f"{muscle} (up to {a:.2f}, fiber {length:.2f} optimal lengths, {t0:.3g}-{t1:.3g} s)"
+        for a, muscle, length, t0, t1 in found
+    )
+    return [
+        f"{len(found)} muscle(s) are active while their tendons carry almost no force "
+        f"(F~T < {IDLE_TENDON_FORCE:g}): {listed}. Their fibers are short, where the "
+        f"{settings.curve_set!r} passive force-length curve is negative (down to -0.019 FM0), "
+        "and with a slack tendon the activation only cancels that force: it moves no joint. "
+        "settings.curve_set = 'opensim' (a passive force never negative, as in the authors' "
+        "later solver) or settings.ignore_passive_fiber_force = true avoids it"
+    ]
+
+
 def check_output_folder(folder: Path, overwrite: bool, config: TrialConfig) -> None:
     """Before the solve (and again before writing): an existing output folder is an error,
     unless ``overwrite`` and it may be replaced (``check_replaceable``: a results folder
@@ -716,6 +768,7 @@ def solve_config(
         solution = solve(trial, config.settings, raise_on_failure=False)
     solution.info.update(
         {
+            "solution_notes": cancelled_passive_force_notes(solution, config.settings),
             "selected_muscles": trial.metadata.get("selected_muscles"),
             "input_notes": trial.metadata.get("notes", []),
             "geometry_source": trial.metadata.get("geometry_source"),
