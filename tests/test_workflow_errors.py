@@ -555,6 +555,28 @@ def test_cli_set_option_reaches_nested_fields(tmp_path, g2392):
     assert result.exit_code == 2 and "filter.order" in flat(result)
 
 
+def test_cli_set_none_unsets_a_field(tmp_path, g2392):
+    """The file gives mesh_intervals; --set settings.mesh_intervals=none lets
+    settings.mesh_interval_s take over (both given is an error)."""
+    path = small_toml(tmp_path, g2392)
+    both = runner.invoke(app, ["solve", str(path), "--set", "settings.mesh_interval_s=0.05"])
+    assert both.exit_code == 2 and "not both" in flat(both)
+    out = tmp_path / "by_interval"
+    result = runner.invoke(
+        app,
+        ["solve", str(path), "-o", str(out), "--set", "settings.mesh_intervals=none",
+         "--set", "settings.mesh_interval_s=0.05"],
+    )
+    assert result.exit_code == 0, result.output
+    from muscle_redundancy.problem.settings import Settings
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["settings"]["mesh_intervals"] is None
+    start, end = summary["padded_window_s"]
+    expected = Settings(mesh_interval_s=0.05).number_of_intervals(end - start)
+    assert summary["mesh_intervals"] == expected != 20
+
+
 def test_cli_inspect(g2392):
     result = runner.invoke(app, ["inspect", str(g2392 / "subject1.osim"), "--all"])
     assert result.exit_code == 0, result.output

@@ -97,9 +97,12 @@ def _fail(message: str, code: int = 2) -> typer.Exit:
 
 
 def _parse_value(text: str):
-    """A --set value: TOML syntax (numbers, true/false, "strings", [lists]), else a string."""
+    """A --set value: TOML syntax (numbers, true/false, "strings", [lists]), none or null (no
+    value: the field's unset state, e.g. settings.mesh_intervals=none), else a string."""
     import tomllib
 
+    if text.strip().lower() in ("none", "null"):
+        return None
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -223,7 +226,8 @@ def solve_command(
         None,
         "--set",
         help="any configuration field, dotted: settings.solver.tolerance=1e-4, "
-        "filter.moments_hz=false, overrides.'soleus_r'.tendon_stiffness=20 (repeatable)",
+        "filter.moments_hz=false, overrides.'soleus_r'.tendon_stiffness=20, "
+        "settings.mesh_intervals=none (unset; repeatable)",
     ),
 ) -> None:
     """Solve one trial described by a TOML configuration; options override the file.
