@@ -310,6 +310,8 @@ def test_a_folder_given_as_an_input_file_is_named_as_a_folder(tmp_path, g2392):
     cfg = config(tmp_path, g2392, motion=f"'{tmp_path}'")
     with pytest.raises(TrialInputError, match="is a folder, not a file.*'motion'"):
         load_trial(cfg)
+    with pytest.raises(TrialInputError, match="configuration file .* is a folder; name the"):
+        TrialConfig.from_toml(tmp_path)
 
 
 @pytest.mark.parametrize("option", ["--model", "--motion", "--moments", "--muscle-analysis",
@@ -428,7 +430,7 @@ def test_the_configuration_file_and_the_cache_are_kept_and_archives_rerun_in_pla
     # without --overwrite: the suggestion to pass it only where it would work
     result = CliRunner().invoke(app, ["solve", str(toml), "-o", str(tmp_path)])
     text = " ".join(result.output.split())
-    assert result.exit_code == 2 and "--overwrite would not replace it" in text
+    assert result.exit_code == 2 and "would not replace it" in text
     # a results folder's config.json rerun from a copy of the folder (an archive)
     archive = tmp_path / "archive" / "v1"
     shutil.copytree(out, archive)

@@ -693,13 +693,14 @@ def check_output_folder(folder: Path, overwrite: bool, config: TrialConfig) -> N
         if overwrite:
             raise TrialInputError(str(error)) from None
         raise TrialInputError(
-            f"output folder {str(folder)!r} already exists, and --overwrite would not replace "
-            f"it: {error}"
+            f"output folder {str(folder)!r} already exists, and --overwrite (overwrite=True) "
+            f"would not replace it: {error}"
         ) from None
     if not overwrite:
         raise TrialInputError(
             f"output folder {str(folder)!r} already exists; nothing was overwritten. Choose "
-            "another output folder (--output) or pass --overwrite to replace it."
+            "another output folder (--output, or output=...) or pass --overwrite "
+            "(overwrite=True) to replace it."
         )
 
 

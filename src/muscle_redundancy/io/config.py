@@ -235,6 +235,10 @@ class TrialConfig(BaseModel):
         is not valid TOML or does not validate.
         """
         path = Path(path)
+        if path.is_dir():
+            raise TrialInputError(
+                f"configuration file {str(path)!r} is a folder; name the .toml file in it"
+            )
         if not path.is_file():
             raise TrialInputError(
                 f"configuration file {str(path)!r} does not exist; check the path"
