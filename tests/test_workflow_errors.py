@@ -758,3 +758,24 @@ def test_activation_that_only_cancels_a_negative_passive_force_is_noted():
     assert cancelled_passive_force_notes(solution, Settings(curve_set="opensim")) == []
     ignored = Settings(curve_set="paper", ignore_passive_fiber_force=True)
     assert cancelled_passive_force_notes(solution, ignored) == []
+
+
+def test_options_the_solve_will_not_use_are_noted(tmp_path, g2392):
+    from muscle_redundancy.cli import ignored_option_notes
+
+    cfg = config(tmp_path, g2392)
+    rigid = cfg.with_changes(
+        {"settings.formulation": "rigid", "settings.transcription": "trapezoidal",
+         "filter.enabled": False}
+    )
+    given = ["--tendon-stiffness", "--radau-degree", "--filter-hz", "--mesh-intervals"]
+    notes = ignored_option_notes(rigid, given, static_optimization=False)
+    assert notes == [
+        "--radau-degree ignored: not used by the trapezoidal transcription",
+        "--tendon-stiffness ignored: not used by rigid tendons",
+        "--filter-hz ignored: not used by unfiltered inputs (filter.enabled = false)",
+    ]
+    so = ignored_option_notes(cfg, ["--formulation", "--mesh-intervals"], True)
+    assert so == ["--formulation, --mesh-intervals ignored: not used by the static optimization "
+                  "(rigid tendons, every data sample of the window)"]
+    assert ignored_option_notes(cfg, given, static_optimization=False) == []  # F3, Radau

@@ -172,6 +172,41 @@ def edge_notes(info: dict, padding_samples: int) -> list[str]:
     return notes
 
 
+def ignored_option_notes(config, given: list[str], static_optimization: bool) -> list[str]:
+    """Notes for options given on the command line that the solve will not use: ``given`` are
+    the option names (``--radau-degree``) the user passed."""
+    settings = config.settings
+    unused = {
+        "the static optimization (rigid tendons, every data sample of the window)": (
+            [
+                o
+                for o in ("--formulation", "--transcription", "--radau-degree",
+                          "--mesh-intervals", "--mesh-interval-s", "--initial-guess")
+                if static_optimization
+            ]
+        ),
+        "the trapezoidal transcription": (
+            ["--radau-degree"]
+            if settings.transcription == "trapezoidal" and not static_optimization
+            else []
+        ),
+        "rigid tendons": (
+            ["--tendon-stiffness"]
+            if static_optimization or settings.formulation == "rigid"
+            else []
+        ),
+        "unfiltered inputs (filter.enabled = false)": (
+            ["--filter-hz", "--filter-order"] if not config.filter.enabled else []
+        ),
+    }
+    notes = []
+    for what, options in unused.items():
+        ignored = [o for o in options if o in given]
+        if ignored:
+            notes.append(f"{', '.join(ignored)} ignored: not used by {what}")
+    return notes
+
+
 @app.command("solve")
 def solve_command(
     config: Path = typer.Argument(..., help="the trial configuration (.toml, or config.json)"),
@@ -298,6 +333,21 @@ def solve_command(
             cfg = TrialConfig.load(config)
             if changes:
                 cfg = cfg.with_changes(changes)
+            given = {
+                "--formulation": formulation,
+                "--transcription": transcription,
+                "--radau-degree": radau_degree,
+                "--mesh-intervals": mesh_intervals,
+                "--mesh-interval-s": mesh_interval_s,
+                "--initial-guess": initial_guess,
+                "--tendon-stiffness": tendon_stiffness,
+                "--filter-hz": filter_hz,
+                "--filter-order": filter_order,
+            }
+            for note in ignored_option_notes(
+                cfg, [k for k, v in given.items() if v is not None], static_optimization
+            ):
+                show_note(note)
             # OpenSim (if needed) loads the model while the inputs are read and the solver loads
             opensim_worker = prestart_muscle_analysis(cfg)
             doing = f"solving {cfg.trial_name} ({cfg.settings.formulation.value})..."
