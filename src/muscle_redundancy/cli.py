@@ -559,7 +559,10 @@ def _inspect_model(model, all_rows: bool) -> None:
         "alpha0 (deg)",
         "vMmax (lM0/s)",
     ):
-        table.add_column(column, justify="left" if column in ("muscle", "type") else "right")
+        named = column in ("muscle", "type")  # names whole (wrapped if need be), never cut
+        table.add_column(
+            column, justify="left" if named else "right", overflow="fold" if named else "ellipsis"
+        )
     shown = model.muscles if all_rows else model.muscles[:60]
     for m in shown:
         table.add_row(
