@@ -413,3 +413,26 @@ def test_contradictory_fiber_and_tendon_force_bounds_are_an_error(curves, bounds
             state_bounds(Formulation(formulation), settings, trial, params, curves, inputs)
     state_bounds(Formulation.RIGID_TENDON, settings, trial, params, curves, inputs)
     assert not fiber_bound_conflicts(Settings(), trial, params, curves, inputs)
+
+
+@CURVE_SETS
+def test_a_tendon_longer_than_the_muscle_tendon_unit_is_a_conflict(curves):
+    """A tendon slack length beyond the longest muscle-tendon length leaves no fiber at all, at
+    every time: said, naming the lengths (it once passed as no conflict)."""
+    import dataclasses
+
+    from muscle_redundancy.examples.synthetic import make_example
+    from muscle_redundancy.problem.settings import Settings
+    from muscle_redundancy.transcription.bounds import fiber_bound_conflicts
+
+    trial = make_example().trial
+    first = trial.muscles[0]
+    too_long = first.with_changes(
+        tendon_slack_length_m=float(trial.geometry.lengths_m[:, 0].max()) + 0.01
+    )
+    trial = dataclasses.replace(trial, muscles=(too_long, *trial.muscles[1:]))
+    params = mt.MuscleParameters.from_muscles(trial.muscles, curves)
+    inputs = trial.splines().evaluate(trial.time_s)
+    conflicts = fiber_bound_conflicts(Settings(), trial, params, curves, inputs)
+    assert len(conflicts) == 1 and conflicts[0].startswith(f"muscle {first.name!r}")
+    assert "longer than the whole muscle-tendon unit" in conflicts[0]

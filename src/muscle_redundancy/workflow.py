@@ -763,10 +763,15 @@ def solve_config(
             "the problem is infeasible (every formulation with a compliant tendon keeps both): "
             + "; ".join(conflicts)
         )
+    from .transcription.bounds import InfeasibleBoundsError
+
     if static_optimization:
         solution = static_optimization_solution(trial, config.settings)
     else:
-        solution = solve(trial, config.settings, raise_on_failure=False)
+        try:
+            solution = solve(trial, config.settings, raise_on_failure=False)
+        except InfeasibleBoundsError as error:  # found at the mesh's nodes only
+            raise TrialInputError(f"{config.trial_name}: {error}") from None
     solution.info.update(
         {
             "solution_notes": cancelled_passive_force_notes(solution, config.settings),

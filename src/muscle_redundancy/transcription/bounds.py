@@ -50,6 +50,10 @@ def _tendon_length_for_fiber_length_m(params, lMT_m, l_m_norm):
     return lMT_m - along
 
 
+class InfeasibleBoundsError(ValueError):
+    """A compliant tendon's fiber-length and tendon-force bounds contradict each other."""
+
+
 #: normalized fiber length by which the two states' bounds may miss each other (the state's
 #: bound is then clipped to the other's) before the bounds are called contradictory
 BOUND_CONFLICT_TOLERANCE = 1e-3
@@ -78,13 +82,21 @@ def fiber_bound_conflicts(
     with np.errstate(over="ignore", invalid="ignore"):
         longest = _fiber_length_at_tendon_force(curves, params, lMT, ft_low)
         shortest = _fiber_length_at_tendon_force(curves, params, lMT, ft_high)
-    too_short = np.where(longest > 0, fl_low - longest, 0.0)  # > 0: below the lower bound
+    too_short = fl_low - longest  # > 0: below the lower bound (longest = 0: no fiber at all)
     too_long = shortest - fl_high
     messages = []
     for i, name in enumerate(trial.muscle_names):
         k = int(np.argmax(too_short[:, i]))
         j = int(np.argmax(too_long[:, i]))
-        if too_short[k, i] > BOUND_CONFLICT_TOLERANCE:
+        if longest[k, i] == 0:
+            slack = params.tendon_slack_length_m[i]
+            messages.append(
+                f"muscle {name!r}: at {inputs.time_s[k]:g} s its tendon, even at its least force "
+                f"{ft_low:g}, is longer than the whole muscle-tendon unit ({lMT[k, i]:.4g} m; "
+                f"tendon slack length {slack:.4g} m), which leaves no room for the fiber. Check "
+                "its tendon slack length (or the muscle-tendon lengths), or leave the muscle out"
+            )
+        elif too_short[k, i] > BOUND_CONFLICT_TOLERANCE:
             messages.append(
                 f"muscle {name!r}: at {inputs.time_s[k]:g} s its fiber is at most "
                 f"{longest[k, i]:.3f} optimal lengths long (tendon force at its lower bound "
@@ -113,7 +125,7 @@ def state_bounds(
     if formulation.has_contraction_state:
         conflicts = fiber_bound_conflicts(settings, trial, params, curves, inputs)
         if conflicts:
-            raise ValueError(
+            raise InfeasibleBoundsError(
                 "the fiber-length and tendon-force bounds cannot both hold (the problem is "
                 "infeasible): " + "; ".join(conflicts)
             )
