@@ -460,14 +460,11 @@ def test_mrs_inspect_tells_whether_opensim_is_needed(shared_dir, tmp_path):
 
 
 def test_motion_units_that_contradict_the_file_are_refused(shared_dir, tmp_path):
-    """motion_in_degrees against the file's own inDegrees line, and a file that says radians
-    but holds degrees, are errors naming the file (not 2000 iterations of wrong geometry)."""
+    """A file that says radians but holds degrees is an error naming the file (not 2000
+    iterations of wrong geometry); motion_in_degrees overrides the file's line, with a note."""
     from muscle_redundancy.io.storage import read_storage, write_storage
 
     config = _walk3d_config(shared_dir, tmp_path)
-    said = config.with_changes({"motion_in_degrees": True})  # the file says inDegrees=no
-    with pytest.raises(TrialInputError, match="says inDegrees=no, but the configuration sets"):
-        load_trial(said)
     table = read_storage(config.motion)
     in_degrees = np.where(
         [label.endswith(("_tx", "_ty", "_tz")) for label in table.labels],
@@ -480,11 +477,15 @@ def test_motion_units_that_contradict_the_file_are_refused(shared_dir, tmp_path)
     with pytest.raises(TrialInputError, match="says inDegrees=no .radians., but rotational") as e:
         load_trial(mislabelled)
     assert str(wrong) in str(e.value) and "looks like degrees" in str(e.value)
-    # the configuration may insist: the file's radians then stand as they are
+    # the configuration overrides the file's line, with a note: degrees, as they are
+    with pytest.warns(UserWarning, match="says inDegrees=no, but the configuration's "
+                      "motion_in_degrees = true overrides it: its angles are read as degrees"):
+        corrected = load_trial(mislabelled.with_changes({"motion_in_degrees": True}))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         insisted = load_trial(mislabelled.with_changes({"motion_in_degrees": False}))
         right = load_trial(config)
+    np.testing.assert_allclose(corrected.geometry.lengths_m, right.geometry.lengths_m, atol=1e-9)
     assert not np.allclose(insisted.geometry.lengths_m, right.geometry.lengths_m)
 
 

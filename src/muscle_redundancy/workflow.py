@@ -394,17 +394,19 @@ def load_trial(
 
 
 def _check_motion_units(config: TrialConfig, model, motion) -> None:
-    """A ``motion_in_degrees`` that contradicts the file's inDegrees line is an error (it is
-    for files without one), and so are angles far beyond a turn in a file that says radians
-    (degrees read as radians give wrong lengths and moment arms silently), where the motion
-    poses the model (no MuscleAnalysis folder)."""
+    """A ``motion_in_degrees`` that contradicts the file's inDegrees line wins, with a note
+    (a file whose line is wrong); a file that says radians, with no such setting, whose
+    angles go far beyond a turn is an error (degrees read as radians give wrong lengths and
+    moment arms silently), where the motion poses the model (no MuscleAnalysis folder)."""
     header = "inDegrees=yes" if motion.in_degrees else "inDegrees=no"
-    if config.motion_in_degrees is not None and motion.in_degrees_declared:
-        if bool(config.motion_in_degrees) != bool(motion.in_degrees):
-            raise TrialInputError(
-                f"motion file {str(config.motion)!r} says {header}, but the configuration sets "
-                f"motion_in_degrees = {str(config.motion_in_degrees).lower()}. That setting is "
-                "for files without an inDegrees line: remove it, or correct the file's header"
+    if config.motion_in_degrees is not None:
+        if motion.in_degrees_declared and bool(config.motion_in_degrees) != motion.in_degrees:
+            units = "degrees" if config.motion_in_degrees else "radians"
+            warnings.warn(
+                f"motion file {str(config.motion)!r} says {header}, but the configuration's "
+                f"motion_in_degrees = {str(config.motion_in_degrees).lower()} overrides it: its "
+                f"angles are read as {units}",
+                stacklevel=3,
             )
         return
     if not motion.in_degrees_declared or motion.in_degrees or config.muscle_analysis is not None:
@@ -421,8 +423,8 @@ def _check_motion_units(config: TrialConfig, model, motion) -> None:
             raise TrialInputError(
                 f"motion file {str(config.motion)!r} says {header} (radians), but rotational "
                 f"coordinate {name!r} reaches {peak:.1f}: that looks like degrees. Correct the "
-                "file's header to inDegrees=yes (or, if these really are radians, set "
-                "motion_in_degrees = false in the configuration)"
+                "file's header, or set motion_in_degrees = true in the configuration (false "
+                "if these really are radians)"
             )
 
 

@@ -160,7 +160,8 @@ class TrialConfig(BaseModel):
     motion_in_degrees: bool | None = Field(
         None,
         description="whether the motion's angles are degrees; None: its inDegrees header "
-        "(needed for files without one, such as the ultrasound example's IK files)",
+        "(needed for files without one, such as the ultrasound example's IK files; against a "
+        "file's own line, this wins, with a note)",
     )
     coordinates: list[str] = Field(min_length=1, description="the coordinates (DOFs) to solve")
     muscles: list[str] | None = Field(
