@@ -557,6 +557,16 @@ def test_cli_set_option_reaches_nested_fields(tmp_path, g2392):
     assert result.exit_code == 2 and "filter.order" in flat(result)
 
 
+def test_set_values_none_and_ipopts_own_none():
+    from muscle_redundancy.cli import _parse_value
+
+    assert _parse_value("none", "settings.mesh_intervals") is None
+    assert _parse_value("NULL", "settings.tendon_stiffness") is None
+    assert _parse_value("none", "settings.solver.options.nlp_scaling_method") == "none"
+    assert _parse_value('"none"', "name") == "none"
+    assert _parse_value("1e-4", "settings.solver.tolerance") == 1e-4
+
+
 def test_cli_set_none_unsets_a_field(tmp_path, g2392):
     """The file gives mesh_intervals; --set settings.mesh_intervals=none lets
     settings.mesh_interval_s take over (both given is an error)."""

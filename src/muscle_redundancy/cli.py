@@ -96,12 +96,14 @@ def _fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-def _parse_value(text: str):
+def _parse_value(text: str, key: str = ""):
     """A --set value: TOML syntax (numbers, true/false, "strings", [lists]), none or null (no
-    value: the field's unset state, e.g. settings.mesh_intervals=none), else a string."""
+    value: the field's unset state, e.g. settings.mesh_intervals=none; but IPOPT's own options,
+    settings.solver.options.*, take the word as it is: nlp_scaling_method=none), else a
+    string."""
     import tomllib
 
-    if text.strip().lower() in ("none", "null"):
+    if text.strip().lower() in ("none", "null") and not key.startswith("settings.solver.options."):
         return None
     try:
         return tomllib.loads(f"v = {text}")["v"]
@@ -321,7 +323,8 @@ def solve_command(
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
             raise _fail(f"--set {item!r}: expected KEY=VALUE, e.g. settings.solver.tolerance=1e-4")
-        changes[key.strip().replace("'", "").replace('"', "")] = _parse_value(text.strip())
+        key = key.strip().replace("'", "").replace('"', "")
+        changes[key] = _parse_value(text.strip(), key)
 
     try:
         with warnings.catch_warnings():
