@@ -361,6 +361,11 @@ def test_report_command_replaces_nothing_of_the_users(solved_folders, tmp_path):
     (tmp_path / "a_file").write_text("x")
     with pytest.raises(ValueError, match="is a file"):
         report_command(results, [], tmp_path / "a_file" / "r.pdf")
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "linked_png").symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(ValueError, match="PNG folder .* is a symbolic link"):
+        report_command(results, [], tmp_path / "linked.pdf")
+    assert not (tmp_path / "linked.pdf").exists() and not list((tmp_path / "elsewhere").iterdir())
     (tmp_path / "theirs_png").mkdir()
     (tmp_path / "theirs_png" / "holiday.png").write_text("x")
     with pytest.raises(ValueError, match="holds other files .holiday.png"):

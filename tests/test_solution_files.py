@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -239,8 +240,32 @@ def test_a_results_folder_holding_anything_else_is_not_replaced(solution, tmp_pa
     with pytest.raises(FileExistsError, match=r"holds more than results.*report_png/notes.txt"):
         solution.write(results, overwrite=True)
     (results / "report_png" / "notes.txt").unlink()
+    # what a report killed mid-write leaves is the package's too
+    (results / ".report_png.k3x9.partial").mkdir()
+    (results / ".report_png.k3x9.partial" / "page01_summary.png").write_bytes(b"\x89PNG")
+    (results / ".report.pdf.partial").write_text("%PD")
     solution.write(results, overwrite=True)
     assert not (results / "report.pdf").exists()
+    assert not any(p.name.startswith(".report") for p in results.iterdir())
+
+
+def test_replacing_a_folder_that_cannot_be_moved_aside_leaves_nothing_behind(tmp_path, monkeypatch):
+    from muscle_redundancy.io import solution_files as files
+
+    old, new = tmp_path / "results", tmp_path / ".results.partial"
+    old.mkdir()
+    new.mkdir()
+    real_replace = os.replace
+
+    def refused(source, target):
+        if Path(source) == old:
+            raise PermissionError("moving the old folder aside is refused")
+        return real_replace(source, target)
+
+    monkeypatch.setattr(files.os, "replace", refused)
+    with pytest.raises(PermissionError):
+        files.replace_folder(new, old)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".results.partial", "results"]
 
 
 def test_the_names_of_what_the_package_writes_are_known_to_the_guard():

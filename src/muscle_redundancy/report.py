@@ -895,6 +895,11 @@ def _check_targets(output: Path, png_dir: Path, replace_pdf: bool) -> None:
         check_creatable(output, "the report")
     except ValueError as error:
         raise ValueError(f"{error}; name another .pdf file") from None
+    if png_dir.is_symlink():
+        raise ValueError(
+            f"the report's PNG folder {str(png_dir)!r} is a symbolic link (the pages replace the "
+            "folder as a whole); make it a folder, or name another .pdf file"
+        )
     if png_dir.exists():
         if not png_dir.is_dir():
             raise ValueError(

@@ -62,6 +62,9 @@ RESULT_ENTRIES = frozenset(
 )
 #: the report's page files (``page01_summary.png`` ...), all its PNG folder may hold
 REPORT_PAGE_PNG = re.compile(r"page\d{2}_.*\.png")
+#: what a report killed mid-write (SIGKILL, power loss) leaves in a results folder: its PNG
+#: staging folder, the old pages set aside, the PDF's temporary file (still ours to replace)
+REPORT_LEFTOVER = re.compile(r"\.report_png\..+\.(partial|old)|\.report\.pdf\.partial")
 
 
 def _versions() -> dict:
@@ -136,7 +139,11 @@ def check_replaceable(folder, keep=()) -> None:
             f"no {SUMMARY}), and only those are replaced. {nothing}; choose another output "
             "folder, or empty it yourself."
         )
-    foreign = [name for name in entries if name not in RESULT_ENTRIES]
+    foreign = [
+        name
+        for name in entries
+        if name not in RESULT_ENTRIES and not REPORT_LEFTOVER.fullmatch(name)
+    ]
     pages = folder / "report_png"
     if pages.is_dir() and not pages.is_symlink():
         foreign += [f"report_png/{p.name}" for p in sorted(pages.iterdir())
@@ -196,7 +203,11 @@ def replace_folder(staging: Path, folder: Path) -> None:
         os.replace(staging, folder)
         return
     backup = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent))
-    os.replace(folder, backup)
+    try:
+        os.replace(folder, backup)
+    except BaseException:
+        backup.rmdir()
+        raise
     try:
         os.replace(staging, folder)
     except BaseException:
