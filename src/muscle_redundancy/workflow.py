@@ -540,7 +540,8 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     # Common times: the geometry's samples inside the moments' time range, give or take a
     # rounding of the time stamps (OpenSim writes 2.4999985 for 2.5 s)
     g_time, m_time = geometry.time_s, id_table.time_s
-    tol = max(1e-6, 1e-3 * float(np.median(np.diff(g_time)))) if len(g_time) > 1 else 1e-6
+    step = float(np.median(np.diff(g_time))) if len(g_time) > 1 else 0.0
+    tol = max(1e-5, 1e-2 * step)
     inside = (g_time >= m_time[0] - tol) & (g_time <= m_time[-1] + tol)
     ranges = (
         f"muscle geometry from {where}: {g_time[0]:g}-{g_time[-1]:g} s; moments in "
