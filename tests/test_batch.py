@@ -632,3 +632,65 @@ def test_ctrl_c_keeps_the_rows_of_trials_that_had_finished(fake_trial, monkeypat
     statuses = {row["trial"]: row["status"] for row in written["trials"]}
     assert statuses == {"a": "converged", "b": "converged"}
     assert written["interrupted"] is True
+
+
+def test_ctrl_c_counts_a_trial_whose_folder_was_written_in_this_batch(fake_trial, monkeypatch):
+    """Workers that go down with Ctrl-C take their answers with them: a trial whose results
+    folder was completed during this batch is counted from the folder; one with only older
+    results (solved again with force) is cancelled."""
+    import rich.progress
+    from distributed import Client
+
+    import muscle_redundancy.batch as batch_module
+
+    manifest, _ = fake_trial
+    extra = "".join(
+        f"[[trials]]\nname = '{name}'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n"
+        for name in ("b", "c")
+    )
+    manifest.write_text(manifest.read_text() + extra)
+    trials = {t.name: t for t in load_manifest(manifest).trials}
+    _fake_results(trials["c"].output, trials["c"].config)  # from an earlier batch
+    long_ago = time.time() - 3600
+    for path in trials["c"].output.iterdir():
+        os.utime(path, (long_ago, long_ago))
+    release = manifest.parent / "release"  # files, not events: the task is pickled
+    b_marker = trials["b"].output / BATCH_MARKER
+    b_output, b_config = trials["b"].output, trials["b"].config
+
+    def solving(payload):
+        name = payload["name"]
+        if name == "a":
+            return batch_module._row(name, "converged", payload["output"], converged=True)
+        if name == "b":
+            _fake_results(b_output, b_config)
+        deadline = time.monotonic() + 30
+        while not release.exists() and time.monotonic() < deadline:  # running at Ctrl-C
+            time.sleep(0.02)
+        return batch_module._row(name, "converged", payload["output"], converged=True)
+
+    monkeypatch.setattr(batch_module, "run_trial", solving)
+    cluster = dict(processes=False, n_workers=1, threads_per_worker=3, dashboard_address=":0")
+    with Client(**cluster) as client:
+        real_update = rich.progress.Progress.update
+
+        def interrupted(self, *args, **kwargs):
+            if kwargs.get("advance"):
+                deadline = time.monotonic() + 30
+                while not b_marker.exists() and time.monotonic() < deadline:
+                    time.sleep(0.02)
+                raise KeyboardInterrupt
+            return real_update(self, *args, **kwargs)
+
+        monkeypatch.setattr(rich.progress.Progress, "update", interrupted)
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                solve_many(manifest, scheduler=client, progress=False, force=True)
+        finally:
+            release.write_text("go")
+    summary = json.loads((manifest.parent / "m_results" / "batch_summary.json").read_text())
+    rows = {row["trial"]: row for row in summary["trials"]}
+    assert rows["a"]["status"] == "converged"
+    assert rows["b"]["status"] == "converged"
+    assert "finished as the batch was interrupted" in rows["b"]["note"]
+    assert rows["c"]["status"] == "cancelled"

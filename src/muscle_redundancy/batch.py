@@ -1118,6 +1118,7 @@ def _run(
     )
     futures: dict = {}
     started: dict = {}
+    submitted: dict = {}
     pending = list(todo)
     # On our own cluster, at most one trial per worker is handed to the scheduler at a time:
     # otherwise it may assign a second trial to a busy worker (queuing only applies to large
@@ -1138,6 +1139,7 @@ def _run(
         )
         futures[future] = trial
         started[trial.name] = time.perf_counter()
+        submitted[trial.name] = time.time()
         completed.add(future)
 
     try:
@@ -1162,7 +1164,7 @@ def _run(
                     if pending:
                         submit_next()
             except KeyboardInterrupt:
-                _harvest_finished(futures, rows)
+                _harvest_finished(futures, rows, started, submitted)
                 for trial in todo:
                     if trial.name not in rows:
                         rows[trial.name] = _row(
@@ -1181,19 +1183,33 @@ def _run(
                 pass
 
 
-def _harvest_finished(futures: dict, rows: dict) -> None:
+def _harvest_finished(futures: dict, rows: dict, started: dict, submitted: dict) -> None:
     """On Ctrl-C: the rows of trials that finished but were not yet counted (their results
-    are written: not 'cancelled'); the other futures are cancelled."""
+    are written: not 'cancelled'), from their futures or, where the workers went down with
+    the interrupt, from their results folders written during this batch (``submitted``:
+    trial name -> wall-clock time of its submission); the other futures are cancelled."""
     for future, trial in futures.items():
         if trial.name in rows:
             continue
         if future.done() and not future.cancelled():
             try:
-                rows[trial.name] = future.result(timeout=5)
+                rows[trial.name] = future.result(timeout=1)
                 continue
-            except BaseException:  # it failed, or the client is gone: cancelled below
+            except TimeoutError:  # the workers are gone: see the folder below
                 pass
+            except BaseException as error:  # the trial's own crash
+                rows[trial.name] = _crash_row(trial, error, started.get(trial.name))
+                continue
         future.cancel()
+        marker = trial.output / BATCH_MARKER
+        try:
+            fresh = marker.stat().st_mtime >= submitted[trial.name] - 1.0
+        except (OSError, KeyError):
+            fresh = False
+        if fresh and check_results(trial.output, trial.config)[0]:
+            row = _skipped_row(trial, "finished as the batch was interrupted")
+            row["status"] = "converged"
+            rows[trial.name] = row
 
 
 def batch_command(
