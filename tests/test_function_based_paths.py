@@ -497,7 +497,7 @@ def test_a_disabled_muscle_asked_for_is_said_to_be_disabled(shared_dir, tmp_path
     config = _walk3d_config(shared_dir, tmp_path).with_changes(
         {"model": str(model), "muscles": ["soleus_r", "gasmed_r"]}
     )
-    with pytest.raises(TrialInputError, match="'soleus_r' are disabled there") as e:
+    with pytest.raises(TrialInputError, match="muscle 'soleus_r' is disabled there") as e:
         load_trial(config)
     assert str(model) in str(e.value) and "appliesForce" in str(e.value)
 

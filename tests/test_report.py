@@ -500,11 +500,13 @@ def test_mrs_inspect_a_results_folder(solved_folders, tmp_path):
     failed = tmp_path / "failed"
     shutil.copytree(folder, failed)
     summary = json.loads((failed / "summary.json").read_text())
-    summary.update(converged=False, status="Maximum_Iterations_Exceeded")
+    summary.update(converged=False, status="Maximum_Iterations_Exceeded",
+                   solution_notes=["2 muscle(s) are active while their tendons carry nothing"])
     (failed / "summary.json").write_text(json.dumps(summary))
     result = runner.invoke(app, ["inspect", str(failed)])
     assert result.exit_code == 0 and "NOT CONVERGED" in result.output
     assert "not a solution" in " ".join(result.output.split())
+    assert "note: 2 muscle(s) are active" in " ".join(result.output.split())
 
     (tmp_path / "empty").mkdir()
     result = runner.invoke(app, ["inspect", str(tmp_path / "empty")])

@@ -762,7 +762,7 @@ def test_activation_that_only_cancels_a_negative_passive_force_is_noted():
     )
     notes = cancelled_passive_force_notes(solution, Settings(curve_set="paper"))
     assert len(notes) == 1 and notes[0].startswith("1 muscle(s) are active")
-    assert "short (up to 0.70, fiber 0.40 optimal lengths, 0-1 s)" in notes[0]
+    assert "short (up to 0.70, fiber 0.40 optimal lengths, within 0-1 s)" in notes[0]
     assert "pulling (" not in notes[0] and "long (" not in notes[0]
     assert "curve_set = 'opensim'" in notes[0]
     assert cancelled_passive_force_notes(solution, Settings(curve_set="opensim")) == []

@@ -183,7 +183,8 @@ def ignored_option_notes(config, given: list[str], static_optimization: bool) ->
             [
                 o
                 for o in ("--formulation", "--transcription", "--radau-degree",
-                          "--mesh-intervals", "--mesh-interval-s", "--initial-guess")
+                          "--mesh-intervals", "--mesh-interval-s", "--padding-samples",
+                          "--initial-guess")
                 if static_optimization
             ]
         ),
@@ -342,6 +343,7 @@ def solve_command(
                 "--radau-degree": radau_degree,
                 "--mesh-intervals": mesh_intervals,
                 "--mesh-interval-s": mesh_interval_s,
+                "--padding-samples": padding_samples,
                 "--initial-guess": initial_guess,
                 "--tendon-stiffness": tendon_stiffness,
                 "--filter-hz": filter_hz,
@@ -494,7 +496,8 @@ def _inspect_results(loaded, all_rows: bool) -> None:
             figures.append(text.format(summary[key]))
     if figures:
         console.print(", ".join(figures))
-    for note in loaded.notes:
+    recorded = [*summary.get("input_notes", []), *summary.get("solution_notes", [])]
+    for note in [*loaded.notes, *(str(n) for n in recorded if n)]:
         show_note(note)
     peaks = loaded.tables["activations"].max().sort_values(ascending=False)
     shown = peaks if all_rows else peaks.head(10)

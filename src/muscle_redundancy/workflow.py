@@ -441,10 +441,12 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     if config.muscles is not None:
         disabled = [m for m in config.muscles if m in model.disabled_muscles]
         if disabled:
+            one = len(disabled) == 1
             raise TrialInputError(
-                f"model file {str(config.model)!r}: muscle(s) {', '.join(map(repr, disabled))} "
-                "are disabled there (appliesForce false or isDisabled true); enable them in the "
-                "model, or leave them out of 'muscles'"
+                f"model file {str(config.model)!r}: {'muscle' if one else 'muscles'} "
+                f"{', '.join(map(repr, disabled))} {'is' if one else 'are'} disabled there "
+                f"(appliesForce false or isDisabled true); enable {'it' if one else 'them'} in "
+                "the model, or leave it out of 'muscles'"
             )
         missing = [m for m in config.muscles if m not in model.muscle_names]
         if missing:
@@ -651,7 +653,7 @@ def cancelled_passive_force_notes(solution, settings) -> list[str]:
         return []
     found.sort(reverse=True)
     listed = ", ".join(
-        f"{muscle} (up to {a:.2f}, fiber {length:.2f} optimal lengths, {t0:.3g}-{t1:.3g} s)"
+        f"{muscle} (up to {a:.2f}, fiber {length:.2f} optimal lengths, within {t0:.3g}-{t1:.3g} s)"
         for a, muscle, length, t0, t1 in found
     )
     return [

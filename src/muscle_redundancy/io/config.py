@@ -238,7 +238,8 @@ class TrialConfig(BaseModel):
         path = Path(path)
         if path.is_dir():
             raise TrialInputError(
-                f"configuration file {str(path)!r} is a folder; name the .toml file in it"
+                f"configuration file {str(path)!r} is a folder; name the .toml file in it (or, "
+                "for a results folder, its config.json)"
             )
         if not path.is_file():
             raise TrialInputError(
