@@ -372,6 +372,12 @@ def test_ctrl_c_during_ipopt_is_an_interrupt_not_a_failed_solve(example, monkeyp
     # long enough to be interrupted: fine mesh, a large iteration budget, a tight tolerance
     settings = Settings(formulation="F4", mesh_intervals=400, initial_guess="arbitrary",
                         solver={"tolerance": 1e-12, "max_iterations": 100000})
-    with pytest.raises(KeyboardInterrupt, match="interrupted while IPOPT was solving"):
-        solve(example.trial, settings, raise_on_failure=False)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    # Python's own handler, as in a terminal (a process started in the background by a shell
+    # without job control ignores SIGINT, and this process would never see the Ctrl-C)
+    started_with = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt, match="interrupted while IPOPT was solving"):
+            solve(example.trial, settings, raise_on_failure=False)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    finally:
+        signal.signal(signal.SIGINT, started_with)
