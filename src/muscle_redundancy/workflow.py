@@ -446,7 +446,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
                 f"model file {str(config.model)!r}: {'muscle' if one else 'muscles'} "
                 f"{', '.join(map(repr, disabled))} {'is' if one else 'are'} disabled there "
                 f"(appliesForce false or isDisabled true); enable {'it' if one else 'them'} in "
-                "the model, or leave it out of 'muscles'"
+                f"the model, or leave {'it' if one else 'them'} out of 'muscles'"
             )
         missing = [m for m in config.muscles if m not in model.muscle_names]
         if missing:
