@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from .io.config import TrialConfig
+from .io.opensim_worker import ONE_TURN_RAD, degrees_said_radians, largest_magnitude
 from .io.preprocessing import (
     TrialInputError,
     apply_overrides,
@@ -418,14 +419,9 @@ def _check_motion_units(config: TrialConfig, model, motion) -> None:
             column = motion.column(name)
         except (ColumnNotFoundError, DuplicateColumnError):  # not posed, or said elsewhere
             continue
-        peak = float(np.max(np.abs(column[np.isfinite(column)]), initial=0.0))
-        if peak > 2 * np.pi:
-            raise TrialInputError(
-                f"motion file {str(config.motion)!r} says {header} (radians), but rotational "
-                f"coordinate {name!r} reaches {peak:.1f}: that looks like degrees. Correct the "
-                "file's header, or set motion_in_degrees = true in the configuration (false "
-                "if these really are radians)"
-            )
+        peak = largest_magnitude(column)
+        if peak > ONE_TURN_RAD:
+            raise TrialInputError(degrees_said_radians(repr(str(config.motion)), name, peak))
 
 
 def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:

@@ -43,9 +43,11 @@ import numpy as np
 
 from ..problem.muscle_geometry import MuscleGeometry
 from .opensim_worker import (
+    ONE_TURN_RAD,
     coordinate_name_of_label,
     degrees_without_declaration,
     frames_in_window,
+    largest_magnitude,
     no_frames_in_window,
 )
 
@@ -322,8 +324,8 @@ def native_geometry(
         for name, j in column_of.items():  # every coordinate OpenSim's worker would pose
             info = infos[name]
             if info.is_angle and not (info.locked or info.has_coupler_constraint):
-                peak = float(np.nanmax(np.abs(motion.values[keep, j])))
-                if peak > 2 * math.pi:
+                peak = largest_magnitude(motion.values[keep, j])
+                if peak > ONE_TURN_RAD:
                     raise FunctionBasedPathsError(
                         degrees_without_declaration(motion.path, name, peak)
                     )

@@ -150,6 +150,26 @@ def no_frames_in_window(motion_path, times: np.ndarray, window: tuple[float, flo
     )
 
 
+#: a rotational coordinate of a motion read as radians that goes beyond this looks like degrees
+ONE_TURN_RAD = 2 * math.pi
+
+
+def largest_magnitude(values) -> float:
+    """The largest |value| among the finite values (0 if there are none): a column's reach."""
+    values = np.asarray(values, dtype=float)
+    return float(np.max(np.abs(values[np.isfinite(values)]), initial=0.0))
+
+
+def degrees_said_radians(motion_path, name: str, peak: float) -> str:
+    """The refusal of a motion whose header says ``inDegrees=no`` while its rotational
+    coordinate ``name`` reaches ``peak`` > 2 pi."""
+    return (
+        f"motion file {motion_path} says inDegrees=no (radians), but rotational coordinate "
+        f"{name!r} reaches {peak:.1f}: that looks like degrees. Correct the file's header, or "
+        "set motion_in_degrees = true in the configuration (false if these really are radians)"
+    )
+
+
 def degrees_without_declaration(motion_path, name: str, peak: float) -> str:
     """The refusal of a motion without an ``inDegrees`` line whose rotational coordinate
     ``name`` reaches ``peak`` > 2 pi (degrees read as radians give wrong lengths silently)."""
@@ -363,14 +383,10 @@ def analyze(
             defaulted.append(name)
             continue
         is_rotation = coord.getMotionType() == rotational
-        if (
-            is_rotation
-            and declared_degrees is None
-            and in_degrees_override is None
-            and np.nanmax(np.abs(data[:, column_of[name]])) > 2 * math.pi
-        ):
-            peak = float(np.nanmax(np.abs(data[:, column_of[name]])))
-            raise WorkerError(degrees_without_declaration(motion_path, name, peak))
+        if is_rotation and declared_degrees is None and in_degrees_override is None:
+            peak = largest_magnitude(data[:, column_of[name]])
+            if peak > ONE_TURN_RAD:
+                raise WorkerError(degrees_without_declaration(motion_path, name, peak))
         scale = math.pi / 180.0 if (in_degrees and is_rotation) else 1.0
         set_list.append((coord, column_of[name], scale))
     values = np.array([data[:, col] * scale for (_, col, scale) in set_list], dtype=float).reshape(
