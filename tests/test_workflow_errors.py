@@ -789,3 +789,22 @@ def test_options_the_solve_will_not_use_are_noted(tmp_path, g2392):
     assert so == ["--formulation, --mesh-intervals ignored: not used by the static optimization "
                   "(rigid tendons, every data sample of the window)"]
     assert ignored_option_notes(cfg, given, static_optimization=False) == []  # F3, Radau
+
+
+def test_degrees_without_an_indegrees_line_are_said_before_opensim_starts(shared_dir):
+    """The ultrasound example's IK has no inDegrees line and holds degrees: refused up front
+    with the remedy, not as a failed OpenSim muscle analysis pointing at MuscleAnalysis
+    folders."""
+    d = shared_dir / "data" / "gait2392_ultrasound"
+    cfg = TrialConfig.from_dict(
+        {
+            "model": str(d / "model.osim"),
+            "motion": str(d / "trial_1_IK.mot"),
+            "moments": str(d / "trial_1_ID.mot"),
+            "coordinates": ["knee_angle_l", "ankle_angle_l"],
+        }
+    )
+    with pytest.raises(TrialInputError, match="has no inDegrees line, and rotational") as e:
+        load_trial(cfg)
+    assert "motion_in_degrees = true" in str(e.value)
+    assert "muscle analysis" not in str(e.value) and "MuscleAnalysis" not in str(e.value)

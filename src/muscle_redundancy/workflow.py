@@ -36,7 +36,12 @@ from pathlib import Path
 import numpy as np
 
 from .io.config import TrialConfig
-from .io.opensim_worker import ONE_TURN_RAD, degrees_said_radians, largest_magnitude
+from .io.opensim_worker import (
+    ONE_TURN_RAD,
+    degrees_said_radians,
+    degrees_without_declaration,
+    largest_magnitude,
+)
 from .io.preprocessing import (
     TrialInputError,
     apply_overrides,
@@ -396,9 +401,10 @@ def load_trial(
 
 def _check_motion_units(config: TrialConfig, model, motion) -> None:
     """A ``motion_in_degrees`` that contradicts the file's inDegrees line wins, with a note
-    (a file whose line is wrong); a file that says radians, with no such setting, whose
-    angles go far beyond a turn is an error (degrees read as radians give wrong lengths and
-    moment arms silently), where the motion poses the model (no MuscleAnalysis folder)."""
+    (a file whose line is wrong); without that setting, a file that says radians (or has no
+    inDegrees line, read as radians) whose angles go far beyond a turn is an error (degrees
+    read as radians give wrong lengths and moment arms silently), where the motion poses the
+    model (no MuscleAnalysis folder). Said here, before OpenSim starts."""
     header = "inDegrees=yes" if motion.in_degrees else "inDegrees=no"
     if config.motion_in_degrees is not None:
         if motion.in_degrees_declared and bool(config.motion_in_degrees) != motion.in_degrees:
@@ -410,8 +416,9 @@ def _check_motion_units(config: TrialConfig, model, motion) -> None:
                 stacklevel=3,
             )
         return
-    if not motion.in_degrees_declared or motion.in_degrees or config.muscle_analysis is not None:
+    if motion.in_degrees or config.muscle_analysis is not None:
         return
+    refusal = degrees_said_radians if motion.in_degrees_declared else degrees_without_declaration
     for name, info in model.coordinates.items():
         if not info.is_angle or info.locked or info.has_coupler_constraint:
             continue
@@ -421,7 +428,7 @@ def _check_motion_units(config: TrialConfig, model, motion) -> None:
             continue
         peak = largest_magnitude(column)
         if peak > ONE_TURN_RAD:
-            raise TrialInputError(degrees_said_radians(repr(str(config.motion)), name, peak))
+            raise TrialInputError(refusal(repr(str(config.motion)), name, peak))
 
 
 def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
