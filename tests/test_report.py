@@ -436,6 +436,28 @@ def test_different_input_data_is_noted(report):
     assert any("other data" in n and "not solved from the same data" in n for n in notes)
 
 
+def test_the_same_moments_on_a_coarse_and_a_fine_grid_are_the_same_data():
+    """A mesh's 10 ms points and 1 ms data of the same moments: compared at the coarse times,
+    not both interpolated onto a third grid (which cut the peaks and said 'not the same
+    data' of two solves of the same files)."""
+    from muscle_redundancy.report import _input_mismatch
+
+    def moments(times):
+        values = 100.0 * np.sin(2 * np.pi * 5 * times)  # a sharp moment: 1e5 N m / s^2
+        return LoadedResults(
+            label=f"{len(times)} samples",
+            tables={"moments_id_Nm": pd.DataFrame({"hip_flexion_r": values}, index=times)},
+            summary={},
+        )
+
+    fine = moments(np.linspace(0.0, 1.0, 1001))
+    coarse = moments(np.sort(np.r_[np.linspace(0.0, 1.0, 101), np.linspace(0.003, 0.993, 100)]))
+    assert _input_mismatch(fine, coarse) is None and _input_mismatch(coarse, fine) is None
+    shifted = moments(np.linspace(0.0, 1.0, 101))
+    shifted.tables["moments_id_Nm"] += 1.0
+    assert "differ by up to 1 N m" in _input_mismatch(fine, shifted)
+
+
 def test_pngs_drawn_beside_the_pdf_equal_those_drawn_here(solved_folders, tmp_path, monkeypatch):
     """A forked child draws the PNGs while this process draws the PDF (two CPUs), or this
     process draws both; a child that does not finish costs a warning, never a page."""

@@ -692,12 +692,21 @@ def _input_mismatch(
     end = min(a.index[-1], b.index[-1])
     if not common or end <= start:
         return None
-    times = np.linspace(start, end, 200)
+    # at the coarser table's own times, the finer one interpolated there: interpolating the
+    # coarser one (a mesh's 10 ms points) cuts the moments' peaks by up to a newton-metre
+    def inside(table):
+        index = table.index.to_numpy()
+        return table[(index >= start - 1e-9) & (index <= end + 1e-9)]
+
+    coarse, fine = sorted((inside(a), inside(b)), key=len)
+    if coarse.empty:
+        return None
+    times = coarse.index.to_numpy()
     worst, where = 0.0, ""
     for coordinate in common:
         difference = np.abs(
-            np.interp(times, a.index.to_numpy(), a[coordinate].to_numpy())
-            - np.interp(times, b.index.to_numpy(), b[coordinate].to_numpy())
+            coarse[coordinate].to_numpy()
+            - np.interp(times, fine.index.to_numpy(), fine[coordinate].to_numpy())
         ).max()
         if difference > worst:
             worst, where = float(difference), coordinate
