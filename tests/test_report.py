@@ -436,6 +436,20 @@ def test_different_input_data_is_noted(report):
     assert any("other data" in n and "not solved from the same data" in n for n in notes)
 
 
+def test_a_static_optimizations_objective_is_said_to_be_a_sum_over_frames(report):
+    _, primary, rigid = report
+    so = LoadedResults(
+        label="SO",
+        tables=dict(rigid.tables),
+        summary={**rigid.summary, "formulation": "static-optimization", "objective": 1126.0},
+    )
+    page = make_report(primary, [so]).of_kind("summary")[0]
+    tables = page.figure.axes[0].tables
+    cells = [cell.get_text().get_text() for t in tables for cell in t.get_celld().values()]
+    assert "1126 (sum over frames)" in cells and "objective (∫ cost dt)" in cells
+    assert f"{primary.summary['objective']:.4g}" in cells
+
+
 def test_the_same_moments_on_a_coarse_and_a_fine_grid_are_the_same_data():
     """A mesh's 10 ms points and 1 ms data of the same moments: compared at the coarse times,
     not both interpolated onto a third grid (which cut the peaks and said 'not the same

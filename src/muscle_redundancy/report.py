@@ -316,6 +316,17 @@ def _fmt(value, digits: int = 4) -> str:
     return str(value)
 
 
+def _objective(results: LoadedResults) -> str | None:
+    """The objective as the summary page shows it: a static optimization's is a sum over its
+    frames, not a time integral like the others', and says so."""
+    value = results.summary.get("objective")
+    if value is None:
+        return None
+    if results.summary.get("formulation") == "static-optimization":
+        return f"{_fmt(float(value))} (sum over frames)"
+    return _fmt(float(value)) if isinstance(value, int | float) else str(value)
+
+
 # --------------------------------------------------------------------------------------------
 # pages
 
@@ -332,7 +343,7 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
         ("solver status", lambda r: r.summary.get("status")),
         ("converged", lambda r: r.converged),
         ("iterations", lambda r: r.summary.get("iterations")),
-        ("objective", lambda r: r.summary.get("objective")),
+        ("objective (∫ cost dt)", _objective),
         ("solve wall time (s)", lambda r: r.summary.get("wall_time_s")),
         ("solve CPU time (s)", lambda r: r.summary.get("cpu_time_s")),
         ("build time (s)", lambda r: r.summary.get("build_time_s")),
