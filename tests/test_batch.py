@@ -694,3 +694,22 @@ def test_ctrl_c_counts_a_trial_whose_folder_was_written_in_this_batch(fake_trial
     assert rows["b"]["status"] == "converged"
     assert "finished as the batch was interrupted" in rows["b"]["note"]
     assert rows["c"]["status"] == "cancelled"
+
+
+def test_an_output_root_of_another_manifest_is_refused(fake_trial, tmp_path):
+    """A second manifest pointed at the first one's output root would replace its summary and
+    its trials of the same names: refused, naming the other manifest; the first manifest may
+    run there again."""
+    manifest, trial = fake_trial
+    _fake_results(trial.output, trial.config)
+    first = solve_many(manifest, scheduler="tcp://127.0.0.1:9", progress=False)
+    assert first.n_skipped == 1
+    other = tmp_path / "other.toml"
+    other.write_text(manifest.read_text().replace("[base]", "output_root = 'm_results'\n[base]"))
+    with pytest.raises(TrialInputError, match="holds the results of another manifest") as e:
+        solve_many(other, scheduler="tcp://127.0.0.1:9", progress=False)
+    assert str(manifest) in str(e.value)
+    again = solve_many(manifest, scheduler="tcp://127.0.0.1:9", progress=False)
+    assert again.n_skipped == 1
+    written = json.loads((first.output_root / "batch_summary.json").read_text())
+    assert written["manifest"] == str(manifest)

@@ -996,6 +996,32 @@ def _crash_row(trial: BatchTrial, error: BaseException, started: float | None) -
     )
 
 
+def _check_own_root(root: Path, manifest: Manifest) -> None:
+    """An output root whose summary was written for another manifest file is refused: this
+    batch would replace that summary, and that manifest's trials of the same names."""
+    try:
+        earlier = json.loads((root / SUMMARY_JSON).read_text(encoding="utf-8")).get("manifest")
+    except (OSError, ValueError, AttributeError):
+        return  # no summary yet (or not one of ours to read): nothing to protect
+    ours = os.path.abspath(manifest.path) if manifest.path else None
+    if earlier is None or ours is None:
+        return
+    # (summaries before 2026-12-18 recorded the path as given: then its name is compared)
+    same = (
+        os.path.abspath(earlier) == ours
+        if os.path.isabs(earlier)
+        else Path(earlier).name == Path(ours).name
+    )
+    if not same:
+        raise TrialInputError(
+            f"the output root {str(root)!r} holds the results of another manifest ({earlier!r}, "
+            f"see its {SUMMARY_JSON}); this batch would replace that summary and its trials of "
+            "the same names. Give this manifest its own output root (--output-root, or "
+            f"output_root in the manifest), or remove {SUMMARY_JSON} there if that manifest "
+            "was moved or renamed"
+        )
+
+
 def solve_many(
     manifest_or_configs,
     output_root=None,
@@ -1028,6 +1054,7 @@ def solve_many(
         check_creatable(root, "the batch's output root")
     except ValueError as error:
         raise TrialInputError(f"{error}; name another folder (--output-root)") from None
+    _check_own_root(root, manifest)
     console = console or Console()
     rows: dict[str, dict] = {}
     todo: list[BatchTrial] = []
@@ -1069,7 +1096,7 @@ def solve_many(
         wall_time_s=time.perf_counter() - started,
         workers=int(workers) if scheduler is None else None,
         scheduler=label[0],
-        manifest=str(manifest.path) if manifest.path else None,
+        manifest=os.path.abspath(manifest.path) if manifest.path else None,
         extra={
             "finished": _dt.datetime.now().isoformat(timespec="seconds"),
             "force": force,
