@@ -487,6 +487,16 @@ def test_motion_units_that_contradict_the_file_are_refused(shared_dir, tmp_path)
         right = load_trial(config)
     np.testing.assert_allclose(corrected.geometry.lengths_m, right.geometry.lengths_m, atol=1e-9)
     assert not np.allclose(insisted.geometry.lengths_m, right.geometry.lengths_m)
+    # a file that rightly says degrees, read as radians by the configuration: refused
+    said_degrees = tmp_path / "degrees.sto"
+    write_storage(said_degrees, table.time_s, (table.labels, in_degrees), in_degrees=True)
+    degrees = config.with_changes({"motion": str(said_degrees)})
+    with pytest.raises(TrialInputError, match="motion_in_degrees = false reads them as radians"):
+        load_trial(degrees.with_changes({"motion_in_degrees": False}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from_degrees = load_trial(degrees)
+    np.testing.assert_allclose(from_degrees.geometry.lengths_m, right.geometry.lengths_m, atol=1e-9)
 
 
 def test_a_disabled_muscle_asked_for_is_said_to_be_disabled(shared_dir, tmp_path):

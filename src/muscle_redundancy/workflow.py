@@ -401,24 +401,48 @@ def load_trial(
 
 def _check_motion_units(config: TrialConfig, model, motion) -> None:
     """A ``motion_in_degrees`` that contradicts the file's inDegrees line wins, with a note
-    (a file whose line is wrong); without that setting, a file that says radians (or has no
+    (a file whose line is wrong), unless it says radians of angles that go far beyond a turn
+    in a file that says degrees. Without that setting, a file that says radians (or has no
     inDegrees line, read as radians) whose angles go far beyond a turn is an error (degrees
-    read as radians give wrong lengths and moment arms silently), where the motion poses the
-    model (no MuscleAnalysis folder). Said here, before OpenSim starts."""
+    read as radians give wrong lengths and moment arms silently). Checked where the motion
+    poses the model (no MuscleAnalysis folder), before OpenSim starts."""
     header = "inDegrees=yes" if motion.in_degrees else "inDegrees=no"
-    if config.motion_in_degrees is not None:
-        if motion.in_degrees_declared and bool(config.motion_in_degrees) != motion.in_degrees:
-            units = "degrees" if config.motion_in_degrees else "radians"
-            warnings.warn(
-                f"motion file {str(config.motion)!r} says {header}, but the configuration's "
-                f"motion_in_degrees = {str(config.motion_in_degrees).lower()} overrides it: its "
-                f"angles are read as {units}",
-                stacklevel=3,
-            )
+    said = config.motion_in_degrees
+    contradicts = (
+        said is not None and motion.in_degrees_declared and bool(said) != motion.in_degrees
+    )
+    where = repr(str(config.motion))
+    overriding = (
+        f"motion file {where} says {header}, but the configuration's motion_in_degrees = "
+        f"{str(said).lower()} overrides it: its angles are read as "
+        f"{'degrees' if said else 'radians'}"
+    )
+    poses = config.muscle_analysis is None
+    if said or (said is not None and not contradicts) or not poses:
+        if contradicts:
+            warnings.warn(overriding, stacklevel=3)
         return
-    if motion.in_degrees or config.muscle_analysis is not None:
+    if said is None and motion.in_degrees:
         return
+    peak, name = _largest_angle(model, motion)
+    if peak <= ONE_TURN_RAD:
+        if contradicts:
+            warnings.warn(overriding, stacklevel=3)
+        return
+    if contradicts:
+        raise TrialInputError(
+            f"motion file {where} says {header}, and its rotational coordinate {name!r} "
+            f"reaches {peak:.1f}, but the configuration's motion_in_degrees = false reads "
+            "them as radians: remove motion_in_degrees from the configuration"
+        )
     refusal = degrees_said_radians if motion.in_degrees_declared else degrees_without_declaration
+    raise TrialInputError(refusal(where, name, peak))
+
+
+def _largest_angle(model, motion) -> tuple[float, str | None]:
+    """(the largest |value|, its coordinate) among the motion's columns of the model's free
+    rotational coordinates (those that pose the model)."""
+    largest, which = 0.0, None
     for name, info in model.coordinates.items():
         if not info.is_angle or info.locked or info.has_coupler_constraint:
             continue
@@ -427,8 +451,9 @@ def _check_motion_units(config: TrialConfig, model, motion) -> None:
         except (ColumnNotFoundError, DuplicateColumnError):  # not posed, or said elsewhere
             continue
         peak = largest_magnitude(column)
-        if peak > ONE_TURN_RAD:
-            raise TrialInputError(refusal(repr(str(config.motion)), name, peak))
+        if peak > largest:
+            largest, which = peak, name
+    return largest, which
 
 
 def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
