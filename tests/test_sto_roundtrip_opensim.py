@@ -41,6 +41,18 @@ READER = textwrap.dedent(
 )
 
 
+def _in_opensim(script: str, files) -> dict:
+    """What ``script`` prints as JSON, run by OpenSim's Python on ``files``."""
+    proc = subprocess.run(
+        [opensim_python(), "-c", script, *map(str, files)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
 @pytest.fixture(scope="module")
 def written(tmp_path_factory):
     if not opensim_available():
@@ -57,14 +69,7 @@ def written(tmp_path_factory):
 
 def test_opensim_reads_our_sto_files(written):
     files = [written / name for name in (*TABLES, "moments_Nm.sto", MOCO_SOLUTION)]
-    proc = subprocess.run(
-        [opensim_python(), "-c", READER, *map(str, files)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr
-    tables = json.loads(proc.stdout)
+    tables = _in_opensim(READER, files)
     for path in files:
         theirs = tables[str(path)]
         ours = read_storage(path)
@@ -103,14 +108,7 @@ def test_moco_reads_our_moco_solution_as_a_trajectory(written, tmp_path):
     rigid = solve(make_example().trial, Settings(formulation="rigid", mesh_intervals=30))
     rigid_folder = rigid.write(tmp_path / "rigid")
     files = [written / MOCO_SOLUTION, rigid_folder / MOCO_SOLUTION]
-    proc = subprocess.run(
-        [opensim_python(), "-c", TRAJECTORY, *map(str, files)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr
-    read = json.loads(proc.stdout)
+    read = _in_opensim(TRAJECTORY, files)
     compliant, rigid_read = read[str(files[0])], read[str(files[1])]
     muscles = list(read_storage(written / "activations.sto").labels)
     assert compliant["states"] == [
