@@ -549,3 +549,29 @@ def test_mrs_inspect_a_results_folder(solved_folders, tmp_path):
     flat = " ".join(result.output.split())
     assert result.exit_code == 2 and "is not a muscle_redundancy results folder" in flat
     assert "an .osim model" in flat
+
+
+def test_mrs_inspect_lists_the_ten_most_active_muscles_unless_all(tmp_path):
+    """Twelve muscles: the ten with the highest peaks, the two others only with --all."""
+    from typer.testing import CliRunner
+
+    from muscle_redundancy.cli import app
+    from muscle_redundancy.io.storage import write_storage
+
+    folder = tmp_path / "twelve"
+    folder.mkdir()
+    time = np.linspace(0.0, 1.0, 11)
+    peaks = {f"muscle{i:02d}_r": 0.05 + 0.07 * i for i in range(12)}
+    write_storage(folder / "activations.sto", time,
+                  {name: peak * np.sin(np.pi * time) for name, peak in peaks.items()})
+    (folder / "summary.json").write_text(json.dumps({"converged": True, "iterations": 3}))
+    runner = CliRunner()
+    shown = runner.invoke(app, ["inspect", str(folder)])
+    assert shown.exit_code == 0, shown.output
+    lowest = ["muscle00_r", "muscle01_r"]
+    assert all(name in shown.output for name in peaks if name not in lowest)
+    assert not any(name in shown.output for name in lowest)
+    assert "2 more (use --all)" in shown.output
+    everything = runner.invoke(app, ["inspect", str(folder), "--all"])
+    assert all(name in everything.output for name in peaks)
+    assert "more (use --all)" not in everything.output
