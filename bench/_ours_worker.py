@@ -106,7 +106,9 @@ def run_static_optimization(job: dict) -> dict:
         raise ValueError(times)
     settings = Settings(**job.get("settings", {}))
     t2 = time.perf_counter()
-    result = solve_static_optimization(trial, settings, time_s=t)
+    result = solve_static_optimization(
+        trial, settings, time_s=t, activation_lower_bound=settings.activation_lower_bound
+    )
     t_call = time.perf_counter() - t2
     acts = {n: result.activations[:, i].tolist() for i, n in enumerate(result.muscle_names)}
     return {

@@ -279,6 +279,21 @@ def test_static_optimization_newton_equals_ipopt(example, monkeypatch):
     assert np.abs(newton.reserve_controls).max() <= 1
 
 
+def test_the_static_optimization_command_keeps_the_activation_lower_bound(example):
+    """`mrs solve --static-optimization` bounds activations by [activation_lower_bound, 1], as
+    the dynamic problem (and OpenSim's muscles) do: 0.01 by default, the paper's 0 on request.
+    With [0, 1] the 3D walk's dorsiflexors came out 0.08 RMS from OpenSim's static optimization,
+    which keeps every muscle at 0.01 or more (bench/README.md)."""
+    from muscle_redundancy.solving.static_optimization import static_optimization_solution
+
+    floor = static_optimization_solution(example.trial, Settings())
+    paper = static_optimization_solution(example.trial, Settings(activation_lower_bound=0.0))
+    assert floor.converged and paper.converged
+    assert floor.activations.to_numpy().min() >= 0.01 - 1e-9
+    assert paper.activations.to_numpy().min() < 0.005  # some muscles rest entirely
+    assert floor.objective > paper.objective
+
+
 def test_reserve_control_limit_bounds_the_reserves(example):
     """With 1 N m reserves (MocoInverse's) the reserves are capped at +-limit N m."""
     from muscle_redundancy.solving.static_optimization import solve_static_optimization

@@ -54,13 +54,18 @@ class StaticOptimizationResult:
 
 
 def solve_static_optimization(
-    trial: Trial, settings: Settings | None = None, time_s=None, inputs: TrialInputs | None = None
+    trial: Trial,
+    settings: Settings | None = None,
+    time_s=None,
+    inputs: TrialInputs | None = None,
+    activation_lower_bound: float = 0.0,
 ) -> StaticOptimizationResult:
     """Rigid-tendon static optimization at ``time_s`` (default: the trial's samples).
 
-    Activations are bounded by [0, 1] (as in the paper's static optimization) and raised
-    where needed so the tendon force is not below ``settings.tendon_force_bounds.lower``; the
-    reserve scale and weight and the curves come from ``settings``.
+    Activations are bounded by [``activation_lower_bound``, 1] (default [0, 1], as in the
+    paper's static optimization) and raised where needed so the tendon force is not below
+    ``settings.tendon_force_bounds.lower``; the reserve scale and weight and the curves come
+    from ``settings``.
     """
     settings = settings or Settings()
     curves = curves_for(settings)
@@ -82,7 +87,8 @@ def solve_static_optimization(
     # (the paper's passive curve is slightly negative below optimal length)
     with np.errstate(divide="ignore", invalid="ignore"):
         needed = (settings.tendon_force_bounds.lower - passive) / active
-    a_lower = np.where(active > 1e-9, np.clip(needed, 0.0, 1.0), 0.0)
+    a_lower = np.where(active > 1e-9, np.clip(needed, activation_lower_bound, 1.0), 0.0)
+    a_lower = np.maximum(a_lower, activation_lower_bound)
 
     started = _time.perf_counter()
     a, eT, converged, status, iterations = _solve_frames_newton(
@@ -230,9 +236,11 @@ def _solve_stacked_ipopt(coeff, rhs, reserve_scale, settings, a_lower):
 def static_optimization_solution(trial: Trial, settings: Settings | None = None) -> Solution:
     """Static optimization of the trial's cycle as a ``Solution`` (writable, reportable).
 
-    Solved at the trial's data samples inside the window; excitations equal activations (no
-    activation dynamics), fiber lengths and velocities are the rigid-tendon ones, and the
-    formulation is reported as 'static-optimization'.
+    Solved at the trial's data samples inside the window, activations bounded by
+    [``settings.activation_lower_bound``, 1] as in the dynamic problem (0.01 by default, as
+    OpenSim's DeGrooteFregly2016Muscle and MocoInverse; 0 gives the paper's [0, 1]);
+    excitations equal activations (no activation dynamics), fiber lengths and velocities are
+    the rigid-tendon ones, and the formulation is reported as 'static-optimization'.
     """
     import pandas as pd
 
@@ -242,7 +250,9 @@ def static_optimization_solution(trial: Trial, settings: Settings | None = None)
     started = _time.perf_counter()
     cpu_started = _time.process_time()
     inputs = trial.splines().evaluate(time)
-    so = solve_static_optimization(trial, settings, inputs=inputs)
+    so = solve_static_optimization(
+        trial, settings, inputs=inputs, activation_lower_bound=settings.activation_lower_bound
+    )
     index = pd.Index(time, name="time")
     muscles, coordinates = list(trial.muscle_names), list(trial.coordinate_names)
 
