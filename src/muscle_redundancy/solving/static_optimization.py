@@ -87,7 +87,7 @@ def solve_static_optimization(
     # (the paper's passive curve is slightly negative below optimal length)
     with np.errstate(divide="ignore", invalid="ignore"):
         needed = (settings.tendon_force_bounds.lower - passive) / active
-    a_lower = np.where(active > 1e-9, np.clip(needed, activation_lower_bound, 1.0), 0.0)
+    a_lower = np.where(active > 1e-9, np.clip(needed, 0.0, 1.0), 0.0)
     a_lower = np.maximum(a_lower, activation_lower_bound)
 
     started = _time.perf_counter()
