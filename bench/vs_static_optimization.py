@@ -153,7 +153,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--case", choices=["3d", "2d", "all"], default="all")
     parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--tag", default="", help="suffix of the results files")
     args = parser.parse_args(argv)
+    # one file per case run, so a later run of the other case keeps this one
+    stem = "_".join(["vs_static_optimization"] + [v for v in (args.case, args.tag)
+                                                  if v and v != "all"])
     info = machine_info()
     print(f"vs_static_optimization.py {info['date']}, load {info['loadavg_at_start']}")
     data = {"machine": info, "cases": {}}
@@ -309,7 +313,7 @@ def main(argv=None) -> int:
                 md += [f"## {case.upper()}", "", "A run failed; see the JSON.", ""]
     data["targets"] = targets
     md += ["## Targets", "", targets_md(targets)]
-    write_results("vs_static_optimization", "\n".join(md), data)
+    write_results(stem, "\n".join(md), data)
     print("targets:")
     print_targets(targets)
     return 0
