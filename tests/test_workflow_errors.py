@@ -722,6 +722,13 @@ def test_cli_inspect_says_a_files_quirks_as_notes(tmp_path):
     assert result.exit_code == 0, result.output
     assert "note:" in result.output and "nColumns=5" in flat(result)
     assert "UserWarning" not in result.output and "2 rows" in flat(result)
+    assert "angles in radians (inDegrees=no)" in flat(result)
+    undeclared = tmp_path / "fascicles.mot"
+    undeclared.write_text("fascicles\nendheader\ntime\tmed_gas_l\n0\t60.5\n0.1\t61.0\n")
+    result = runner.invoke(app, ["inspect", str(undeclared)])
+    assert result.exit_code == 0, result.output
+    assert "no inDegrees line (as a motion, its angles would be read as radians)" in flat(result)
+    assert "angles in no" not in flat(result)
 
 
 def test_unknown_fields_get_the_close_names_of_their_section(tmp_path):

@@ -611,13 +611,15 @@ def _inspect_table(table, all_rows: bool) -> None:
     dt = np.diff(time)
     rate = f", {1 / np.median(dt):.4g} Hz" if dt.size else ""
     if table.in_degrees_declared:
-        degrees = "degrees (inDegrees=yes)" if table.in_degrees else "radians (inDegrees=no)"
+        units = "; angles in " + (
+            "degrees (inDegrees=yes)" if table.in_degrees else "radians (inDegrees=no)"
+        )
     else:
-        degrees = "no inDegrees header (read as radians)"
+        units = "; no inDegrees line (as a motion, its angles would be read as radians)"
     console.print(f"[bold]{escape(table.name)}[/bold] ({escape(str(table.path))})")
     console.print(
         f"{len(time)} rows, {len(table.labels)} columns (plus time), time "
-        f"{time[0]:g} to {time[-1]:g} s{rate}; angles in {degrees}"
+        f"{time[0]:g} to {time[-1]:g} s{rate}{units}"
     )
     out = Table(title="columns")
     for column in ("column", "short label", "min", "max"):
