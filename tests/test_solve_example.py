@@ -205,11 +205,16 @@ def test_initial_activation_is_tied_to_excitation_when_the_data_leave_no_padding
     assert not build_nlp(example.trial, settings).initial_activation_fixed
     unpadded = replace(example.trial, window_s=(float(example.trial.time_s[0]), 1.0))
     assert build_nlp(unpadded, settings).initial_activation_fixed
+    # no padding asked for: nothing absorbs a free initial state either, so tied as well
+    no_padding = settings.with_changes(padding_samples=0)
+    assert build_nlp(example.trial, no_padding).initial_activation_fixed
     tied = solve(unpadded, settings)
+    assert tied.info["initial_activation_tied"] is True
     first = tied.activations.index[0]
     np.testing.assert_allclose(tied.activations.loc[first], tied.excitations.loc[first], atol=1e-6)
     free = solve(unpadded, settings.with_changes(initial_activation="free"))
     # left free, the initial activation exceeds its excitation somewhere (force for free)
+    assert free.info["initial_activation_tied"] is False
     gap = free.activations.iloc[0] - free.excitations.iloc[0]
     assert gap.max() > 0.01
     assert free.objective < tied.objective

@@ -37,7 +37,8 @@ class TendonForceLength:
     ``shift_reference_stiffness``: when set (the paper's curves: 35), a muscle with another kT
     has its curve shifted vertically so that ft(1) keeps the value it has at that reference
     stiffness, shift(kT) = c1 (exp(k_ref (1 - c2)) - exp(kT (1 - c2))), as the authors'
-    solver does (getShift.m); without it a stiff tendon would sit at 0.996 lTs instead of lTs.
+    solver does (getShift.m); without it a stiff tendon (kT = 1000) would sit at 0.995 lTs
+    instead of lTs.
     Zero for kT = k_ref. OpenSim's curve (c2 = 1) needs no shift.
     """
 
@@ -68,7 +69,7 @@ class TendonForceLength:
         return self.c1 * kT * m.exp(kT * (normalized_tendon_length - self.c2))
 
     def inverse(self, normalized_tendon_force, kT=None):
-        """l~T = c2 + ln((F~T + c3 - shift)/c1)/kT, for F~T > shift - c3 (eq. S6)."""
+        """l~T = c2 + ln((F~T + c3 - shift)/c1)/kT, for F~T > shift - c3 (eq. S7)."""
         kT = self.tendon_stiffness if kT is None else kT
         m = math_for(normalized_tendon_force, kT)
         argument = (normalized_tendon_force + self.c3 - self.shift(kT)) / self.c1

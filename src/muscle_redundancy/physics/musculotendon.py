@@ -104,7 +104,7 @@ def geometry_from_tendon_length(params, lMT_m, lT_m):
 
 
 def geometry_from_fiber_length(params, lMT_m, l_m_norm):
-    """Tendon length and cos(alpha) from lMT and l~M (supplement S20-S22).
+    """Tendon length and cos(alpha) from lMT and l~M (supplement S22-S23, then S18).
 
     Needs lM > w = lM0 sin(alpha0); bound l~M above sin(alpha0) per muscle.
     """

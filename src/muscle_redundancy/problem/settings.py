@@ -1,6 +1,8 @@
 """Validated settings of a muscle redundancy solve, with the paper's defaults.
 
-Every field has the value De Groote et al. (2016) used unless noted. A wrong value is refused
+Every field has the value De Groote et al. (2016) used unless noted (the README's settings
+table lists the departures: e.g. the uF / uv weight, MUMPS, the padding's minimum, the tied
+initial activation, a hot start from rigid-tendon static optimization). A wrong value is refused
 with a message naming the field and the reason (pydantic ``ValidationError``).
 """
 
@@ -137,9 +139,11 @@ class Settings(BaseModel):
     initial_activation: Literal["auto", "free", "equals-excitation"] = Field(
         "auto",
         description="'free' (the paper: initial states free, effects absorbed by the padding); "
-        "'equals-excitation' (a(t0) = e(t0), as MocoInverse); 'auto': free when the full "
-        "padding fits in the data before the window, otherwise a(t0) = e(t0), because an "
-        "unpadded free initial activation makes force at no cost",
+        "'equals-excitation' (a(t0) = e at the first collocation point, as MocoInverse); "
+        "'auto': free when the padding is at least one sample and all of it fits in the data "
+        "before the window, otherwise tied (so also with padding_samples = 0), because an "
+        "unpadded free initial activation makes force at no cost; the solution's info "
+        "(summary.json) records it as initial_activation_tied",
     )
 
     curve_set: Literal["paper", "opensim"] = "paper"

@@ -267,6 +267,7 @@ def collect_solution(
             "padded_window_s": list(problem.padded_window_s),
             "padding_added_samples": list(problem.padding_added_samples),
             "padding_asked_samples": problem.padding_asked_samples,
+            "initial_activation_tied": bool(problem.initial_activation_fixed),
             "window_s": [start, end],
             "nlp_variables": int(problem.nlp["x"].shape[0]),
             "nlp_constraints": int(problem.nlp["g"].shape[0]),

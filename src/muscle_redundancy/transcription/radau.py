@@ -4,8 +4,12 @@ On each mesh interval [t_i, t_i + h] the state is the polynomial of degree d thr
 start and d Radau points tau_1 < ... < tau_d = 1 (normalized). The defect at collocation point
 j is  sum_k C[k, j] x_k - h f_j = 0, with C[k, j] the derivative of the k-th Lagrange basis
 polynomial at tau_j. Controls, path constraints and the cost integrand live at the collocation
-points; the cost uses the Radau quadrature weights. Degree 3 gives GPOPS-II's setting in the
-paper (3 LGR points per interval; order 2d - 1 = 5 at the mesh points).
+points; the cost uses the Radau quadrature weights. Degree 3 has the degree and order of
+GPOPS-II's setting in the paper (3 LGR points per interval; order 2d - 1 = 5 at the mesh
+points), with the points mirrored: GPOPS-II's LGR points include each interval's start and
+leave its end uncollocated (for d = 3: 0, 0.355, 0.845), ours include the end and leave the
+start (0.155, 0.645, 1). So there is no control at t0 and there is one at the last mesh
+point; results differ slightly from GPOPS-II's, mostly near the window's ends.
 """
 
 from __future__ import annotations
