@@ -264,6 +264,22 @@ def test_muscle_spanning_none_of_the_coordinates(tmp_path, g2392):
     assert "span none" in str(error.value) and "soleus_r" not in str(error.value)
 
 
+def test_coordinate_that_no_selected_muscle_crosses_is_refused(tmp_path, g2392):
+    """Its moment would all go to the reserve while the solve looks like a success."""
+    cfg = config(
+        tmp_path,
+        g2392,
+        coordinates="['knee_angle_r', 'ankle_angle_r', 'hip_adduction_r']",
+        muscles="['soleus_r', 'vas_lat_r']",
+    )
+    with pytest.raises(TrialInputError, match="crosses coordinate 'hip_adduction_r'") as error:
+        load_trial(cfg)
+    message = str(error.value)
+    assert "reserve" in message and "knee_angle_r" not in message
+    # automatic selection keeps only muscles crossing some coordinate; all are crossed here
+    assert load_trial(config(tmp_path, g2392, coordinates="['knee_angle_r']")).muscles
+
+
 def test_unknown_override_muscle_lists_the_muscles(tmp_path, g2392):
     cfg = config(tmp_path, g2392, overrides={'"solues_r"': "{tendon_stiffness = 20}"})
     with pytest.raises(TrialInputError, match="solues_r") as error:

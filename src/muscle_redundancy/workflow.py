@@ -561,6 +561,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
                 f"{config.moment_arm_threshold_m:g} m); check the coordinates"
             )
     geometry = geometry.select(muscle_names=selected)
+    _check_every_coordinate_crossed(geometry, coords, config.moment_arm_threshold_m, where)
 
     order = config.filter.order
     geometry = filter_geometry(
@@ -612,6 +613,26 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
         return Trial(tuple(muscles), geometry, moments, window, config.trial_name, metadata)
     except ValueError as error:
         raise TrialInputError(str(error)) from None
+
+
+def _check_every_coordinate_crossed(
+    geometry: MuscleGeometry, coords: list[str], threshold_m: float, where: str
+) -> None:
+    """A chosen coordinate that no selected muscle crosses would have its whole moment
+    carried by its reserve, and the solve would look like a success: refused."""
+    arms = np.abs(geometry.moment_arms_m)  # (time, muscle, coordinate)
+    crossed = (arms > threshold_m).any(axis=(0, 1))
+    names = geometry.coordinate_names
+    uncrossed = [c for c, ok in zip(names, crossed, strict=True) if not ok and c in coords]
+    if uncrossed:
+        one = len(uncrossed) == 1
+        raise TrialInputError(
+            f"no selected muscle crosses {'coordinate' if one else 'coordinates'} "
+            f"{', '.join(map(repr, uncrossed))} in {where} (|moment arm| never above "
+            f"{threshold_m:g} m): {'its' if one else 'their'} whole moment would go to the "
+            f"reserve torque. Leave {'it' if one else 'them'} out of 'coordinates', or add "
+            f"muscles that cross {'it' if one else 'them'} to 'muscles'"
+        )
 
 
 def fiber_length_warnings(trial: Trial, settings) -> list[str]:
