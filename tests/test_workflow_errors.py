@@ -831,3 +831,53 @@ def test_degrees_without_an_indegrees_line_are_said_before_opensim_starts(shared
         load_trial(cfg)
     assert "motion_in_degrees = true" in str(e.value)
     assert "muscle analysis" not in str(e.value) and "MuscleAnalysis" not in str(e.value)
+
+
+def test_radians_in_a_file_that_says_degrees_are_noted(tmp_path, g2392):
+    """The opposite of degrees said to be radians: angles of a walk that stay within a few
+    degrees are radians read as degrees (a knee of 1.2 degrees over a stride); noted, not
+    refused (a quiet stance may stay within a few degrees), before OpenSim starts."""
+    import re
+
+    from muscle_redundancy.io.osim_model import read_osim_model
+    from muscle_redundancy.io.storage import read_storage
+    from muscle_redundancy.workflow import _check_motion_units
+
+    source = (g2392 / "Walking_IK.mot").read_text()
+    header, _, body = source.partition("endheader\n")
+    assert re.search("inDegrees=yes", header)
+    lines = body.splitlines()
+    columns = lines[0].split("\t")
+    converted = [lines[0]]
+    for line in lines[1:]:
+        values = line.split("\t")
+        converted.append("\t".join(
+            v if i == 0 or columns[i].startswith("pelvis_t") or not v.strip()
+            else repr(float(np.radians(float(v)))) for i, v in enumerate(values)
+        ))
+    motion_path = tmp_path / "radians_said_degrees.mot"
+    motion_path.write_text(header + "endheader\n" + "\n".join(converted) + "\n")
+    model = read_osim_model(g2392 / "subject1.osim")
+    base = {"model": str(g2392 / "subject1.osim"), "moments": str(g2392 / "Walking_ID.sto"),
+            "coordinates": ["knee_angle_r"]}
+    cfg = TrialConfig.from_dict({**base, "motion": str(motion_path)})
+    with pytest.warns(UserWarning, match="that looks like radians") as caught:
+        _check_motion_units(cfg, model, read_storage(motion_path))
+    assert "motion_in_degrees = false" in str(caught[0].message)
+    assert "inDegrees=yes" in str(caught[0].message)
+    # the real file (degrees) draws no such note
+    import warnings
+
+    real = TrialConfig.from_dict({**base, "motion": str(g2392 / "Walking_IK.mot")})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _check_motion_units(real, model, read_storage(g2392 / "Walking_IK.mot"))
+
+
+def test_notes_drawn_by_the_inputs_are_kept_with_the_trial(tmp_path, g2392):
+    """A warning raised while the inputs are read is shown and kept in the trial's notes
+    (summary.json's input_notes), so it stays with the results."""
+    cfg = config(tmp_path, g2392, motion_in_degrees="false")
+    with pytest.warns(UserWarning, match="motion_in_degrees = false overrides it"):
+        trial = load_trial(cfg)
+    assert sum("overrides it" in note for note in trial.metadata["notes"]) == 1

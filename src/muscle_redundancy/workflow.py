@@ -393,10 +393,27 @@ def load_trial(
     muscle analysis (stopped if not needed).
     """
     try:
-        return _load_trial(_as_config(config), meanwhile, opensim_worker)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            trial = _load_trial(_as_config(config), meanwhile, opensim_worker)
     finally:
         if opensim_worker is not None:
             opensim_worker.discard()  # not taken: a folder, a cached result or an error
+    # what the inputs drew is said (re-emitted) and kept with the trial (summary.json's
+    # input_notes), so that a note shown once on the screen stays with the results
+    notes = trial.metadata.setdefault("notes", [])
+    for caught_warning in caught:
+        warnings.warn_explicit(
+            caught_warning.message,
+            caught_warning.category,
+            caught_warning.filename,
+            caught_warning.lineno,
+        )
+        message = str(caught_warning.message)
+        # the package's notes (UserWarning), not the libraries' deprecations
+        if issubclass(caught_warning.category, UserWarning) and message not in notes:
+            notes.append(message)
+    return trial
 
 
 def _check_motion_units(config: TrialConfig, model, motion) -> None:
@@ -418,6 +435,20 @@ def _check_motion_units(config: TrialConfig, model, motion) -> None:
         f"{'degrees' if said else 'radians'}"
     )
     poses = config.muscle_analysis is None
+    reads_degrees = said if said is not None else motion.in_degrees
+    if poses and reads_degrees:
+        peak, name = _largest_angle(model, motion)
+        if name is not None and peak < ONE_TURN_RAD:
+            # radians read as degrees: a walk of a few degrees at most (no error: a quiet
+            # stance may truly stay within a few degrees)
+            warnings.warn(
+                f"motion file {where} is read as degrees ("
+                + (header if said is None else "motion_in_degrees = true")
+                + f"), but no rotational coordinate goes beyond {peak:.2f} degrees (the "
+                f"largest: {name!r}): that looks like radians. If it is, set "
+                "motion_in_degrees = false in the configuration (or correct the file's header)",
+                stacklevel=3,
+            )
     if said or (said is not None and not contradicts) or not poses:
         if contradicts:
             warnings.warn(overriding, stacklevel=3)
