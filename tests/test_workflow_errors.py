@@ -399,7 +399,9 @@ def test_the_command_shows_warnings_as_notes_but_not_the_libraries_deprecations(
         {"name": "t", "output": str(tmp_path / "batch" / "t"), "config": config.model_dump()}
     )
     assert row["status"] == "converged", row
-    assert row["note"] == "something about the data"  # a batch trial's notes: the same
+    # a batch trial's notes: the same (with the model's: gait2392's tendon strains etc.)
+    assert row["note"].startswith("something about the data")
+    assert "deprecated" not in row["note"] and "soon to go" not in row["note"]
 
 
 def test_overwrite_never_deletes_the_trials_own_inputs(tmp_path, g2392, monkeypatch):
@@ -650,7 +652,13 @@ def test_apply_overrides_exact_and_fnmatch():
 
 
 def test_no_warning_leak_for_clean_window(tmp_path, g2392):
-    cfg = config(tmp_path, g2392)
+    # the model's own time constants and tendon strains used: nothing else to say
+    cfg = config(
+        tmp_path,
+        g2392,
+        tendon_stiffness_from_model="true",
+        settings={"activation_time_constant_s": 0.01, "deactivation_time_constant_s": 0.04},
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         trial = load_trial(cfg)
@@ -881,3 +889,36 @@ def test_notes_drawn_by_the_inputs_are_kept_with_the_trial(tmp_path, g2392):
     with pytest.warns(UserWarning, match="motion_in_degrees = false overrides it"):
         trial = load_trial(cfg)
     assert sum("overrides it" in note for note in trial.metadata["notes"]) == 1
+
+
+def test_the_models_tendon_strains_and_time_constants_are_noted_or_used(tmp_path, g2392):
+    """gait2392's Thelen muscles say FmaxTendonStrain 0.033 and 10 / 40 ms; solved with the
+    paper's kT = 35 and 15 / 60 ms, each is noted, naming the muscles; with
+    tendon_stiffness_from_model the kT of 0.033 strain is used (and that note goes), and a
+    per-muscle override still wins."""
+    from muscle_redundancy.physics.curves import CurveSet
+
+    coords = "['knee_angle_r', 'ankle_angle_r']"
+    with pytest.warns(UserWarning) as caught:
+        trial = load_trial(config(tmp_path, g2392, coordinates=coords))
+    notes = trial.metadata["notes"]
+    strain_note = [n for n in notes if "tendon strains" in n]
+    assert len(strain_note) == 1 and "0.033" in strain_note[0]
+    assert "kT = 35" in strain_note[0] and "tendon_stiffness_from_model = true" in strain_note[0]
+    assert any("10 / 40 ms" in n and "15 / 60 ms" in n for n in notes)
+    assert all(m.tendon_stiffness is None for m in trial.muscles)
+    assert caught
+    used = load_trial(
+        config(
+            tmp_path,
+            g2392,
+            coordinates=coords,
+            tendon_stiffness_from_model="true",
+            overrides={'"soleus_r"': "{tendon_stiffness = 20}"},
+        )
+    )
+    expected = CurveSet.paper().tendon.stiffness_for_strain(0.033)
+    by_name = {m.name: m.tendon_stiffness for m in used.muscles}
+    assert by_name.pop("soleus_r") == 20
+    assert by_name and all(k == pytest.approx(expected) for k in by_name.values())
+    assert not any("tendon strains" in n for n in used.metadata["notes"])

@@ -625,9 +625,11 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     window = _window(config, float(time[0]), float(time[-1]), dt, ranges, notes)
 
     by_name = {m.name: m for m in model.muscles}
-    muscles = apply_overrides(
-        [by_name[m] for m in selected], config.overrides, known_names=model.muscle_names
-    )
+    chosen = [by_name[m] for m in selected]
+    if config.tendon_stiffness_from_model:
+        chosen = _tendon_stiffness_from_model(config, model, chosen)
+    muscles = apply_overrides(chosen, config.overrides, known_names=model.muscle_names)
+    _note_unused_model_parameters(config, model, muscles)
     metadata = {
         "model": str(config.model),
         "motion": str(config.motion),
@@ -644,6 +646,75 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
         return Trial(tuple(muscles), geometry, moments, window, config.trial_name, metadata)
     except ValueError as error:
         raise TrialInputError(str(error)) from None
+
+
+def _tendon_stiffness_from_model(config: TrialConfig, model, muscles: list) -> list:
+    """Each muscle with a tendon strain in the model gets the kT of that strain for the
+    configuration's curve set (``TendonForceLength.stiffness_for_strain``)."""
+    from .physics.curves import CurveSet
+
+    tendon = CurveSet.named(config.settings.curve_set).tendon
+    strains = model.tendon_strain_at_one_norm_force
+    return [
+        m.with_changes(tendon_stiffness=tendon.stiffness_for_strain(strains[m.name]))
+        if m.name in strains
+        else m
+        for m in muscles
+    ]
+
+
+def _grouped(names_by_value: dict) -> str:
+    """'0.033 (43 muscles: a, b, c, ...)' parts, one per value."""
+    parts = []
+    for value, names in names_by_value.items():
+        shown = ", ".join(names[:4]) + (f", ... ({len(names)} muscles)" if len(names) > 4 else "")
+        parts.append(f"{value} for {shown}")
+    return "; ".join(parts)
+
+
+def _note_unused_model_parameters(config: TrialConfig, model, muscles: list) -> None:
+    """Notes (warnings) for what the model says of the selected muscles and the solve does
+    not use: a tendon strain other than the one of the kT used, activation / deactivation
+    time constants other than the settings' (one pair for every muscle)."""
+    from .physics.curves import CurveSet
+
+    settings = config.settings
+    tendon = CurveSet.named(settings.curve_set).tendon
+    default_kT = settings.tendon_stiffness or tendon.tendon_stiffness
+    strains = model.tendon_strain_at_one_norm_force
+    differing: dict[str, list[str]] = {}
+    for m in muscles:
+        if m.tendon_stiffness is not None or m.name not in strains:
+            continue  # its own kT (overrides, tendon_stiffness_from_model), or none said
+        if abs(tendon.stiffness_for_strain(strains[m.name]) - default_kT) > 0.02 * default_kT:
+            strain = strains[m.name]
+            key = f"{strain:g} (kT {tendon.stiffness_for_strain(strain):.3g})"
+            differing.setdefault(key, []).append(m.name)
+    if differing:
+        warnings.warn(
+            f"model file {str(config.model)!r} gives tendon strains at maximum isometric force "
+            f"of {_grouped(differing)}, but every tendon is solved with kT = {default_kT:g} "
+            f"(curve set '{settings.curve_set}'"
+            + (", settings.tendon_stiffness" if settings.tendon_stiffness else "")
+            + "): set tendon_stiffness_from_model = true in the configuration to use the "
+            "model's, or give kT per muscle in [overrides]",
+            stacklevel=3,
+        )
+    used = (settings.activation_time_constant_s, settings.deactivation_time_constant_s)
+    constants = model.activation_time_constants_s
+    other: dict[str, list[str]] = {}
+    for m in muscles:
+        pair = constants.get(m.name)
+        if pair is not None and not all(abs(a - b) < 1e-9 for a, b in zip(pair, used, strict=True)):
+            other.setdefault(f"{pair[0] * 1e3:g} / {pair[1] * 1e3:g} ms", []).append(m.name)
+    if other:
+        warnings.warn(
+            f"model file {str(config.model)!r} gives activation / deactivation time constants "
+            f"of {_grouped(other)}; the solve uses {used[0] * 1e3:g} / {used[1] * 1e3:g} ms for "
+            "every muscle (settings.activation_time_constant_s and deactivation_time_constant_s;"
+            " one pair for all muscles)",
+            stacklevel=3,
+        )
 
 
 def _check_every_coordinate_crossed(

@@ -167,6 +167,16 @@ class TrialConfig(BaseModel):
     muscles: list[str] | None = Field(
         None, description="muscles to use; None: every muscle spanning a chosen coordinate"
     )
+    tendon_stiffness_from_model: bool = Field(
+        False,
+        description="give each muscle the kT of the model's own tendon strain at maximum "
+        "isometric force (DeGrooteFregly2016 tendon_strain_at_one_norm_force, Millard "
+        "strain_at_one_norm_force, Thelen FmaxTendonStrain) for the chosen curve set; False: "
+        "every tendon the curve set's kT (the paper's 35) or settings.tendon_stiffness, with a "
+        "note naming the muscles whose model says otherwise. overrides.<muscle>.tendon_stiffness "
+        "still wins; settings.tendon_stiffness then applies to the muscles without a strain in "
+        "the model",
+    )
     moment_arm_threshold_m: float = Field(
         DEFAULT_MOMENT_ARM_THRESHOLD_M,
         gt=0,

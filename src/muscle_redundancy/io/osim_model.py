@@ -140,6 +140,9 @@ class OsimModel:
     tendon_strain_at_one_norm_force: muscle name -> tendon strain at isometric force where the
         file gives it (DeGrooteFregly2016Muscle ``tendon_strain_at_one_norm_force``, Millard
         ``TendonForceLengthCurve/strain_at_one_norm_force``, Thelen ``FmaxTendonStrain``).
+    activation_time_constants_s: muscle name -> (activation, deactivation) time constants in
+        seconds where the file gives both (``activation_time_constant``,
+        ``deactivation_time_constant``).
     coordinates: coordinate name -> :class:`CoordinateInfo`, in file order.
     disabled_muscles: muscles skipped because disabled (isDisabled / appliesForce=false).
     other_forces: name -> type of the ForceSet objects that are not muscles.
@@ -156,6 +159,7 @@ class OsimModel:
     muscle_types: dict[str, str]
     tendon_strain_at_one_norm_force: dict[str, float]
     coordinates: dict[str, CoordinateInfo]
+    activation_time_constants_s: dict[str, tuple[float, float]] = field(default_factory=dict)
     disabled_muscles: tuple[str, ...] = ()
     other_forces: dict[str, str] = field(default_factory=dict)
     defaulted_properties: dict[str, tuple[str, ...]] = field(default_factory=dict)
@@ -213,6 +217,9 @@ def _parse(path: Path) -> ET.Element:
 def _muscle_is_disabled(elem: ET.Element) -> bool:
     disabled = _bool(elem.findtext("isDisabled")) is True
     return disabled or _bool(elem.findtext("appliesForce")) is False
+
+
+_TIME_CONSTANTS = ("activation_time_constant", "deactivation_time_constant")
 
 
 def _tendon_strain(elem: ET.Element, kind: str) -> float | None:
@@ -423,6 +430,7 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
     muscles: list[Muscle] = []
     types: dict[str, str] = {}
     strains: dict[str, float] = {}
+    time_constants: dict[str, tuple[float, float]] = {}
     disabled: list[str] = []
     others: dict[str, str] = {}
     unknown: dict[str, list[str]] = {}
@@ -447,6 +455,9 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
         strain = _tendon_strain(elem, elem.tag)
         if strain is not None:
             strains[name] = strain
+        constants = [_floats(elem.findtext(p)) for p in _TIME_CONSTANTS]
+        if all(c and len(c) == 1 and c[0] > 0 for c in constants):
+            time_constants[name] = (constants[0][0], constants[1][0])
         if used_defaults:
             defaulted[name] = used_defaults
     for kind, names in unknown.items():
@@ -469,6 +480,7 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
         muscles=muscles,
         muscle_types=types,
         tendon_strain_at_one_norm_force=strains,
+        activation_time_constants_s=time_constants,
         coordinates=_read_coordinates(root),
         other_constraints=_other_constraints(root),
         disabled_muscles=tuple(disabled),

@@ -76,11 +76,27 @@ class TendonForceLength:
         return self.c2 + m.log(argument) / kT
 
     def stiffness_for_strain(self, strain_at_one_normalized_force: float) -> float:
-        """kT such that ft(1 + strain) = 1 (OpenSim's tendon_strain_at_one_norm_force);
-        exact for an unshifted curve."""
-        return math.log((1.0 + self.c3) / self.c1) / (
-            1.0 + strain_at_one_normalized_force - self.c2
-        )
+        """kT such that ft(1 + strain) = 1 (OpenSim's tendon_strain_at_one_norm_force).
+
+        Closed form for an unshifted curve, kT = ln((1 + c3)/c1) / (1 + strain - c2); with a
+        shift (the paper's curves), ft(1 + strain; kT) increases with kT and the root is found
+        by bisection on log kT (to 1e-12 relative).
+        """
+        strain = float(strain_at_one_normalized_force)
+        if not strain > self.c2 - 1.0:
+            raise ValueError(f"tendon strain {strain!r} must exceed {self.c2 - 1.0:g}")
+        if self.shift_reference_stiffness is None:
+            return math.log((1.0 + self.c3) / self.c1) / (1.0 + strain - self.c2)
+        low, high = math.log(1e-2), math.log(1e5)
+        for _ in range(200):
+            middle = 0.5 * (low + high)
+            if float(self(1.0 + strain, math.exp(middle))) < 1.0:
+                low = middle
+            else:
+                high = middle
+            if high - low < 1e-12:
+                break
+        return math.exp(0.5 * (low + high))
 
 
 @dataclass(frozen=True)
