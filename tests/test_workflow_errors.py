@@ -797,6 +797,28 @@ def test_activation_that_only_cancels_a_negative_passive_force_is_noted():
     assert "pulling (" not in notes[0] and "long (" not in notes[0]
     assert "curve_set = 'opensim'" in notes[0]
     assert cancelled_passive_force_notes(solution, Settings(curve_set="opensim")) == []
+    # the peak-activation tables mark the muscle, with the reason under the table
+    from rich.console import Console
+
+    from muscle_redundancy.cli import _peak_table
+    from muscle_redundancy.workflow import cancelled_passive_force_muscles
+
+    found = cancelled_passive_force_muscles(solution, Settings())
+    cancelling = {m: a for a, m, *_ in found}
+    assert list(cancelling) == ["short"]
+
+    def rendered(peaks, cancelling):
+        console = Console(record=True, width=120)
+        console.print(_peak_table("peak activations", peaks, cancelling))
+        return " ".join(console.export_text().split())
+
+    peaks = solution.activations.max()
+    text = rendered(peaks, cancelling)
+    assert "short *" in text and "pulling *" not in text and "cancels a negative passive" in text
+    assert "*" not in rendered(peaks, {})
+    # a muscle whose peak comes while its tendon pulls is not marked (gait2392's med_gas_r:
+    # 0.26 at a slack tendon, 0.91 at push-off)
+    assert "*" not in rendered(peaks, {"short": peaks["short"] - 0.3})
     ignored = Settings(curve_set="paper", ignore_passive_fiber_force=True)
     assert cancelled_passive_force_notes(solution, ignored) == []
 

@@ -391,13 +391,36 @@ def solve_command(
         f"largest reserve torque {s.max_reserve_torque_Nm:.3f} N m, largest moment "
         f"error {s.max_moment_error_Nm:.2e} N m"
     )
-    table = Table(title="peak activations (top 10)")
+    peaks = s.activations.max().sort_values(ascending=False).head(10)
+    cancelling = s.info.get("passive_force_cancelling_muscles")
+    console.print(_peak_table("peak activations (top 10)", peaks, cancelling))
+    console.print(f"results written to [bold]{escape(str(folder))}[/bold]")
+
+
+def _peak_table(title: str, peaks, cancelling):
+    """Peak activations; a peak reached at a slack tendon, where the activation only cancels
+    a negative passive force (``cancelling``: muscle -> its largest such activation, see
+    ``workflow.cancelled_passive_force_muscles``), is marked, with the reason under the
+    table."""
+    from rich.console import Group
+    from rich.text import Text
+
+    cancelling = cancelling or {}
+    marked = {m for m, value in peaks.items() if cancelling.get(m, -1.0) >= value - 1e-3}
+    table = Table(title=title)
     table.add_column("muscle")
     table.add_column("peak activation", justify="right")
-    for muscle, value in s.activations.max().sort_values(ascending=False).head(10).items():
-        table.add_row(muscle, f"{value:.3f}")
-    console.print(table)
-    console.print(f"results written to [bold]{escape(str(folder))}[/bold]")
+    for muscle, value in peaks.items():
+        table.add_row(escape(muscle) + (" *" if muscle in marked else ""), f"{value:.3f}")
+    if not marked:
+        return table
+    return Group(
+        table,
+        Text(
+            "* a peak at a slack tendon, where the activation only cancels a negative passive "
+            "fiber force (see the note above): it moves no joint"
+        ),
+    )
 
 
 @app.command("inspect")
@@ -501,12 +524,8 @@ def _inspect_results(loaded, all_rows: bool) -> None:
         show_note(note)
     peaks = loaded.tables["activations"].max().sort_values(ascending=False)
     shown = peaks if all_rows else peaks.head(10)
-    table = Table(title="peak activations" + ("" if all_rows else " (top 10)"))
-    table.add_column("muscle")
-    table.add_column("peak activation", justify="right")
-    for muscle, value in shown.items():
-        table.add_row(muscle, f"{value:.3f}")
-    console.print(table)
+    title = "peak activations" + ("" if all_rows else " (top 10)")
+    console.print(_peak_table(title, shown, summary.get("passive_force_cancelling_muscles")))
     if len(shown) < len(peaks):
         console.print(f"... {len(peaks) - len(shown)} more (use --all)")
 

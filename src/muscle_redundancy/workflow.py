@@ -773,12 +773,13 @@ IDLE_TENDON_FORCE = 0.005
 NEGATIVE_PASSIVE_FORCE = 0.005
 
 
-def cancelled_passive_force_notes(solution, settings) -> list[str]:
-    """A note on muscles that are active while their tendon carries (almost) no force,
-    because their activation cancels a negative passive fiber force: the paper's passive
-    force-length curve is negative below the optimal fiber length (down to -0.019 FM0), so a
-    short fiber with a slack tendon (F~T >= 0) must be activated to hold it. Such activation
-    moves no joint. Empty if there are none."""
+def cancelled_passive_force_muscles(solution, settings) -> list[tuple]:
+    """The muscles active while their tendon carries (almost) no force, because their
+    activation cancels a negative passive fiber force: the paper's passive force-length curve
+    is negative below the optimal fiber length (down to -0.019 FM0), so a short fiber with a
+    slack tendon (F~T >= 0) must be activated to hold it. Such activation moves no joint.
+    (peak such activation, muscle, its fiber length (normalized), first and last time in s),
+    largest first; empty if there are none."""
     from .transcription.nlp import curves_for
 
     fiber = solution.fiber_lengths_normalized
@@ -800,9 +801,17 @@ def cancelled_passive_force_notes(solution, settings) -> list[str]:
             times = solution.activations.index.to_numpy()[idle]
             worst = int(np.argmax(np.where(idle, activation, -np.inf)))
             found.append((activation[worst], muscle, lengths[worst], times[0], times[-1]))
+    found.sort(reverse=True)
+    return found
+
+
+def cancelled_passive_force_notes(solution, settings, found=None) -> list[str]:
+    """A note on the muscles of ``cancelled_passive_force_muscles`` (given as ``found``, or
+    found here); empty if there are none."""
+    if found is None:
+        found = cancelled_passive_force_muscles(solution, settings)
     if not found:
         return []
-    found.sort(reverse=True)
     listed = ", ".join(
         f"{muscle} (up to {a:.2f}, fiber {length:.2f} optimal lengths, within {t0:.3g}-{t1:.3g} s)"
         for a, muscle, length, t0, t1 in found
@@ -928,9 +937,14 @@ def solve_config(
             solution = solve(trial, config.settings, raise_on_failure=False)
         except InfeasibleBoundsError as error:  # found at the mesh's nodes only
             raise TrialInputError(f"{config.trial_name}: {error}") from None
+    cancelling = cancelled_passive_force_muscles(solution, config.settings)
     solution.info.update(
         {
-            "solution_notes": cancelled_passive_force_notes(solution, config.settings),
+            "solution_notes": cancelled_passive_force_notes(solution, config.settings, cancelling),
+            # muscle -> its largest activation at a slack tendon (the report marks peaks)
+            "passive_force_cancelling_muscles": {
+                muscle: float(activation) for activation, muscle, *_ in cancelling
+            },
             "selected_muscles": trial.metadata.get("selected_muscles"),
             "input_notes": trial.metadata.get("notes", []),
             "geometry_source": trial.metadata.get("geometry_source"),
