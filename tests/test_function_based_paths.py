@@ -529,3 +529,63 @@ def test_rounded_time_stamps_at_1_khz_still_meet(shared_dir, tmp_path):
         warnings.simplefilter("ignore")
         trial = load_trial(config.with_changes({"moments": str(rounded)}))
     assert trial.window_s[1] == pytest.approx(0.8) and trial.time_s[-1] == pytest.approx(0.8)
+
+
+def _without_column(source: Path, target: Path, column: str) -> Path:
+    """A copy of a tab-separated .sto/.mot without one column."""
+    header, _, body = source.read_text().partition("endheader\n")
+    lines = body.splitlines()
+    j = lines[0].split("\t").index(column)
+    kept = ["\t".join(v for i, v in enumerate(line.split("\t")) if i != j) for line in lines]
+    header = re.sub(r"nColumns=(\d+)", lambda m: f"nColumns={int(m.group(1)) - 1}", header)
+    target.write_text(header + "endheader\n" + "\n".join(kept) + "\n")
+    return target
+
+
+def test_a_free_coordinate_missing_from_the_motion_is_noted(shared_dir, tmp_path):
+    """The 3D walk's motion has no mtp columns, which no path uses: no note. Without the
+    hip rotation column, the knee muscles whose paths take it (the hamstrings) are named:
+    they are posed at its default value."""
+    def notes_of(config):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return load_trial(config).metadata["notes"]
+
+    def missing_notes(notes):
+        return [n for n in notes if "has no column for the model's free" in n]
+
+    assert missing_notes(notes_of(_walk3d_config(shared_dir, tmp_path))) == []
+    d = shared_dir / "data" / "rajagopal_walking_3d"
+    trimmed = _without_column(
+        d / "coordinates_assembled.sto", tmp_path / "no_hip_rotation.sto", "hip_rotation_r"
+    )
+    config = _walk3d_config(shared_dir, tmp_path).model_copy(update={"motion": trimmed})
+    found = missing_notes(notes_of(config))
+    assert len(found) == 1
+    assert "hip_rotation_r (default 0 rad, used by " in found[0] and "semimem_r" in found[0]
+    assert "mtp_angle" not in found[0] and "soleus_r" not in found[0]
+
+
+def test_a_free_coordinate_missing_from_the_motion_is_noted_for_opensim_paths(shared_dir, tmp_path):
+    """Without function-based paths the crossing muscles are not known here: the coordinate
+    is named with its default value (checked before OpenSim is asked)."""
+    from muscle_redundancy.io.osim_model import read_osim_model
+    from muscle_redundancy.workflow import _note_coordinates_not_in_the_motion
+
+    d = shared_dir / "data" / "gait10dof18musc_walking"
+    trimmed = _without_column(
+        d / "subject01_walk_IK.mot", tmp_path / "no_ankle.mot", "ankle_angle_r"
+    )
+    config = TrialConfig.from_dict(
+        {"model": str(d / "subject01.osim"), "motion": str(trimmed),
+         "moments": str(d / "subject01_walk_ID.sto"), "coordinates": ["knee_angle_r"]}
+    )
+    model = read_osim_model(d / "subject01.osim")
+    with pytest.warns(UserWarning, match="no column for the model's free coordinate") as caught:
+        _note_coordinates_not_in_the_motion(config, model, read_storage(trimmed), ["gastroc_r"])
+    assert "ankle_angle_r (default 0 rad)" in str(caught[0].message)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _note_coordinates_not_in_the_motion(
+            config, model, read_storage(d / "subject01_walk_IK.mot"), ["gastroc_r"]
+        )

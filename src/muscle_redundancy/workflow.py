@@ -593,6 +593,8 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
             )
     geometry = geometry.select(muscle_names=selected)
     _check_every_coordinate_crossed(geometry, coords, config.moment_arm_threshold_m, where)
+    if config.muscle_analysis is None:
+        _note_coordinates_not_in_the_motion(config, model, motion, selected)
 
     order = config.filter.order
     geometry = filter_geometry(
@@ -715,6 +717,61 @@ def _note_unused_model_parameters(config: TrialConfig, model, muscles: list) -> 
             " one pair for all muscles)",
             stacklevel=3,
         )
+
+
+def _note_coordinates_not_in_the_motion(config: TrialConfig, model, motion, selected) -> None:
+    """A note on the model's free coordinates (unlocked, not following a coupler) that the
+    motion has no column for: OpenSim, and the function-based paths here, hold them at their
+    default values, so a muscle crossing one gets the lengths and moment arms of that pose
+    (an IK file of a trimmed model). With function-based paths, only the coordinates their
+    selected muscles' polynomials use, naming the muscles; otherwise every such coordinate."""
+    from .io.opensim_worker import coordinate_name_of_label
+
+    columns = {coordinate_name_of_label(label) for label in motion.labels}
+    absent = [
+        name
+        for name, info in model.coordinates.items()
+        if not (info.locked or info.has_coupler_constraint)
+        and info.motion_type in ("rotational", "translational")
+        and name not in columns
+    ]
+    if not absent:
+        return
+    crossing: dict[str, list[str]] = {}
+    known_paths = False
+    if config.function_based_paths is not None:
+        from .io.function_based_paths import FunctionBasedPathsError, read_function_based_paths
+
+        try:
+            found = read_function_based_paths(config.function_based_paths)
+        except (FunctionBasedPathsError, OSError):
+            found = None
+        if found is not None and all(m in found.paths for m in selected):
+            known_paths = True
+            for muscle in selected:
+                for name in found.paths[muscle].coordinates:
+                    if name in absent:
+                        crossing.setdefault(name, []).append(muscle)
+    if known_paths and not crossing:
+        return  # the paths of the selected muscles use none of them (the 3D walk's mtp)
+    def default(name):
+        info = model.coordinates[name]
+        unit = "rad" if info.is_angle else "m"
+        return f"{name} (default {info.default_value:g} {unit}"
+    if crossing:
+        listed = "; ".join(
+            f"{default(name)}, used by {', '.join(muscles)})" for name, muscles in crossing.items()
+        )
+        what = "the paths of these muscles take them at that pose"
+    else:
+        listed = "; ".join(default(name) + ")" for name in absent)
+        what = "a selected muscle crossing one gets the lengths and moment arms of that pose"
+    warnings.warn(
+        f"motion file {str(config.motion)!r} has no column for the model's free "
+        f"coordinate(s) {listed}: they are held at their default values, and {what}. Add "
+        "the coordinate(s) to the motion (or lock them in the model, if that pose is meant)",
+        stacklevel=3,
+    )
 
 
 def _check_every_coordinate_crossed(
