@@ -97,8 +97,11 @@ def test_static_optimization_limit(example):
 
 def test_a_failed_solve_says_so(example, tmp_path):
     settings = Settings(formulation="F3", initial_guess="arbitrary", solver={"max_iterations": 3})
-    with pytest.raises(SolverDidNotConverge, match="did not converge.*not a solution"):
+    with pytest.raises(SolverDidNotConverge, match="did not converge.*not a solution") as caught:
         solve(example.trial, settings)
+    # the advice fits the status and the settings (here: the arbitrary guess)
+    assert "iteration limit (3, settings.solver.max_iterations)" in str(caught.value)
+    assert "static-optimization initial guess" in str(caught.value)
     solution = solve(example.trial, settings, raise_on_failure=False)
     assert not solution.converged
     assert "Maximum_Iterations" in solution.status
@@ -106,6 +109,23 @@ def test_a_failed_solve_says_so(example, tmp_path):
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["converged"] is False
     assert "converged=false" in (folder / "activations.sto").read_text()
+
+
+def test_advice_after_a_failed_solve_fits_its_status_and_settings():
+    from types import SimpleNamespace
+
+    from muscle_redundancy.solving.solution import non_convergence_advice
+
+    used = Settings().model_dump(mode="json")  # F3, static-optimization guess
+    infeasible = non_convergence_advice(
+        SimpleNamespace(status="Infeasible_Problem_Detected", settings=used)
+    )
+    assert "reserve_scale_Nm 150.0" in infeasible and "loosen the bounds" in infeasible
+    other = non_convergence_advice(SimpleNamespace(status="Diverging_Iterates", settings=used))
+    assert "F3" not in other and "static-optimization" not in other and "finer mesh" in other
+    f4 = {**used, "formulation": "F4", "initial_guess": "arbitrary"}
+    other = non_convergence_advice(SimpleNamespace(status="Diverging_Iterates", settings=f4))
+    assert "formulation F3" in other and "static-optimization initial guess" in other
 
 
 def test_solution_files(solutions, tmp_path):

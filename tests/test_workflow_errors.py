@@ -545,6 +545,7 @@ def test_cli_exit_1_on_not_converged(tmp_path, g2392):
     )
     assert result.exit_code == 1, result.output
     assert "NOT CONVERGED" in flat(result) and "not a solution" in flat(result)
+    assert "iteration limit (2, --max-iterations): raise it" in flat(result)
     assert (out / "NOT_CONVERGED.txt").is_file()
     assert '"converged": false' in (out / "summary.json").read_text()
 

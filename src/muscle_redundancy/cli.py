@@ -380,6 +380,12 @@ def solve_command(
             "are the solver's last iterate for diagnosis; the results are not a solution.[/red]",
             soft_wrap=True,
         )
+        from .solving.solution import non_convergence_advice
+
+        advice = non_convergence_advice(solution).replace(
+            "settings.solver.max_iterations", "--max-iterations"
+        )
+        console.print(escape(advice), soft_wrap=True)
         raise typer.Exit(1)
     s = solution
     console.print(

@@ -13,6 +13,38 @@ import numpy as np
 import pandas as pd
 
 
+def non_convergence_advice(solution: Solution) -> str:
+    """What to try after a solve that did not converge, from its IPOPT status and the
+    settings it used (field names of ``Settings``)."""
+    settings = solution.settings or {}
+    solver = settings.get("solver") or {}
+    status = solution.status
+    if status == "Maximum_Iterations_Exceeded":
+        return (
+            f"IPOPT stopped at its iteration limit ({solver.get('max_iterations')}, "
+            "settings.solver.max_iterations): raise it, or start from the static-optimization "
+            "initial guess"
+            if settings.get("initial_guess") != "static-optimization"
+            else f"IPOPT stopped at its iteration limit ({solver.get('max_iterations')}, "
+            "settings.solver.max_iterations): raise it"
+        )
+    if status in ("Infeasible_Problem_Detected", "Restoration_Failed"):
+        return (
+            "IPOPT found no point meeting all constraints: the reserves (reserve_scale_Nm "
+            f"{settings.get('reserve_scale_Nm')}, reserve_control_limit "
+            f"{settings.get('reserve_control_limit')}) may be too small for the moments, or the "
+            "bounds (fiber_length_bounds, tendon_force_bounds, activation_lower_bound) too tight "
+            "for these muscles: raise the reserves, loosen the bounds, or add muscles"
+        )
+    tips = []
+    if settings.get("initial_guess") != "static-optimization":
+        tips.append("the static-optimization initial guess")
+    if settings.get("formulation") != "F3":
+        tips.append("formulation F3")
+    tips += ["more iterations (settings.solver.max_iterations)", "a finer mesh"]
+    return "Try " + ", ".join(tips[:-1]) + " or " + tips[-1] + "."
+
+
 class SolverDidNotConverge(RuntimeError):
     """IPOPT stopped without an optimal solution; ``solution`` holds what it had."""
 
@@ -78,8 +110,8 @@ class Solution:
             raise SolverDidNotConverge(
                 f"the solver did not converge for trial {self.trial_name!r} "
                 f"({self.formulation}, {self.transcription}): IPOPT status {self.status!r} after "
-                f"{self.iterations} iterations; this is not a solution. Try the static-"
-                "optimization initial guess, formulation F3, more iterations or a finer mesh.",
+                f"{self.iterations} iterations; this is not a solution. "
+                + non_convergence_advice(self),
                 self,
             )
         return self
