@@ -24,6 +24,7 @@ import functools
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -292,6 +293,14 @@ def _finish_workers(
         if "cannot import opensim" in stderr or "No module named 'opensim'" in stderr:
             raise MuscleAnalysisError(
                 f"opensim is not importable in {python}: {_INSTALL_HINT}.\nworker stderr:\n{stderr}"
+            )
+        lacking = re.search(r"No module named '([^']+)'", stderr)
+        if lacking:  # the worker needs NumPy beside opensim
+            raise MuscleAnalysisError(
+                f"the OpenSim worker's Python {python} has no module {lacking.group(1)!r}, which "
+                f"it needs beside opensim: install it there (`{python} -m pip install "
+                f"{lacking.group(1).split('.')[0]}`), or set MRS_OPENSIM_PYTHON to a Python that "
+                "has opensim and numpy (`pip install opensim` brings numpy)"
             )
         raise MuscleAnalysisError(
             f"muscle analysis of {motion} with model {model} failed "
