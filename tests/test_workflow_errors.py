@@ -945,3 +945,17 @@ def test_the_models_tendon_strains_and_time_constants_are_noted_or_used(tmp_path
     assert by_name.pop("soleus_r") == 20
     assert by_name and all(k == pytest.approx(expected) for k in by_name.values())
     assert not any("tendon strains" in n for n in used.metadata["notes"])
+
+
+def test_cli_version_and_the_help_of_flags_and_the_window():
+    """mrs --version; a flag takes no value, so its help shows none (not '<bool>', which
+    made users type '--overwrite true'); --window takes two numbers, START END."""
+    from muscle_redundancy import __version__
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and f"muscle-redundancy {__version__}" in result.output
+    result = runner.invoke(app, ["solve", "--help"], terminal_width=200)
+    assert result.exit_code == 0, result.output
+    rows = {line.split()[1]: line for line in result.output.splitlines() if "│ --" in line}
+    assert "<bool>" not in rows["--overwrite"] and "<bool>" not in rows["--report"]
+    assert "START END" in rows["--window"] and "float,float" not in rows["--window"]

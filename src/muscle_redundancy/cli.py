@@ -24,8 +24,25 @@ app = typer.Typer(
 console = Console()
 
 
+def _print_version(asked: bool) -> None:
+    if asked:
+        from . import __version__
+
+        console.print(f"muscle-redundancy {__version__}")
+        raise typer.Exit(0)
+
+
 @app.callback()
-def _main() -> None:
+def _main(
+    version: bool = typer.Option(
+        False,
+        "--version",
+        metavar="",
+        is_eager=True,
+        callback=_print_version,
+        help="print the version and exit",
+    ),
+) -> None:
     """Muscle redundancy solver."""
 
 
@@ -37,7 +54,9 @@ def demo(
     initial_guess: str = typer.Option(
         "static-optimization", help="static-optimization or arbitrary"
     ),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing output folder"),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", metavar="", help="replace an existing output folder"
+    ),
 ) -> None:
     """Solve the built-in synthetic walking example (3 DOFs, 9 muscles) with a known answer."""
     from .examples.demo import run_demo
@@ -216,7 +235,9 @@ def solve_command(
     output: Path | None = typer.Option(
         None, "--output", "-o", help="results folder (default: 'output' in the config)"
     ),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing output folder"),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", metavar="", help="replace an existing output folder"
+    ),
     formulation: str | None = typer.Option(None, help="F1, F2, F3, F4 or rigid"),
     transcription: str | None = typer.Option(None, help="radau or trapezoidal"),
     radau_degree: int | None = typer.Option(None, help="collocation points per interval"),
@@ -231,7 +252,10 @@ def solve_command(
     max_iterations: int | None = typer.Option(None, help="IPOPT iteration limit"),
     tolerance: float | None = typer.Option(None, help="IPOPT tolerance"),
     window: tuple[float, float] | None = typer.Option(
-        None, "--window", help="START END of the cycle (s)"
+        None,
+        "--window",
+        metavar="START END",
+        help="the cycle's start and end (s), e.g. --window 0.6 1.9",
     ),
     coordinates: list[str] | None = typer.Option(
         None, "--coordinate", "-c", help="a coordinate (repeat, or comma-separate)"
@@ -250,14 +274,19 @@ def solve_command(
     ),
     filter_hz: float | None = typer.Option(None, help="low-pass cutoff of every signal (Hz)"),
     filter_order: int | None = typer.Option(None, help="Butterworth order"),
-    no_filter: bool = typer.Option(False, "--no-filter", help="do not filter the inputs"),
+    no_filter: bool = typer.Option(
+        False, "--no-filter", metavar="", help="do not filter the inputs"
+    ),
     name: str | None = typer.Option(None, help="trial name for the results"),
     report: bool = typer.Option(
-        False, "--report", help="also write report.pdf and report_png/ into the results folder"
+        False,
+        "--report",
+        metavar="",
+        help="also write report.pdf and report_png/ into the results folder",
     ),
     static_optimization: bool = typer.Option(
         False,
-        "--static-optimization",
+        "--static-optimization", metavar="",
         help="solve rigid-tendon static optimization instead (every sample of the window)",
     ),
     set_: list[str] | None = typer.Option(
@@ -435,7 +464,7 @@ def inspect_command(
         ...,
         help="an .osim model, a .sto/.mot table, a FunctionBasedPathSet .xml or a results folder",
     ),
-    all_rows: bool = typer.Option(False, "--all", help="list every muscle/column/path"),
+    all_rows: bool = typer.Option(False, "--all", metavar="", help="list every muscle/column/path"),
 ) -> None:
     """Summarize an .osim model (muscles, types, coordinates), a .sto/.mot table, a
     FunctionBasedPathSet .xml (its paths, and whether OpenSim is needed to evaluate them) or a
@@ -668,7 +697,7 @@ def batch_cli(
     scheduler: str | None = typer.Option(
         None, "--scheduler", help="address of an existing Dask scheduler (tcp://host:8786)"
     ),
-    force: bool = typer.Option(False, "--force", help="solve every trial again"),
+    force: bool = typer.Option(False, "--force", metavar="", help="solve every trial again"),
     output_root: Path | None = typer.Option(
         None, "--output-root", help="folder for the results (default: the manifest's)"
     ),
@@ -710,9 +739,11 @@ def report_cli(
         "-o",
         help="the PDF (default RESULTS/report.pdf); the PNGs go to <its stem>_png/ beside it",
     ),
-    percent: bool = typer.Option(False, "--percent", help="time axis in % of the trial"),
+    percent: bool = typer.Option(
+        False, "--percent", metavar="", help="time axis in % of the trial"
+    ),
     overwrite: bool = typer.Option(
-        False, "--overwrite", help="replace an existing PDF named with --output"
+        False, "--overwrite", metavar="", help="replace an existing PDF named with --output"
     ),
 ) -> None:
     """Figures of a solution: activations, tendon forces, reserves, moments, fiber lengths."""
