@@ -25,7 +25,7 @@ from muscle_redundancy.io.preprocessing import (
     lowpass,
     select_spanning_muscles,
 )
-from muscle_redundancy.io.storage import read_storage, write_storage
+from muscle_redundancy.io.storage import StorageError, read_storage, write_storage
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 from muscle_redundancy.problem.muscles import Muscle
 from muscle_redundancy.workflow import TrialInputError, load_trial, solve_config
@@ -959,3 +959,17 @@ def test_cli_version_and_the_help_of_flags_and_the_window():
     rows = {line.split()[1]: line for line in result.output.splitlines() if "│ --" in line}
     assert "<bool>" not in rows["--overwrite"] and "<bool>" not in rows["--report"]
     assert "START END" in rows["--window"] and "float,float" not in rows["--window"]
+
+
+def test_inspect_shows_a_table_with_repeated_time_stamps(tmp_path):
+    """mrs solve refuses repeated time stamps (naming the line); mrs inspect still shows the
+    table, saying which rows repeat and that the solve will refuse them."""
+    repeated = tmp_path / "repeated.sto"
+    repeated.write_text("repeated\ninDegrees=yes\nendheader\ntime\tknee\n0\t1\n0.1\t2\n"
+                        "0.1\t2.5\n0.2\t3\n")
+    result = runner.invoke(app, ["inspect", str(repeated)])
+    assert result.exit_code == 0, result.output
+    assert "3 rows" in flat(result) and "line 7" in flat(result)
+    assert "mrs solve refuses such a file" in flat(result)
+    with pytest.raises(StorageError, match="remove the repeated rows|Remove the repeated rows"):
+        read_storage(repeated)

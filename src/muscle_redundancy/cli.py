@@ -504,11 +504,17 @@ def inspect_command(
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                table = read_storage(file)
+                # shown despite repeated time stamps (said in a note; mrs solve refuses them)
+                table = read_storage(file, drop_duplicate_times=True)
         except StorageError as error:
             raise _fail(str(error)) from None
         for warning in caught:  # a quirk of the file, said as a note (not Python's warning)
-            show_note(warning.message)
+            message = str(warning.message)
+            if "repeating the previous time stamp" in message:
+                message = message.rstrip(".") + (
+                    "; mrs solve refuses such a file: remove the repeated rows first"
+                )
+            show_note(message)
         _inspect_table(table, all_rows)
     elif suffix == ".xml":
         from .io.function_based_paths import FunctionBasedPathsError, read_function_based_paths
