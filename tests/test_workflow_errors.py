@@ -230,8 +230,18 @@ def test_window_outside_the_data_states_both_ranges(tmp_path, g2392):
     with pytest.raises(TrialInputError) as error:
         load_trial(cfg)
     text = str(error.value)
-    assert "0.3-2.2 s" in text and "0.516667-1.95 s" in text
+    # 'a to b s': '-5e-07-2.5 s' read badly for a time range starting before 0
+    assert "0.3 to 2.2 s" in text and "0.516667 to 1.95 s" in text
     assert "muscle_analysis" in text and "Walking_ID.sto" in text
+
+
+def test_a_reversed_window_names_the_window_not_an_empty_field(tmp_path, g2392):
+    path = small_toml(tmp_path, g2392)
+    result = runner.invoke(app, ["solve", str(path), "--window", "1.5", "1.0", "-o",
+                                 str(tmp_path / "out")])
+    assert result.exit_code == 2, result.output
+    assert "window_s [1.5, 1.0]: the start must be before the end" in flat(result)
+    assert "field ''" not in result.output and "Value error" not in result.output
 
 
 def test_time_stamps_rounded_by_opensim_still_meet(tmp_path, g2392):

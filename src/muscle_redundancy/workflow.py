@@ -373,9 +373,10 @@ def _window(
         problems.append("does not overlap the data")
     if problems:
         raise TrialInputError(
-            f"window_s {config.window_s[0]:g}-{config.window_s[1]:g} s {' and '.join(problems)}: "
-            f"the inputs cover {t0:g}-{t1:g} s ({ranges}). Choose a window inside "
-            f"{t0:g}-{t1:g} s (edges within half a sample, {0.5 * dt:.4g} s, are clipped)."
+            f"window_s {config.window_s[0]:g} to {config.window_s[1]:g} s "
+            f"{' and '.join(problems)}: "
+            f"the inputs cover {t0:g} to {t1:g} s ({ranges}). Choose a window inside "
+            f"{t0:g} to {t1:g} s (edges within half a sample, {0.5 * dt:.4g} s, are clipped)."
         )
     for note in notes:
         warnings.warn(note, stacklevel=3)
@@ -608,8 +609,8 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     tol = max(1e-5, 1e-2 * step)
     inside = (g_time >= m_time[0] - tol) & (g_time <= m_time[-1] + tol)
     ranges = (
-        f"muscle geometry from {where}: {g_time[0]:g}-{g_time[-1]:g} s; moments in "
-        f"{str(config.moments)!r}: {m_time[0]:g}-{m_time[-1]:g} s"
+        f"muscle geometry from {where}: {g_time[0]:g} to {g_time[-1]:g} s; moments in "
+        f"{str(config.moments)!r}: {m_time[0]:g} to {m_time[-1]:g} s"
     )
     if inside.sum() < 4:
         raise TrialInputError(

@@ -400,5 +400,8 @@ def format_validation_error(
             if item.get("type") in ("missing",) or isinstance(value, dict)
             else (f" (got {value!r})")
         )
-        lines.append(f"  field {loc!r}: {message}{shown}")
+        if message.startswith("Value error, "):
+            message = message[len("Value error, ") :]
+        # a check of the whole configuration names its fields in its message
+        lines.append(f"  field {loc!r}: {message}{shown}" if loc else f"  {message}")
     return f"{where} is invalid:\n" + "\n".join(lines)

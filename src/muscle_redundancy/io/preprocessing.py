@@ -113,8 +113,8 @@ def resample(
     tol = 1e-6
     if new.size and (new[0] < time[0] - tol or new[-1] > time[-1] + tol):
         raise TrialInputError(
-            f"cannot resample the {what} onto {new[0]:g}-{new[-1]:g} s: its data cover only "
-            f"{time[0]:g}-{time[-1]:g} s"
+            f"cannot resample the {what} onto {new[0]:g} to {new[-1]:g} s: its data cover only "
+            f"{time[0]:g} to {time[-1]:g} s"
         )
     from scipy.interpolate import CubicSpline  # imported when used (0.4 s)
 

@@ -72,8 +72,8 @@ class Trial:
             start, end = self.window_s
             if not (time[0] - 1e-9 <= start < end <= time[-1] + 1e-9):
                 raise ValueError(
-                    f"trial {self.name!r}: window {start:g}-{end:g} s lies outside the data "
-                    f"({time[0]:g}-{time[-1]:g} s); choose a window inside the data"
+                    f"trial {self.name!r}: window {start:g} to {end:g} s lies outside the data "
+                    f"({time[0]:g} to {time[-1]:g} s); choose a window inside the data"
                 )
 
     @property
