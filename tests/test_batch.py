@@ -713,3 +713,33 @@ def test_an_output_root_of_another_manifest_is_refused(fake_trial, tmp_path):
     assert again.n_skipped == 1
     written = json.loads((first.output_root / "batch_summary.json").read_text())
     assert written["manifest"] == str(manifest)
+
+
+def test_a_resumed_batch_writes_the_reports_its_earlier_run_did_not(fake_trial, monkeypatch):
+    """Solved earlier with --no-report, then run again with reports: the trial is not solved
+    again, its report is made from its results (and only where there is none)."""
+    import muscle_redundancy.report as report_module
+
+    manifest, trial = fake_trial
+    _fake_results(trial.output, trial.config)
+    made = []
+
+    def fake_report(folder, *args, **kwargs):
+        made.append(Path(folder))
+        (Path(folder) / "report.pdf").write_bytes(b"%PDF")
+
+    monkeypatch.setattr(report_module, "report_command", fake_report)
+    summary = solve_many(manifest, scheduler="tcp://127.0.0.1:9", progress=False, report=True)
+    assert made == [trial.output] and summary.n_skipped == 1 and summary.n_converged == 0
+    assert summary.row("a")["note"] == "complete results found; its report written now"
+    again = solve_many(manifest, scheduler="tcp://127.0.0.1:9", progress=False, report=True)
+    assert made == [trial.output] and again.row("a")["note"] == "complete results found"
+
+    def broken_report(folder, *args, **kwargs):
+        raise ValueError("no tables")
+
+    (trial.output / "report.pdf").unlink()
+    monkeypatch.setattr(report_module, "report_command", broken_report)
+    third = solve_many(manifest, scheduler="tcp://127.0.0.1:9", progress=False, report=True)
+    assert third.exit_code == 0
+    assert third.row("a")["note"].endswith("report not written: ValueError: no tables")

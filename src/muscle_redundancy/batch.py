@@ -801,10 +801,12 @@ class BatchSummary:
 
     @property
     def n_converged(self) -> int:
+        """Trials solved and converged in this run (not the skipped ones: ``n_skipped``)."""
         return self._count("converged")
 
     @property
     def n_skipped(self) -> int:
+        """Trials whose complete, converged results from an earlier run were kept."""
         return self._count("skipped")
 
     @property
@@ -918,6 +920,19 @@ class BatchSummary:
             console.print(
                 f"summary written to {escape(str(self.csv_path))} and {escape(self.json_path.name)}"
             )
+
+
+def _report_for_earlier_results(folder: Path, reason: str) -> str:
+    """Write the report of a complete results folder that has none; the row's note."""
+    try:
+        from .report import report_command
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            report_command(folder)
+    except Exception as error:  # a figure problem must not fail the batch
+        return f"{reason}; report not written: {type(error).__name__}: {error}"
+    return f"{reason}; its report written now"
 
 
 def _skipped_row(trial: BatchTrial, note: str) -> dict:
@@ -1064,6 +1079,9 @@ def solve_many(
         done, reason = check_results(trial.output, trial.config)
         if done and not force:
             rows[trial.name] = _skipped_row(trial, reason)
+            if report and not (trial.output / "report.pdf").is_file():
+                # solved earlier without a report (--no-report): made now from its results
+                rows[trial.name]["note"] = _report_for_earlier_results(trial.output, reason)
         else:
             todo.append(trial)
             if trial.output.exists():
