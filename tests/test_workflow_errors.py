@@ -983,3 +983,10 @@ def test_inspect_shows_a_table_with_repeated_time_stamps(tmp_path):
     assert "mrs solve refuses such a file" in flat(result)
     with pytest.raises(StorageError, match="remove the repeated rows|Remove the repeated rows"):
         read_storage(repeated)
+
+
+def test_a_comma_separated_table_is_said_to_be(tmp_path):
+    table = tmp_path / "commas.sto"
+    table.write_text("commas\nendheader\ntime,knee\n0,1\n0.1,2\n")
+    with pytest.raises(StorageError, match="separated by commas.*by tabs"):
+        read_storage(table)

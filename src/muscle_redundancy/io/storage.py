@@ -292,6 +292,11 @@ def read_storage(
     if not labels_all or labels_all[0].lower() != "time":
         elsewhere = [s for s in labels_all if s.lower() == "time"]
         hint = " ('time' is there, but not as the first column; move it first)" if elsewhere else ""
+        if "," in label_line and label_line.split(",")[0].strip().lower() == "time":
+            hint = (
+                " (the line is separated by commas: .sto and .mot files separate their columns "
+                "by tabs; export the file from OpenSim or replace the commas by tabs)"
+            )
         raise StorageError(
             f"{where}: the first column of the label line (line {label_i + 1}) must be 'time', "
             f"got {labels_all[:3]}...{hint}. The file needs a time column first."
