@@ -128,8 +128,10 @@ def test_load_results_errors_name_the_folder(tmp_path, solved_folders):
     assert "notes.txt" in str(info.value)
     with pytest.raises(ResultsError, match="load_reference"):
         load_results(solved_folders["compliant"] / "activations.sto")
-    with pytest.raises(ResultsError, match="load_results"):
+    with pytest.raises(ResultsError, match="load_results") as info:
         load_reference(solved_folders["compliant"] / "reserve_torques_Nm.sto")
+    # what to compare with, in words that hold for the command too (--compare)
+    assert "a results folder, a MocoInverse solution or a Static Optimization" in str(info.value)
     with pytest.raises(ResultsError, match="is a folder"):
         load_reference(solved_folders["compliant"])
     broken = tmp_path / "broken"

@@ -321,7 +321,9 @@ def load_reference(
             raise ResultsError(
                 f"{str(path)!r} has no muscle activation columns: each of "
                 f"{list(frame.columns)[:10]} is a residual, reserve or torque actuator or has "
-                f"values outside [0, 1]; pass muscles=[...] to choose them.{inside}"
+                f"values outside [0, 1]. Compare with a results folder, a MocoInverse solution or "
+                "a Static Optimization activation file (from Python, muscles=[...] chooses "
+                f"columns).{inside}"
             )
         tables["activations"] = frame[names]
         trial = path.stem.removesuffix("_activation").removesuffix("_StaticOptimization")
