@@ -68,6 +68,12 @@ def test_stiffness_for_strain():
     assert PAPER.tendon.stiffness_for_strain(0.033) > 35 > PAPER.tendon.stiffness_for_strain(0.1)
     with pytest.raises(ValueError, match="strain"):
         PAPER.tendon.stiffness_for_strain(-0.01)
+    # the shifted curve's ft(1) is below 1 for every kT: no kT for a strain of 0 or less
+    for strain in (0.0, -0.004):
+        with pytest.raises(ValueError, match="must be positive"):
+            PAPER.tendon.stiffness_for_strain(strain)
+    with pytest.raises(ValueError, match="no kT"):
+        PAPER.tendon.stiffness_for_strain(1e-300)  # 1 + strain == 1 in floating point
     assert curve.tendon_stiffness > OPENSIM.tendon.tendon_stiffness
 
 

@@ -83,11 +83,18 @@ class TendonForceLength:
         by bisection on log kT (to 1e-12 relative).
         """
         strain = float(strain_at_one_normalized_force)
-        if not strain > self.c2 - 1.0:
-            raise ValueError(f"tendon strain {strain!r} must exceed {self.c2 - 1.0:g}")
         if self.shift_reference_stiffness is None:
+            if not strain > self.c2 - 1.0:
+                raise ValueError(f"tendon strain {strain!r} must exceed {self.c2 - 1.0:g}")
             return math.log((1.0 + self.c3) / self.c1) / (1.0 + strain - self.c2)
+        # shifted: ft(1) is the same for every kT (below 1), so only a positive strain has one
+        if not strain > 0.0:
+            raise ValueError(f"tendon strain {strain!r} must be positive")
         low, high = math.log(1e-2), math.log(1e5)
+        if not float(self(1.0 + strain, math.exp(low))) < 1.0 <= float(
+            self(1.0 + strain, math.exp(high))
+        ):
+            raise ValueError(f"tendon strain {strain!r} gives no kT in [0.01, 1e5]")
         for _ in range(200):
             middle = 0.5 * (low + high)
             if float(self(1.0 + strain, math.exp(middle))) < 1.0:
