@@ -126,6 +126,9 @@ def test_advice_after_a_failed_solve_fits_its_status_and_settings():
     f4 = {**used, "formulation": "F4", "initial_guess": "arbitrary"}
     other = non_convergence_advice(SimpleNamespace(status="Diverging_Iterates", settings=f4))
     assert "formulation F3" in other and "static-optimization initial guess" in other
+    so = non_convergence_advice(SimpleNamespace(
+        status="Maximum_Iterations_Exceeded", settings=used, formulation="static-optimization"))
+    assert "raise the reserves" in so and "--max-iterations" not in so and "mesh" not in so
 
 
 def test_solution_files(solutions, tmp_path):

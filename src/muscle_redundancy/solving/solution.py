@@ -19,6 +19,13 @@ def non_convergence_advice(solution: Solution) -> str:
     settings = solution.settings or {}
     solver = settings.get("solver") or {}
     status = solution.status
+    if getattr(solution, "formulation", None) == "static-optimization":
+        return (
+            "The static optimization found no activations meeting the moments at every "
+            f"frame: the reserves (reserve_scale_Nm {settings.get('reserve_scale_Nm')}, "
+            f"reserve_control_limit {settings.get('reserve_control_limit')}) may be too small "
+            "for them, or the muscles too few or too weak: raise the reserves or add muscles"
+        )
     if status == "Maximum_Iterations_Exceeded":
         return (
             f"IPOPT stopped at its iteration limit ({solver.get('max_iterations')}, "
@@ -30,7 +37,8 @@ def non_convergence_advice(solution: Solution) -> str:
         )
     if status in ("Infeasible_Problem_Detected", "Restoration_Failed"):
         return (
-            "IPOPT found no point meeting all constraints: the reserves (reserve_scale_Nm "
+            "IPOPT could not reach a point meeting all constraints: the reserves "
+            "(reserve_scale_Nm "
             f"{settings.get('reserve_scale_Nm')}, reserve_control_limit "
             f"{settings.get('reserve_control_limit')}) may be too small for the moments, or the "
             "bounds (fiber_length_bounds, tendon_force_bounds, activation_lower_bound) too tight "
