@@ -923,16 +923,20 @@ class BatchSummary:
 
 
 def _report_for_earlier_results(folder: Path, reason: str) -> str:
-    """Write the report of a complete results folder that has none; the row's note."""
+    """Write the report of a complete results folder that has none; the row's note (with the
+    report's own notes, as ``run_trial`` keeps them)."""
     try:
         from .report import report_command
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            report_command(folder)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            warnings.simplefilter("ignore", DeprecationWarning)
+            warnings.simplefilter("ignore", PendingDeprecationWarning)
+            figures = report_command(folder)
     except Exception as error:  # a figure problem must not fail the batch
         return f"{reason}; report not written: {type(error).__name__}: {error}"
-    return f"{reason}; its report written now"
+    said = [*getattr(figures, "notes", []), *(str(w.message) for w in caught)]
+    return "; ".join([reason, "its report written now", *dict.fromkeys(said)])
 
 
 def _skipped_row(trial: BatchTrial, note: str) -> dict:
@@ -1073,6 +1077,7 @@ def solve_many(
     console = console or Console()
     rows: dict[str, dict] = {}
     todo: list[BatchTrial] = []
+    unreported: list[BatchTrial] = []
     reasons: dict[str, str] = {}
     for trial in manifest.trials:
         _clean_stale(trial.output)
@@ -1080,15 +1085,22 @@ def solve_many(
         if done and not force:
             rows[trial.name] = _skipped_row(trial, reason)
             if report and not (trial.output / "report.pdf").is_file():
-                # solved earlier without a report (--no-report): made now from its results
-                rows[trial.name]["note"] = _report_for_earlier_results(trial.output, reason)
+                unreported.append(trial)  # solved earlier with --no-report
         else:
             todo.append(trial)
             if trial.output.exists():
                 reasons[trial.name] = "solved again: " + ("force" if force else reason)
     label: list = [None]
     interrupted = False
-    if todo:
+    try:
+        # the reports of results kept from an earlier run without one, made here from them
+        for trial in unreported:
+            rows[trial.name]["note"] = _report_for_earlier_results(
+                trial.output, rows[trial.name]["note"]
+            )
+    except KeyboardInterrupt:
+        interrupted = True
+    if todo and not interrupted:
         try:
             _run(
                 todo,
