@@ -562,13 +562,14 @@ def test_a_free_coordinate_missing_from_the_motion_is_noted(shared_dir, tmp_path
     config = _walk3d_config(shared_dir, tmp_path).model_copy(update={"motion": trimmed})
     found = missing_notes(notes_of(config))
     assert len(found) == 1
-    assert "hip_rotation_r (default 0 rad, used by " in found[0] and "semimem_r" in found[0]
+    assert "hip_rotation_r (default 0 rad, used by " in found[0]
+    assert re.search(r"used by (\w+, ){4}\.\.\. \(\d+ muscles\)", found[0])  # cut after four
     assert "mtp_angle" not in found[0] and "soleus_r" not in found[0]
 
 
 def test_a_free_coordinate_missing_from_the_motion_is_noted_for_opensim_paths(shared_dir, tmp_path):
     """Without function-based paths the crossing muscles are not known here: the coordinate
-    is named with its default value (checked before OpenSim is asked)."""
+    is named with its default value (from the model's XML)."""
     from muscle_redundancy.io.osim_model import read_osim_model
     from muscle_redundancy.workflow import _note_coordinates_not_in_the_motion
 
@@ -582,10 +583,13 @@ def test_a_free_coordinate_missing_from_the_motion_is_noted_for_opensim_paths(sh
     )
     model = read_osim_model(d / "subject01.osim")
     with pytest.warns(UserWarning, match="no column for the model's free coordinate") as caught:
-        _note_coordinates_not_in_the_motion(config, model, read_storage(trimmed), ["gastroc_r"])
+        _note_coordinates_not_in_the_motion(
+            config, model, read_storage(trimmed), ["gastroc_r"], notes := []
+        )
     assert "ankle_angle_r (default 0 rad)" in str(caught[0].message)
+    assert notes == [str(caught[0].message)]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _note_coordinates_not_in_the_motion(
-            config, model, read_storage(d / "subject01_walk_IK.mot"), ["gastroc_r"]
+            config, model, read_storage(d / "subject01_walk_IK.mot"), ["gastroc_r"], []
         )

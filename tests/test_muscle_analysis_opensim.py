@@ -436,29 +436,3 @@ def test_motion_without_indegrees_line_in_degrees(shared_dir, tmp_path):
     assert 0.2 < geometry.lengths_m.min() < geometry.lengths_m.max() < 0.4
     assert -0.07 < geometry.moment_arms_m.min() < -0.02
 
-
-def test_a_worker_python_without_numpy_is_named(data, tmp_path, monkeypatch):
-    """MRS_OPENSIM_PYTHON pointing at a Python that lacks NumPy: a message saying what to
-    install where, not the worker's traceback as 'the analysis failed'."""
-    import stat
-
-    from muscle_redundancy.io.muscle_analysis import MuscleAnalysisError, compute_muscle_geometry
-
-    fake = tmp_path / "python-without-numpy"
-    fake.write_text(
-        "#!/bin/sh\n"
-        'echo "Traceback (most recent call last):" >&2\n'
-        "echo \"ModuleNotFoundError: No module named 'numpy'\" >&2\n"
-        "exit 1\n"
-    )
-    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
-    monkeypatch.setenv("MRS_OPENSIM_PYTHON", str(fake))
-    d = data / "gait10dof18musc_walking"
-    with pytest.raises(MuscleAnalysisError) as caught:
-        compute_muscle_geometry(
-            d / "subject01.osim", d / "subject01_walk_IK.mot", ["knee_angle_r"],
-            cache_dir=tmp_path / "cache",
-        )
-    message = str(caught.value)
-    assert "has no module 'numpy'" in message and "-m pip install numpy" in message
-    assert "Traceback" not in message

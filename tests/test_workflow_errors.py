@@ -663,13 +663,7 @@ def test_apply_overrides_exact_and_fnmatch():
 
 
 def test_no_warning_leak_for_clean_window(tmp_path, g2392):
-    # the model's own time constants and tendon strains used: nothing else to say
-    cfg = config(
-        tmp_path,
-        g2392,
-        tendon_stiffness_from_model="true",
-        settings={"activation_time_constant_s": 0.01, "deactivation_time_constant_s": 0.04},
-    )
+    cfg = config(tmp_path, g2392)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         trial = load_trial(cfg)
@@ -903,16 +897,17 @@ def test_radians_in_a_file_that_says_degrees_are_noted(tmp_path, g2392):
             "coordinates": ["knee_angle_r"]}
     cfg = TrialConfig.from_dict({**base, "motion": str(motion_path)})
     with pytest.warns(UserWarning, match="that looks like radians") as caught:
-        _check_motion_units(cfg, model, read_storage(motion_path))
+        _check_motion_units(cfg, model, read_storage(motion_path), notes := [])
     assert "motion_in_degrees = false" in str(caught[0].message)
     assert "inDegrees=yes" in str(caught[0].message)
+    assert notes == [str(caught[0].message)]  # kept for summary.json's input_notes
     # the real file (degrees) draws no such note
     import warnings
 
     real = TrialConfig.from_dict({**base, "motion": str(g2392 / "Walking_IK.mot")})
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        _check_motion_units(real, model, read_storage(g2392 / "Walking_IK.mot"))
+        _check_motion_units(real, model, read_storage(g2392 / "Walking_IK.mot"), [])
 
 
 def test_notes_drawn_by_the_inputs_are_kept_with_the_trial(tmp_path, g2392):
@@ -926,21 +921,37 @@ def test_notes_drawn_by_the_inputs_are_kept_with_the_trial(tmp_path, g2392):
 
 def test_the_models_tendon_strains_and_time_constants_are_noted_or_used(tmp_path, g2392):
     """gait2392's Thelen muscles say FmaxTendonStrain 0.033 and 10 / 40 ms; solved with the
-    paper's kT = 35 and 15 / 60 ms, each is noted, naming the muscles; with
-    tendon_stiffness_from_model the kT of 0.033 strain is used (and that note goes), and a
-    per-muscle override still wins."""
+    paper's kT = 35 and 15 / 60 ms, each is noted before the solve, naming the muscles; not
+    where the solve does not use them (rigid tendons, the static optimization) nor where the
+    settings were given; with tendon_stiffness_from_model the kT of 0.033 strain is used,
+    and a per-muscle override still wins."""
     from muscle_redundancy.physics.curves import CurveSet
+    from muscle_redundancy.problem.settings import Settings
+    from muscle_redundancy.workflow import model_parameter_notes
 
     coords = "['knee_angle_r', 'ankle_angle_r']"
-    with pytest.warns(UserWarning) as caught:
-        trial = load_trial(config(tmp_path, g2392, coordinates=coords))
-    notes = trial.metadata["notes"]
+    trial = load_trial(config(tmp_path, g2392, coordinates=coords))
+    assert trial.metadata["model_tendon_strains"]["soleus_r"] == pytest.approx(0.033)
+    notes = model_parameter_notes(trial, Settings())
     strain_note = [n for n in notes if "tendon strains" in n]
-    assert len(strain_note) == 1 and "0.033" in strain_note[0]
+    assert len(strain_note) == 1 and "0.033 (kT 48.6) for" in strain_note[0]
     assert "kT = 35" in strain_note[0] and "tendon_stiffness_from_model = true" in strain_note[0]
-    assert any("10 / 40 ms" in n and "15 / 60 ms" in n for n in notes)
+    assert any("10 / 40 ms for" in n and "15 / 60 ms" in n for n in notes)
     assert all(m.tendon_stiffness is None for m in trial.muscles)
-    assert caught
+    # not used, or chosen: nothing to say
+    assert not any("tendon strains" in n for n in model_parameter_notes(
+        trial, Settings(formulation="rigid")))
+    assert model_parameter_notes(trial, Settings(), static_optimization=True) == []
+    chosen = Settings(tendon_stiffness=35, activation_time_constant_s=0.01,
+                      deactivation_time_constant_s=0.05)
+    assert model_parameter_notes(trial, chosen) == []
+    # said by the solve, and kept in summary.json
+    out = tmp_path / "noted"
+    with pytest.warns(UserWarning, match="gives tendon strains"):
+        solve_config(config(tmp_path, g2392, coordinates="['ankle_angle_r']",
+                            settings={"mesh_intervals": 10}), output=out)
+    summary = json.loads((out / "summary.json").read_text())
+    assert any("gives tendon strains" in n for n in summary["input_notes"])
     used = load_trial(
         config(
             tmp_path,
@@ -954,8 +965,7 @@ def test_the_models_tendon_strains_and_time_constants_are_noted_or_used(tmp_path
     by_name = {m.name: m.tendon_stiffness for m in used.muscles}
     assert by_name.pop("soleus_r") == 20
     assert by_name and all(k == pytest.approx(expected) for k in by_name.values())
-    assert not any("tendon strains" in n for n in used.metadata["notes"])
-
+    assert not any("tendon strains" in n for n in model_parameter_notes(used, Settings()))
 
 def test_cli_version_and_the_help_of_flags_and_the_window():
     """mrs --version; a flag takes no value, so its help shows none (not '<bool>', which
@@ -990,3 +1000,71 @@ def test_a_comma_separated_table_is_said_to_be(tmp_path):
     table.write_text("commas\nendheader\ntime,knee\n0,1\n0.1,2\n")
     with pytest.raises(StorageError, match="separated by commas.*by tabs"):
         read_storage(table)
+
+
+def test_a_worker_python_without_numpy_is_named(shared_dir, tmp_path, monkeypatch):
+    """MRS_OPENSIM_PYTHON pointing at a Python that lacks NumPy: a message saying what to
+    install where, not the worker's traceback as 'the analysis failed' (no OpenSim needed:
+    the interpreter is a stand-in)."""
+    import stat
+
+    from muscle_redundancy.io.muscle_analysis import MuscleAnalysisError, compute_muscle_geometry
+
+    fake = tmp_path / "python-without-numpy"
+    fake.write_text(
+        "#!/bin/sh\n"
+        'echo "Traceback (most recent call last):" >&2\n'
+        "echo \"ModuleNotFoundError: No module named 'numpy'\" >&2\n"
+        "exit 1\n"
+    )
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setenv("MRS_OPENSIM_PYTHON", str(fake))
+    d = shared_dir / "data" / "gait10dof18musc_walking"
+    with pytest.raises(MuscleAnalysisError) as caught:
+        compute_muscle_geometry(
+            d / "subject01.osim", d / "subject01_walk_IK.mot", ["knee_angle_r"],
+            cache_dir=tmp_path / "cache",
+        )
+    message = str(caught.value)
+    assert "has no module 'numpy'" in message and "-m pip install numpy" in message
+    assert "Traceback" not in message
+
+
+def test_a_note_is_said_even_when_the_inputs_then_fail(tmp_path, g2392):
+    """Notes are said as they come: the motion_in_degrees override is shown although the
+    window then turns out to lie outside the data."""
+    cfg = config(tmp_path, g2392, motion_in_degrees="false", window_s="[0.3, 2.2]")
+    with pytest.warns(UserWarning, match="motion_in_degrees = false overrides it"):
+        with pytest.raises(TrialInputError, match="before the data"):
+            load_trial(cfg)
+
+
+def test_a_coordinate_no_muscle_of_the_model_crosses(tmp_path, g2392):
+    """With automatic selection every crossing muscle is selected already: the remedy is only
+    to leave the coordinate out."""
+    from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
+    from muscle_redundancy.workflow import _check_every_coordinate_crossed
+
+    arms = np.zeros((4, 1, 2))
+    arms[:, 0, 0] = 0.03
+    geometry = MuscleGeometry(np.arange(4.0), ("m",), ("knee", "lumbar"), np.ones((4, 1)), arms)
+    with pytest.raises(TrialInputError, match="no muscle of the model crosses") as caught:
+        _check_every_coordinate_crossed(geometry, ["knee", "lumbar"], 1e-4, "here", False)
+    assert "'lumbar'" in str(caught.value) and "to 'muscles'" not in str(caught.value)
+    with pytest.raises(TrialInputError, match="no selected muscle crosses.*to 'muscles'"):
+        _check_every_coordinate_crossed(geometry, ["knee", "lumbar"], 1e-4, "here", True)
+
+
+def test_tendon_stiffness_from_model_says_what_it_leaves_and_refuses_bad_strains(
+    tmp_path, g2392
+):
+    cfg = config(tmp_path, g2392, coordinates="['ankle_angle_r']",
+                 tendon_stiffness_from_model="true", settings={"tendon_stiffness": 20})
+    with pytest.warns(UserWarning, match=r"settings.tendon_stiffness \(20\) applies only"):
+        load_trial(cfg)
+    broken = tmp_path / "broken.osim"
+    broken.write_text((g2392 / "subject1.osim").read_text().replace(
+        "<FmaxTendonStrain>0.033</FmaxTendonStrain>", "<FmaxTendonStrain>0</FmaxTendonStrain>", 1))
+    bad = config(tmp_path, g2392, model=f"'{broken}'", tendon_stiffness_from_model="true")
+    with pytest.raises(TrialInputError, match="defines no tendon stiffness"):
+        load_trial(bad)

@@ -286,7 +286,8 @@ def solve_command(
     ),
     static_optimization: bool = typer.Option(
         False,
-        "--static-optimization", metavar="",
+        "--static-optimization",
+        metavar="",
         help="solve rigid-tendon static optimization instead (every sample of the window)",
     ),
     set_: list[str] | None = typer.Option(

@@ -393,7 +393,7 @@ def read_storage(
                 f"{where}, line {row_lines[k]} (row {k + 1}): time stamp {time_s[k]:.10g} s "
                 f"repeats the previous row's ({dup.size} repeated time stamp(s) in all). Remove "
                 "the repeated rows from (a copy of) the file, keeping the right one of each; "
-                "`mrs inspect` lists them, and from Python read_storage(path, "
+                "`mrs inspect` shows the first and their number; from Python, read_storage(path, "
                 "drop_duplicate_times=True) drops the later duplicates."
             )
         differ = [int(d) + 1 for d in dup if not np.array_equal(values[d], values[d + 1])]
