@@ -570,8 +570,8 @@ def test_a_free_coordinate_missing_from_the_motion_is_noted(shared_dir, tmp_path
 def test_a_free_coordinate_missing_from_the_motion_is_noted_for_opensim_paths(shared_dir, tmp_path):
     """Without function-based paths the crossing muscles are not known here: the coordinate
     is named with its default value (from the model's XML)."""
+    from muscle_redundancy.input_checks import note_coordinates_not_in_the_motion
     from muscle_redundancy.io.osim_model import read_osim_model
-    from muscle_redundancy.workflow import _note_coordinates_not_in_the_motion
 
     d = shared_dir / "data" / "gait10dof18musc_walking"
     trimmed = _without_column(
@@ -583,13 +583,13 @@ def test_a_free_coordinate_missing_from_the_motion_is_noted_for_opensim_paths(sh
     )
     model = read_osim_model(d / "subject01.osim")
     with pytest.warns(UserWarning, match="no column for the model's free coordinate") as caught:
-        _note_coordinates_not_in_the_motion(
+        note_coordinates_not_in_the_motion(
             config, model, read_storage(trimmed), ["gastroc_r"], notes := []
         )
     assert "ankle_angle_r (default 0 rad)" in str(caught[0].message)
     assert notes == [str(caught[0].message)]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        _note_coordinates_not_in_the_motion(
+        note_coordinates_not_in_the_motion(
             config, model, read_storage(d / "subject01_walk_IK.mot"), ["gastroc_r"], []
         )

@@ -874,9 +874,9 @@ def test_radians_in_a_file_that_says_degrees_are_noted(tmp_path, g2392):
     refused (a quiet stance may stay within a few degrees), before OpenSim starts."""
     import re
 
+    from muscle_redundancy.input_checks import check_motion_units
     from muscle_redundancy.io.osim_model import read_osim_model
     from muscle_redundancy.io.storage import read_storage
-    from muscle_redundancy.workflow import _check_motion_units
 
     source = (g2392 / "Walking_IK.mot").read_text()
     header, _, body = source.partition("endheader\n")
@@ -897,7 +897,7 @@ def test_radians_in_a_file_that_says_degrees_are_noted(tmp_path, g2392):
             "coordinates": ["knee_angle_r"]}
     cfg = TrialConfig.from_dict({**base, "motion": str(motion_path)})
     with pytest.warns(UserWarning, match="that looks like radians") as caught:
-        _check_motion_units(cfg, model, read_storage(motion_path), notes := [])
+        check_motion_units(cfg, model, read_storage(motion_path), notes := [])
     assert "motion_in_degrees = false" in str(caught[0].message)
     assert "inDegrees=yes" in str(caught[0].message)
     assert notes == [str(caught[0].message)]  # kept for summary.json's input_notes
@@ -907,7 +907,7 @@ def test_radians_in_a_file_that_says_degrees_are_noted(tmp_path, g2392):
     real = TrialConfig.from_dict({**base, "motion": str(g2392 / "Walking_IK.mot")})
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        _check_motion_units(real, model, read_storage(g2392 / "Walking_IK.mot"), [])
+        check_motion_units(real, model, read_storage(g2392 / "Walking_IK.mot"), [])
 
 
 def test_notes_drawn_by_the_inputs_are_kept_with_the_trial(tmp_path, g2392):
@@ -925,9 +925,9 @@ def test_the_models_tendon_strains_and_time_constants_are_noted_or_used(tmp_path
     where the solve does not use them (rigid tendons, the static optimization) nor where the
     settings were given; with tendon_stiffness_from_model the kT of 0.033 strain is used,
     and a per-muscle override still wins."""
+    from muscle_redundancy.input_checks import model_parameter_notes
     from muscle_redundancy.physics.curves import CurveSet
     from muscle_redundancy.problem.settings import Settings
-    from muscle_redundancy.workflow import model_parameter_notes
 
     coords = "['knee_angle_r', 'ankle_angle_r']"
     trial = load_trial(config(tmp_path, g2392, coordinates=coords))
@@ -1042,17 +1042,17 @@ def test_a_note_is_said_even_when_the_inputs_then_fail(tmp_path, g2392):
 def test_a_coordinate_no_muscle_of_the_model_crosses(tmp_path, g2392):
     """With automatic selection every crossing muscle is selected already: the remedy is only
     to leave the coordinate out."""
+    from muscle_redundancy.input_checks import check_every_coordinate_crossed
     from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
-    from muscle_redundancy.workflow import _check_every_coordinate_crossed
 
     arms = np.zeros((4, 1, 2))
     arms[:, 0, 0] = 0.03
     geometry = MuscleGeometry(np.arange(4.0), ("m",), ("knee", "lumbar"), np.ones((4, 1)), arms)
     with pytest.raises(TrialInputError, match="no muscle of the model crosses") as caught:
-        _check_every_coordinate_crossed(geometry, ["knee", "lumbar"], 1e-4, "here", False)
+        check_every_coordinate_crossed(geometry, ["knee", "lumbar"], 1e-4, "here", False)
     assert "'lumbar'" in str(caught.value) and "to 'muscles'" not in str(caught.value)
     with pytest.raises(TrialInputError, match="no selected muscle crosses.*to 'muscles'"):
-        _check_every_coordinate_crossed(geometry, ["knee", "lumbar"], 1e-4, "here", True)
+        check_every_coordinate_crossed(geometry, ["knee", "lumbar"], 1e-4, "here", True)
 
 
 def test_tendon_stiffness_from_model_says_what_it_leaves_and_refuses_bad_strains(

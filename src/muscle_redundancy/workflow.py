@@ -29,20 +29,21 @@ end.
 from __future__ import annotations
 
 import difflib
-import math
 import os
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .io.config import TrialConfig
-from .io.opensim_worker import (
-    ONE_TURN_RAD,
-    degrees_said_radians,
-    degrees_without_declaration,
-    largest_magnitude,
+from .input_checks import (
+    check_every_coordinate_crossed,
+    check_motion_units,
+    keep_note,
+    model_parameter_notes,
+    note_coordinates_not_in_the_motion,
+    tendon_stiffness_from_model,
 )
+from .io.config import TrialConfig
 from .io.preprocessing import (
     TrialInputError,
     apply_overrides,
@@ -53,7 +54,7 @@ from .io.preprocessing import (
     spanned_coordinates,
 )
 from .io.solution_files import CONFIG_FILE, NOT_CONVERGED_FILE
-from .io.storage import ColumnNotFoundError, DuplicateColumnError
+from .io.storage import DuplicateColumnError
 from .problem.muscle_geometry import MuscleGeometry
 from .problem.trial import Trial
 
@@ -360,13 +361,17 @@ def _window(
     problems = []
     if start < t0:
         if t0 - start <= tol:
-            _note(notes, f"window start {start:g} s clipped to the first data sample {t0:g} s", 4)
+            keep_note(
+                notes, f"window start {start:g} s clipped to the first data sample {t0:g} s", 4
+            )
             start = t0
         else:
             problems.append(f"starts at {start:g} s, before the data")
     if end > t1:
         if end - t1 <= tol:
-            _note(notes, f"window end {end:g} s clipped to the last data sample {t1:g} s", 4)
+            keep_note(
+                notes, f"window end {end:g} s clipped to the last data sample {t1:g} s", 4
+            )
             end = t1
         else:
             problems.append(f"ends at {end:g} s, after the data")
@@ -397,85 +402,6 @@ def load_trial(
     finally:
         if opensim_worker is not None:
             opensim_worker.discard()  # not taken: a folder, a cached result or an error
-
-
-def _note(notes: list[str], message: str, stacklevel: int = 3) -> None:
-    """Say a note on the inputs now (a ``UserWarning``, shown by the CLI as ``note:``) and
-    keep it with the trial (``trial.metadata['notes']``, summary.json's ``input_notes``)."""
-    if message not in notes:
-        notes.append(message)
-    warnings.warn(message, UserWarning, stacklevel=stacklevel)
-
-
-def _check_motion_units(config: TrialConfig, model, motion, notes: list[str]) -> None:
-    """A ``motion_in_degrees`` that contradicts the file's inDegrees line wins, with a note
-    (a file whose line is wrong), unless it says radians of angles that go far beyond a turn
-    in a file that says degrees. Without that setting, a file that says radians (or has no
-    inDegrees line, read as radians) whose angles go far beyond a turn is an error (degrees
-    read as radians give wrong lengths and moment arms silently). Checked where the motion
-    poses the model (no MuscleAnalysis folder), before OpenSim starts."""
-    header = "inDegrees=yes" if motion.in_degrees else "inDegrees=no"
-    said = config.motion_in_degrees
-    contradicts = (
-        said is not None and motion.in_degrees_declared and bool(said) != motion.in_degrees
-    )
-    where = repr(str(config.motion))
-    overriding = (
-        f"motion file {where} says {header}, but the configuration's motion_in_degrees = "
-        f"{str(said).lower()} overrides it: its angles are read as "
-        f"{'degrees' if said else 'radians'}"
-    )
-    poses = config.muscle_analysis is None
-    reads_degrees = said if said is not None else motion.in_degrees
-    if poses and reads_degrees:
-        peak, name = _largest_angle(model, motion)
-        if name is not None and peak < ONE_TURN_RAD:
-            # radians read as degrees: a walk of a few degrees at most (no error: a quiet
-            # stance may truly stay within a few degrees)
-            _note(
-                notes,
-                f"motion file {where} is read as degrees ("
-                + (header if said is None else "motion_in_degrees = true")
-                + f"), but no rotational coordinate goes beyond {peak:.2f} degrees (the "
-                f"largest: {name!r}): that looks like radians. If it is, set "
-                "motion_in_degrees = false in the configuration (or correct the file's header)",
-            )
-    if said or (said is not None and not contradicts) or not poses:
-        if contradicts:
-            _note(notes, overriding)
-        return
-    if said is None and motion.in_degrees:
-        return
-    peak, name = _largest_angle(model, motion)
-    if peak <= ONE_TURN_RAD:
-        if contradicts:
-            _note(notes, overriding)
-        return
-    if contradicts:
-        raise TrialInputError(
-            f"motion file {where} says {header}, and its rotational coordinate {name!r} "
-            f"reaches {peak:.1f}, but the configuration's motion_in_degrees = false reads "
-            "them as radians: remove motion_in_degrees from the configuration"
-        )
-    refusal = degrees_said_radians if motion.in_degrees_declared else degrees_without_declaration
-    raise TrialInputError(refusal(where, name, peak))
-
-
-def _largest_angle(model, motion) -> tuple[float, str | None]:
-    """(the largest |value|, its coordinate) among the motion's columns of the model's free
-    rotational coordinates (those that pose the model)."""
-    largest, which = 0.0, None
-    for name, info in model.coordinates.items():
-        if not info.is_angle or info.locked or info.has_coupler_constraint:
-            continue
-        try:
-            column = motion.column(name)
-        except (ColumnNotFoundError, DuplicateColumnError):  # not posed, or said elsewhere
-            continue
-        peak = largest_magnitude(column)
-        if peak > largest:
-            largest, which = peak, name
-    return largest, which
 
 
 def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
@@ -518,7 +444,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
             + f". Its columns are: {', '.join(motion.labels)}."
         )
     notes: list[str] = []  # said as they come (``_note``), kept in the trial's metadata
-    _check_motion_units(config, model, motion, notes)
+    check_motion_units(config, model, motion, notes)
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
     # NaN only matters in the moments used (an unused coordinate's column may hold NaN)
     id_table = _read_table(
@@ -584,11 +510,11 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
                 f"{config.moment_arm_threshold_m:g} m); check the coordinates"
             )
     geometry = geometry.select(muscle_names=selected)
-    _check_every_coordinate_crossed(
+    check_every_coordinate_crossed(
         geometry, coords, config.moment_arm_threshold_m, where, config.muscles is not None
     )
     if config.muscle_analysis is None:
-        _note_coordinates_not_in_the_motion(config, model, motion, selected, notes)
+        note_coordinates_not_in_the_motion(config, model, motion, selected, notes)
 
     order = config.filter.order
     geometry = filter_geometry(
@@ -622,7 +548,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     by_name = {m.name: m for m in model.muscles}
     chosen = [by_name[m] for m in selected]
     if config.tendon_stiffness_from_model:
-        chosen = _tendon_stiffness_from_model(config, model, chosen, notes)
+        chosen = tendon_stiffness_from_model(config, model, chosen, notes)
     muscles = apply_overrides(chosen, config.overrides, known_names=model.muscle_names)
     metadata = {
         "model": str(config.model),
@@ -651,211 +577,6 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
         return Trial(tuple(muscles), geometry, moments, window, config.trial_name, metadata)
     except ValueError as error:
         raise TrialInputError(str(error)) from None
-
-
-def _usable_strain(strain) -> bool:
-    """A tendon strain at maximum isometric force that defines a stiffness (finite, > 0)."""
-    return isinstance(strain, int | float) and math.isfinite(strain) and strain > 0
-
-
-def _tendon_stiffness_from_model(config: TrialConfig, model, muscles: list, notes) -> list:
-    """Each muscle with a tendon strain in the model gets the kT of that strain for the
-    configuration's curve set (``TendonForceLength.stiffness_for_strain``); a strain that
-    defines none (<= 0) is an input error. Noted: a model that gives no strain for these
-    muscles, and a settings.tendon_stiffness left to the muscles without one."""
-    from .physics.curves import CurveSet
-
-    tendon = CurveSet.named(config.settings.curve_set).tendon
-    strains = model.tendon_strain_at_one_norm_force
-    bad = [m.name for m in muscles if m.name in strains and not _usable_strain(strains[m.name])]
-    if bad:
-        raise TrialInputError(
-            f"model file {str(config.model)!r}: tendon strain at maximum isometric force "
-            + ", ".join(f"{strains[n]!r} for {n!r}" for n in bad)
-            + " defines no tendon stiffness (it must be positive); fix the model, give kT in "
-            "[overrides], or set tendon_stiffness_from_model = false"
-        )
-    given = [m for m in muscles if m.name in strains]
-    where = f"model file {str(config.model)!r}"
-    if not given:
-        _note(
-            notes,
-            f"tendon_stiffness_from_model: {where} gives no tendon strain for the selected "
-            "muscles; every tendon keeps the curve set's kT"
-            + (" or settings.tendon_stiffness" if config.settings.tendon_stiffness else ""),
-            4,
-        )
-        return muscles
-    if config.settings.tendon_stiffness is not None:
-        _note(
-            notes,
-            f"tendon_stiffness_from_model: {len(given)} selected muscle(s) take the kT of their "
-            f"strain in {where}; settings.tendon_stiffness ({config.settings.tendon_stiffness:g})"
-            " applies only to the others",
-            4,
-        )
-    return [
-        m.with_changes(tendon_stiffness=tendon.stiffness_for_strain(strains[m.name]))
-        if m.name in strains
-        else m
-        for m in muscles
-    ]
-
-
-def _some(names: list[str], shown: int = 4) -> str:
-    """'a, b, c, d, ... (9 muscles)': a list of names, cut after ``shown``."""
-    more = f", ... ({len(names)} muscles)" if len(names) > shown else ""
-    return ", ".join(names[:shown]) + more
-
-
-def _grouped(names_by_value: dict) -> str:
-    """'VALUE for a, b, ... (N muscles); VALUE for c': one part per value."""
-    return "; ".join(f"{value} for {_some(names)}" for value, names in names_by_value.items())
-
-
-#: a model's tendon stiffness within this fraction of the one used draws no note (OpenSim's
-#: default strain 0.049 is kT 33.9 on the paper's curve, 3 % from its 35)
-TENDON_STIFFNESS_NOTE_FRACTION = 0.05
-
-
-def model_parameter_notes(trial: Trial, settings, static_optimization: bool = False) -> list[str]:
-    """Notes on what the model says of the trial's muscles and the solve does not use (the
-    trial's metadata ``model_tendon_strains`` and ``model_activation_time_constants_s``, from
-    ``load_trial``): tendon strains other than that of the curve set's kT (not for rigid
-    tendons or the static optimization, nor when settings.tendon_stiffness is given),
-    activation / deactivation time constants other than the default ones in use (not for the
-    static optimization, which has no activation dynamics, nor when the settings give others).
-    Whether a setting was given is judged by its value, not by the fields a configuration
-    names (an effective config.json names them all)."""
-    from .physics.curves import CurveSet
-
-    notes = []
-    model = trial.metadata.get("model")
-    strains = trial.metadata.get("model_tendon_strains") or {}
-    rigid = static_optimization or settings.formulation == "rigid"
-    if strains and not rigid and settings.tendon_stiffness is None:
-        tendon = CurveSet.named(settings.curve_set).tendon
-        default_kT = tendon.tendon_stiffness
-        differing: dict[str, list[str]] = {}
-        for m in trial.muscles:
-            strain = strains.get(m.name)
-            if m.tendon_stiffness is not None or not _usable_strain(strain):
-                continue  # its own kT (overrides, tendon_stiffness_from_model), or none said
-            kT = tendon.stiffness_for_strain(strain)
-            if abs(kT - default_kT) > TENDON_STIFFNESS_NOTE_FRACTION * default_kT:
-                differing.setdefault(f"{strain:g} (kT {kT:.3g})", []).append(m.name)
-        if differing:
-            notes.append(
-                f"model file {model!r} gives tendon strains at maximum isometric force of "
-                f"{_grouped(differing)}, but these tendons are solved with kT = {default_kT:g} "
-                f"(curve set '{settings.curve_set}'): set tendon_stiffness_from_model = true "
-                "in the configuration to use the model's, or give kT per muscle in [overrides]"
-            )
-    constants = trial.metadata.get("model_activation_time_constants_s") or {}
-    used = (settings.activation_time_constant_s, settings.deactivation_time_constant_s)
-    fields = type(settings).model_fields
-    names = ("activation_time_constant_s", "deactivation_time_constant_s")
-    defaults = tuple(fields[name].default for name in names)
-    if constants and not static_optimization and used == defaults:
-        other: dict[str, list[str]] = {}
-        for m in trial.muscles:
-            pair = constants.get(m.name)
-            if pair is not None and not all(
-                abs(a - b) < 1e-9 for a, b in zip(pair, used, strict=True)
-            ):
-                other.setdefault(f"{pair[0] * 1e3:g} / {pair[1] * 1e3:g} ms", []).append(m.name)
-        if other:
-            notes.append(
-                f"model file {model!r} gives activation / deactivation time constants of "
-                f"{_grouped(other)}; the solve uses {used[0] * 1e3:g} / {used[1] * 1e3:g} ms "
-                "for every muscle (settings.activation_time_constant_s and "
-                "deactivation_time_constant_s, one pair for all muscles)"
-            )
-    return notes
-
-
-def _note_coordinates_not_in_the_motion(
-    config: TrialConfig, model, motion, selected, notes: list[str]
-) -> None:
-    """A note on the model's free coordinates (unlocked, not following a coupler) that the
-    motion has no column for: OpenSim, and the function-based paths here, hold them at their
-    default values, so a muscle crossing one gets the lengths and moment arms of that pose
-    (an IK file of a trimmed model). With function-based paths, only the coordinates their
-    selected muscles' polynomials use, naming the muscles; otherwise every such coordinate."""
-    from .io.opensim_worker import coordinate_name_of_label
-
-    columns = {coordinate_name_of_label(label) for label in motion.labels}
-    absent = [
-        name
-        for name, info in model.coordinates.items()
-        if not (info.locked or info.has_coupler_constraint)
-        and info.motion_type in ("rotational", "translational")
-        and name not in columns
-    ]
-    if not absent:
-        return
-    crossing: dict[str, list[str]] = {}
-    known_paths = False
-    if config.function_based_paths is not None:
-        from .io.function_based_paths import FunctionBasedPathsError, read_function_based_paths
-
-        try:
-            found = read_function_based_paths(config.function_based_paths)
-        except (FunctionBasedPathsError, OSError):
-            found = None
-        if found is not None and all(m in found.paths for m in selected):
-            known_paths = True
-            for muscle in selected:
-                for name in found.paths[muscle].coordinates:
-                    if name in absent:
-                        crossing.setdefault(name, []).append(muscle)
-    if known_paths and not crossing:
-        return  # the paths of the selected muscles use none of them (the 3D walk's mtp)
-
-    def default(name):
-        info = model.coordinates[name]
-        unit = "rad" if info.is_angle else "m"
-        return f"{name} (default {info.default_value:g} {unit}"
-    if crossing:
-        listed = "; ".join(
-            f"{default(name)}, used by {_some(muscles)})" for name, muscles in crossing.items()
-        )
-        what = "the paths of these muscles take them at that pose"
-    else:
-        listed = "; ".join(default(name) + ")" for name in absent)
-        what = "a selected muscle crossing one gets the lengths and moment arms of that pose"
-    _note(
-        notes,
-        f"motion file {str(config.motion)!r} has no column for the model's free "
-        f"coordinate(s) {listed}: they are held at their default values, and {what}. Add "
-        "the coordinate(s) to the motion (or lock them in the model, if that pose is meant)",
-        4,
-    )
-
-
-def _check_every_coordinate_crossed(
-    geometry: MuscleGeometry, coords: list[str], threshold_m: float, where: str, chosen: bool
-) -> None:
-    """A chosen coordinate that no selected muscle crosses would have its whole moment
-    carried by its reserve, and the solve would look like a success: refused."""
-    arms = np.abs(geometry.moment_arms_m)  # (time, muscle, coordinate)
-    crossed = (arms > threshold_m).any(axis=(0, 1))
-    names = geometry.coordinate_names
-    uncrossed = [c for c, ok in zip(names, crossed, strict=True) if not ok and c in coords]
-    if uncrossed:
-        one = len(uncrossed) == 1
-        remedy = (
-            f", or add muscles that cross {'it' if one else 'them'} to 'muscles'"
-            if chosen
-            else ""  # every muscle crossing a chosen coordinate was selected already
-        )
-        raise TrialInputError(
-            f"{'no selected muscle' if chosen else 'no muscle of the model'} crosses "
-            f"{'coordinate' if one else 'coordinates'} "
-            f"{', '.join(map(repr, uncrossed))} in {where} (|moment arm| never above "
-            f"{threshold_m:g} m): {'its' if one else 'their'} whole moment would go to the "
-            f"reserve torque. Leave {'it' if one else 'them'} out of 'coordinates'{remedy}"
-        )
 
 
 def fiber_length_warnings(trial: Trial, settings) -> list[str]:
@@ -1044,7 +765,7 @@ def solve_config(
 
     kept = trial.metadata.setdefault("notes", [])
     for note in model_parameter_notes(trial, config.settings, static_optimization):
-        _note(kept, note)
+        keep_note(kept, note)
     conflicts = [] if static_optimization else fiber_length_warnings(trial, config.settings)
     if conflicts:
         raise TrialInputError(
