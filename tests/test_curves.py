@@ -61,7 +61,13 @@ def test_stiffness_for_strain():
     # another strain gives a stiffer or softer curve that still hits 1 there
     curve = CurveSet.opensim(tendon_strain_at_one_normalized_force=0.033).tendon
     assert curve(1.033) == pytest.approx(1.0, abs=1e-12)
-    # the paper's curve is shifted for kT != 35: the kT found still gives ft(1 + strain) = 1
+    # the paper's curve is shifted for kT != 35: the kT found still gives ft(1 + strain) = 1,
+    # without overflow warnings on the way (they were shown as notes, one per muscle)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert PAPER.tendon.stiffness_for_strain(0.033) == pytest.approx(48.5758, abs=1e-3)
     for strain in (0.033, 0.1):
         kT = PAPER.tendon.stiffness_for_strain(strain)
         assert PAPER.tendon(1.0 + strain, kT) == pytest.approx(1.0, abs=1e-9)

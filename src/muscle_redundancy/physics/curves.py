@@ -90,11 +90,13 @@ class TendonForceLength:
         # shifted: ft(1) is the same for every kT (below 1), so only a positive strain has one
         if not strain > 0.0:
             raise ValueError(f"tendon strain {strain!r} must be positive")
-        low, high = math.log(1e-2), math.log(1e5)
+        # the bracket's top keeps exp(kT (1 + strain - c2)) finite (no overflow warnings)
+        top = min(1e5, 700.0 / (1.0 + strain - self.c2))
+        low, high = math.log(1e-2), math.log(top)
         if not float(self(1.0 + strain, math.exp(low))) < 1.0 <= float(
             self(1.0 + strain, math.exp(high))
         ):
-            raise ValueError(f"tendon strain {strain!r} gives no kT in [0.01, 1e5]")
+            raise ValueError(f"tendon strain {strain!r} gives no kT in [0.01, {top:.3g}]")
         for _ in range(200):
             middle = 0.5 * (low + high)
             if float(self(1.0 + strain, math.exp(middle))) < 1.0:
