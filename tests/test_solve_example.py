@@ -16,7 +16,7 @@ import pytest
 from muscle_redundancy.examples.synthetic import make_example
 from muscle_redundancy.problem.settings import Settings
 from muscle_redundancy.solving.solution import SolverDidNotConverge
-from muscle_redundancy.solving.solve import solve
+from muscle_redundancy.solving.solve import prepare, solve
 from muscle_redundancy.solving.static_optimization import solve_static_optimization
 
 FORMULATIONS = ("F1", "F2", "F3", "F4")
@@ -424,3 +424,38 @@ def test_ctrl_c_during_ipopt_is_an_interrupt_not_a_failed_solve(example, monkeyp
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
     finally:
         signal.signal(signal.SIGINT, started_with)
+
+
+def test_a_failed_solve_crosses_process_boundaries(example):
+    """SolverDidNotConverge pickles with its solution: multiprocessing.Pool's result thread
+    died on unpickling it, and the pool hung."""
+    import pickle
+
+    settings = Settings(mesh_intervals=10, solver={"max_iterations": 2})
+    with pytest.raises(SolverDidNotConverge) as caught:
+        solve(example.trial, settings)
+    back = pickle.loads(pickle.dumps(caught.value))
+    assert isinstance(back, SolverDidNotConverge) and str(back) == str(caught.value)
+    assert back.solution.converged is False and back.solution.iterations == 2
+
+
+def test_a_prepared_problem_keeps_its_own_settings(example):
+    """Changing the caller's Settings for the next case must not change a problem already
+    prepared (its reserves were scaled by the new value: a 28 N m 'moment error')."""
+    settings = Settings(mesh_intervals=10, transcription="trapezoidal")
+    problem = prepare(example.trial, settings)
+    settings.reserve_scale_Nm = 5.0
+    settings.formulation = "F4"
+    solution = problem.solve()
+    assert solution.settings["reserve_scale_Nm"] == 150.0 and solution.formulation == "F3"
+    assert solution.max_moment_error_Nm < 1e-6
+
+
+def test_solver_settings_are_checked_on_assignment():
+    from pydantic import ValidationError
+
+    settings = Settings()
+    with pytest.raises(ValidationError, match="max_iterations"):
+        settings.solver.max_iterations = -3
+    with pytest.raises(ValidationError, match="tolerance"):
+        settings.solver.tolerance = "x"

@@ -44,7 +44,7 @@ def _bounds(lower: float, upper: float):
 class SolverSettings(BaseModel):
     """IPOPT options (paper: exact Hessian, tolerance 1e-6, at most 2000 iterations)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
     tolerance: float = Field(1e-6, gt=0, lt=1)
     max_iterations: int = Field(2000, ge=1)
     hessian: Literal["exact", "limited-memory"] = "exact"

@@ -60,6 +60,10 @@ class SolverDidNotConverge(RuntimeError):
         super().__init__(message)
         self.solution = solution
 
+    def __reduce__(self):
+        # pickled with its solution: process pools send exceptions back to the caller
+        return (type(self), (str(self), self.solution))
+
 
 @dataclass
 class Solution:

@@ -93,7 +93,8 @@ class PreparedProblem:
 
 
 def prepare(trial: Trial, settings: Settings | None = None) -> PreparedProblem:
-    settings = settings or Settings()
+    # a copy: the caller may change its Settings for the next case before solving this one
+    settings = settings.model_copy(deep=True) if settings is not None else Settings()
     started = _time.perf_counter()
     nlp = build_nlp(trial, settings)
     so = None
