@@ -53,3 +53,24 @@ def opensim_required() -> None:
             f"opensim cannot be imported by {opensim_python()} (needed for muscle analysis; "
             'pip install "muscle-redundancy[opensim]" or set MRS_OPENSIM_PYTHON)'
         )
+
+
+@pytest.fixture
+def rounded_moments(tmp_path):
+    """make(moments_file, end_s) -> a copy of the moments cut at end_s whose last time stamp
+    is rounded down by 1.5 us, as OpenSim writes 2.4999985 for 2.5 s."""
+    import numpy as np
+
+    from muscle_redundancy.io.storage import read_storage, write_storage
+
+    def make(source: Path, end_s: float) -> Path:
+        table = read_storage(source)
+        last = int(np.searchsorted(table.time_s, end_s + 1e-9))
+        time = table.time_s[:last].copy()
+        assert time[-1] == pytest.approx(end_s)
+        time[-1] -= 1.5e-6
+        rounded = tmp_path / "rounded_ID.sto"
+        write_storage(rounded, time, (list(table.labels), table.values[:last]))
+        return rounded
+
+    return make

@@ -512,19 +512,11 @@ def test_a_disabled_muscle_asked_for_is_said_to_be_disabled(shared_dir, tmp_path
     assert str(model) in str(e.value) and "appliesForce" in str(e.value)
 
 
-def test_rounded_time_stamps_at_1_khz_still_meet(shared_dir, tmp_path):
+def test_rounded_time_stamps_at_1_khz_still_meet(shared_dir, tmp_path, rounded_moments):
     """1 kHz moments whose last stamp is 0.7999985 s (OpenSim's rounding): a window ending at
     0.8 s is inside the data (the 60 Hz case: test_workflow_errors)."""
-    from muscle_redundancy.io.storage import write_storage
-
     config = _walk3d_config(shared_dir, tmp_path)
-    table = read_storage(config.moments)
-    last = int(np.searchsorted(table.time_s, 0.8 + 1e-9))
-    time = table.time_s[:last].copy()
-    assert time[-1] == pytest.approx(0.8)
-    time[-1] -= 1.5e-6
-    rounded = tmp_path / "rounded_ID.sto"
-    write_storage(rounded, time, (list(table.labels), table.values[:last]))
+    rounded = rounded_moments(config.moments, 0.8)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         trial = load_trial(config.with_changes({"moments": str(rounded)}))

@@ -244,16 +244,10 @@ def test_a_reversed_window_names_the_window_not_an_empty_field(tmp_path, g2392):
     assert "field ''" not in result.output and "Value error" not in result.output
 
 
-def test_time_stamps_rounded_by_opensim_still_meet(tmp_path, g2392):
+def test_time_stamps_rounded_by_opensim_still_meet(tmp_path, g2392, rounded_moments):
     """Moments ending at 1.9499985 s (OpenSim's rounding of 1.95) and geometry ending at 1.95 s:
     the last sample is common to both, and a window ending there is inside the data."""
-    table = read_storage(g2392 / "Walking_ID.sto")
-    last = int(np.searchsorted(table.time_s, 1.95 + 1e-9))
-    time = table.time_s[:last].copy()
-    assert time[-1] == pytest.approx(1.95)
-    time[-1] -= 1.5e-6
-    rounded = tmp_path / "rounded_ID.sto"
-    write_storage(rounded, time, (list(table.labels), table.values[:last]))
+    rounded = rounded_moments(g2392 / "Walking_ID.sto", 1.95)
     trial = load_trial(config(tmp_path, g2392, moments=f"'{rounded}'", window_s="[0.6, 1.95]"))
     assert trial.time_s[-1] == pytest.approx(1.95) and trial.window_s[1] == pytest.approx(1.95)
 
