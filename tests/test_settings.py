@@ -229,6 +229,24 @@ def test_with_changes_validates_and_copies():
         s.with_changes(bogus=1)
 
 
+def test_with_changes_changes_a_section_key_by_key():
+    """A section given as a dict changes only the keys it names (a scripting user's sweep lost
+    its tolerance when changing the iteration limit); an object replaces the whole section."""
+    s = Settings().with_changes(solver={"tolerance": 1e-4, "options": {"print_level": 3}},
+                                fiber_length_bounds={"lower": 0.3, "upper": 1.8})
+    t = s.with_changes(solver={"max_iterations": 50}, fiber_length_bounds={"upper": 1.7})
+    assert (t.solver.tolerance, t.solver.max_iterations) == (1e-4, 50)
+    assert t.solver.options == {"print_level": 3}
+    assert (t.fiber_length_bounds.lower, t.fiber_length_bounds.upper) == (0.3, 1.7)
+    u = t.with_changes(solver={"options": {"max_wall_time": 5.0}})
+    assert u.solver.options == {"print_level": 3, "max_wall_time": 5.0}
+    assert s.solver.max_iterations == 2000 and s.solver.options == {"print_level": 3}  # unchanged
+    whole = u.with_changes(solver=SolverSettings(max_iterations=10))
+    assert (whole.solver.tolerance, whole.solver.options) == (1e-6, {})
+    with pytest.raises(ValidationError, match="lower bound 1.9 must be below upper bound 1.7"):
+        t.with_changes(fiber_length_bounds={"lower": 1.9})  # merged with the upper bound 1.7
+
+
 def test_round_trip_through_a_dict():
     s = Settings(
         formulation="F4",

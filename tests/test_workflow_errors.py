@@ -770,6 +770,21 @@ def test_unknown_fields_get_the_close_names_of_their_section(tmp_path):
     assert "'filter.cuttoff_hz': unknown field (did you mean cutoff_hz?)" in message
 
 
+def test_config_with_changes_merges_tables_as_a_manifest_does():
+    base = {"model": "m.osim", "motion": "q.mot", "moments": "id.sto", "coordinates": ["a"],
+            "settings": {"mesh_intervals": 40, "solver": {"tolerance": 1e-4}}}
+    config = TrialConfig.from_dict(base)
+    changed = config.with_changes({
+        "settings": {"formulation": "F1", "solver": {"max_iterations": 9}},
+        "filter": {"cutoff_hz": 8},
+    })
+    assert changed.settings.formulation.value == "F1"
+    assert changed.settings.mesh_intervals == 40  # kept
+    assert (changed.settings.solver.tolerance, changed.settings.solver.max_iterations) == (1e-4, 9)
+    assert changed.filter.cutoff_hz == 8 and changed.filter.enabled == config.filter.enabled
+    assert config.settings.formulation.value == "F3"  # the original is unchanged
+
+
 def test_activation_that_only_cancels_a_negative_passive_force_is_noted():
     """A short fiber (0.4 optimal lengths) with a slack tendon: the paper's passive curve is
     negative there, so the muscle is active at no force; the note names it. Not with the

@@ -70,7 +70,6 @@ settings (``distributed.scheduler.allowed-failures``, default 3 retries on other
 
 from __future__ import annotations
 
-import copy
 import csv
 import datetime as _dt
 import difflib
@@ -92,6 +91,7 @@ from typing import Any
 from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
 from .io.solution_files import BATCH_MARKER, CONFIG_FILE, check_creatable
 from .io.temporary_files import create_temporary_file
+from .merging import deep_merge
 from .parallelism import in_daemonic_process
 from .problem.formulation import Formulation
 
@@ -185,20 +185,9 @@ def _nest(flat: Mapping[str, Any]) -> dict:
             if not isinstance(target, dict):
                 raise ValueError(f"{key!r}: {part!r} is not a table")
         if isinstance(value, Mapping) and isinstance(target.get(parts[-1]), dict):
-            target[parts[-1]] = _merge(target[parts[-1]], value)
+            target[parts[-1]] = deep_merge(target[parts[-1]], value)
         else:
             target[parts[-1]] = value
-    return out
-
-
-def _merge(base: Mapping, changes: Mapping) -> dict:
-    """Deep merge: nested tables key by key, everything else replaced."""
-    out = copy.deepcopy(dict(base))
-    for key, value in changes.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = _merge(out[key], value)
-        else:
-            out[key] = copy.deepcopy(value)
     return out
 
 
@@ -320,7 +309,7 @@ def _build_trial(
     else:
         start = {}
     start = {k: v for k, v in start.items() if k != "output"}
-    data = _merge(start, _resolve_paths(entry, base_dir))
+    data = deep_merge(start, _resolve_paths(entry, base_dir))
     if not data.get("name"):
         motion = data.get("motion")
         data["name"] = Path(motion).stem if motion else f"trial_{index}"

@@ -33,6 +33,7 @@ import json
 import os
 import tomllib
 import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -46,6 +47,7 @@ from pydantic import (
     model_validator,
 )
 
+from muscle_redundancy.merging import deep_merge
 from muscle_redundancy.problem.settings import Settings
 
 from .preprocessing import DEFAULT_CUTOFF_HZ, DEFAULT_MOMENT_ARM_THRESHOLD_M, TrialInputError
@@ -320,7 +322,9 @@ class TrialConfig(BaseModel):
 
     def with_changes(self, changes: dict[str, Any]) -> TrialConfig:
         """A validated copy with changes; dotted keys reach nested fields
-        (``{"settings.solver.tolerance": 1e-4, "filter.cutoff_hz": 8}``)."""
+        (``{"settings.solver.tolerance": 1e-4, "filter.cutoff_hz": 8}``), and a table given as
+        a dict changes its section key by key (``{"settings": {"formulation": "F1"}}`` keeps
+        the other settings), as a manifest's tables do."""
         data = self.model_dump(mode="json")
         for key, value in changes.items():
             target = data
@@ -331,7 +335,10 @@ class TrialConfig(BaseModel):
                         raise TrialInputError(f"option {key!r}: {part!r} is not a section")
                     target[part] = {}
                 target = target[part]
-            target[parts[-1]] = value
+            if isinstance(value, Mapping) and isinstance(target.get(parts[-1]), dict):
+                target[parts[-1]] = deep_merge(target[parts[-1]], value)  # tables key by key
+            else:
+                target[parts[-1]] = value
         try:
             changed = TrialConfig.model_validate(data)
         except ValidationError as error:

@@ -9,6 +9,7 @@ with a message naming the field and the reason (pydantic ``ValidationError``).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Annotated, Literal
 
 from pydantic import (
@@ -20,6 +21,7 @@ from pydantic import (
     model_validator,
 )
 
+from ..merging import deep_merge
 from .formulation import Formulation
 
 
@@ -300,7 +302,16 @@ class Settings(BaseModel):
         return 100 if self.mesh_intervals is None else self.mesh_intervals
 
     def with_changes(self, **changes) -> Settings:
-        """A validated copy with some fields changed."""
+        """A validated copy with some fields changed. A section given as a dict is changed
+        key by key: ``with_changes(solver={"max_iterations": 50})`` keeps the other solver
+        settings (and ``solver={"options": {...}}`` the other IPOPT options); a section given
+        as an object (``solver=SolverSettings(...)``) replaces the whole section."""
         data = self.model_dump()
-        data.update(changes)
+        for key, value in changes.items():
+            if isinstance(value, BaseModel):
+                data[key] = value.model_dump()
+            elif isinstance(value, Mapping) and isinstance(data.get(key), dict):
+                data[key] = deep_merge(data[key], value)
+            else:
+                data[key] = value
         return Settings.model_validate(data)
