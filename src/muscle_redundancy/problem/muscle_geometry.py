@@ -32,6 +32,20 @@ class MuscleGeometry:
     moment_arms_m: np.ndarray
 
     def __post_init__(self) -> None:
+        # built by hand, the fields may come as lists; they are kept as tuples and float arrays
+        for name in ("muscle_names", "coordinate_names"):
+            names = getattr(self, name)
+            if isinstance(names, str):
+                raise ValueError(f"{name} must be a sequence of names, not the string {names!r}")
+            names = tuple(str(n) for n in names)
+            repeated = sorted({n for n in names if names.count(n) > 1})
+            if repeated:
+                raise ValueError(f"{name} repeats {', '.join(repeated)}; give each name once")
+            object.__setattr__(self, name, names)
+        for name in ("time_s", "lengths_m", "moment_arms_m"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float))
+        if self.time_s.ndim != 1:
+            raise ValueError(f"time_s must be one-dimensional (n_times,), not {self.time_s.shape}")
         n_t, n_m, n_c = len(self.time_s), len(self.muscle_names), len(self.coordinate_names)
         if self.lengths_m.shape != (n_t, n_m):
             raise ValueError(f"lengths_m has shape {self.lengths_m.shape}, expected {(n_t, n_m)}")

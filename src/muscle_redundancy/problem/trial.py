@@ -47,6 +47,14 @@ class Trial:
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        # built by hand, the fields may come as lists; they are kept as tuples and arrays
+        object.__setattr__(self, "muscles", tuple(self.muscles))
+        object.__setattr__(self, "moments_Nm", np.asarray(self.moments_Nm, dtype=float))
+        if self.window_s is not None:
+            if np.shape(self.window_s) != (2,):
+                raise ValueError(f"trial {self.name!r}: window_s must be (start, end) in s, "
+                                 f"not {self.window_s!r}")
+            object.__setattr__(self, "window_s", tuple(float(t) for t in self.window_s))
         names = tuple(m.name for m in self.muscles)
         if names != self.geometry.muscle_names:
             raise ValueError(
