@@ -743,3 +743,25 @@ def test_a_resumed_batch_writes_the_reports_its_earlier_run_did_not(fake_trial, 
     third = solve_many(manifest, scheduler="tcp://127.0.0.1:9", progress=False, report=True)
     assert third.exit_code == 0
     assert third.row("a")["note"].endswith("report not written: ValueError: no tables")
+
+
+def test_a_script_without_the_main_guard_gets_one_clear_message(tmp_path):
+    """Each spawned Dask worker imports the script again and, unguarded, called solve_many:
+    about 480 lines of Dask tracebacks ('Nanny failed to start'). Now each worker stops with
+    the remedy, and the script's own error names it."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from muscle_redundancy.batch import solve_many\n"
+        "solve_many([{'name': 't', 'model': 'm.osim', 'motion': 'q.mot', 'moments': 'id.sto',"
+        " 'coordinates': ['a']}], output_root='out', workers=1, progress=False)\n"
+    )
+    run = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode != 0
+    assert 'call it under `if __name__ == "__main__":`' in run.stderr  # the worker's message
+    assert "move the call under it" in run.stderr.splitlines()[-1]  # the script's error
+    assert len(run.stderr.splitlines()) < 40, run.stderr
+    assert not (tmp_path / "out" / "t").exists()

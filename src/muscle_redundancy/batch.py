@@ -78,6 +78,7 @@ import json
 import os
 import shutil
 import socket
+import sys
 import tempfile
 import time
 import tomllib
@@ -92,7 +93,7 @@ from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validat
 from .io.solution_files import BATCH_MARKER, CONFIG_FILE, check_creatable
 from .io.temporary_files import create_temporary_file
 from .merging import deep_merge
-from .parallelism import in_daemonic_process
+from .parallelism import importing_the_main_module_in_a_spawned_child, in_daemonic_process
 from .problem.formulation import Formulation
 
 __all__ = [
@@ -948,6 +949,13 @@ def _skipped_row(trial: BatchTrial, note: str) -> dict:
     )
 
 
+UNGUARDED_SCRIPT = (
+    "a script that calls solve_many must call it under `if __name__ == \"__main__\":`: the "
+    "local Dask workers are new Python processes that import the script, and without the "
+    "guard each of them starts the batch again"
+)
+
+
 def _client_for(scheduler, workers: int):
     """(client, things to close): a new LocalCluster, an address, a Client or a Cluster."""
     import logging
@@ -956,15 +964,25 @@ def _client_for(scheduler, workers: int):
     from distributed import Client, LocalCluster
 
     if scheduler is None:
-        with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
-            cluster = LocalCluster(
-                n_workers=int(workers),
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=":0",  # any free port: batches may run side by side
-                silence_logs=logging.ERROR,
-                scheduler_kwargs={"allowed_failures": 0},
-            )
+        try:
+            with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+                cluster = LocalCluster(
+                    n_workers=int(workers),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=":0",  # any free port: batches may run side by side
+                    silence_logs=logging.ERROR,
+                    scheduler_kwargs={"allowed_failures": 0},
+                )
+        except RuntimeError as error:
+            if "failed to start" not in str(error):
+                raise
+            main = sys.modules.get("__main__")
+            hint = ("; if the script calls solve_many outside `if __name__ == \"__main__\":`,"
+                    " move the call under it" if getattr(main, "__file__", None) else "")
+            raise RuntimeError(
+                f"the local Dask workers did not start ({error}){hint}"
+            ) from None
         client = Client(cluster)
         return client, [client, cluster], f"LocalCluster({int(workers)} workers)"
     if isinstance(scheduler, Client):
@@ -1050,6 +1068,8 @@ def solve_many(
     """
     from rich.console import Console
 
+    if scheduler is None and importing_the_main_module_in_a_spawned_child():
+        raise SystemExit(f"{UNGUARDED_SCRIPT} (this worker process stops here)")
     started = time.perf_counter()
     manifest = _as_manifest(manifest_or_configs, output_root)
     root = manifest.output_root

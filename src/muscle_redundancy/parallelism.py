@@ -26,6 +26,13 @@ def in_daemonic_process() -> bool:
     return bool(multiprocessing.current_process().daemon)
 
 
+def importing_the_main_module_in_a_spawned_child() -> bool:
+    """Whether this is a spawned child process (a Dask worker, a ``multiprocessing`` child)
+    still importing the parent's main script: a script that starts workers without the
+    ``if __name__ == "__main__":`` guard reaches that call again here."""
+    return bool(getattr(multiprocessing.current_process(), "_inheriting", False))
+
+
 def fork_is_safe() -> bool:
     """Whether this process may fork a child that goes on running Python: only on Linux, and
     only when every other thread is a daemon helper (a progress spinner, a kernel heartbeat).
