@@ -682,6 +682,8 @@ def _inspect_table(table, all_rows: bool) -> None:
         f"{len(time)} rows, {len(table.labels)} columns (plus time), time "
         f"{time[0]:g} to {time[-1]:g} s{rate}{units}"
     )
+    if not table.in_degrees_declared:
+        _note_values_beyond_radians(table)
     out = Table(title="columns")
     for column in ("column", "short label", "min", "max"):
         out.add_column(column, justify="right" if column in ("min", "max") else "left")
@@ -695,6 +697,26 @@ def _inspect_table(table, all_rows: bool) -> None:
     console.print(out)
     if len(labels) < len(table.labels):
         console.print(f"... {len(table.labels) - len(labels)} more (use --all)")
+
+
+def _note_values_beyond_radians(table) -> None:
+    """A table without an inDegrees line whose largest value, outside the columns that are
+    translations, moments or forces by their names, is beyond 2 pi: as a motion it would be
+    read as radians, and ``mrs solve`` refuses it once the model says which are angles."""
+    import numpy as np
+
+    not_angles = ("_tx", "_ty", "_tz", "_moment", "_force")
+    candidates = [i for i, short in enumerate(table.short_labels)
+                  if not short.endswith(not_angles) and np.isfinite(table.values[:, i]).any()]
+    if not candidates:
+        return
+    peaks = [float(np.nanmax(np.abs(table.values[:, i]))) for i in candidates]
+    largest = int(np.argmax(peaks))
+    if peaks[largest] > 2 * math.pi:
+        name = table.short_labels[candidates[largest]]
+        show_note(f"as a motion: {name} reaches {peaks[largest]:.4g}, more than 2 pi, not a "
+             "plausible angle in radians; if the file holds degrees, set "
+             "motion_in_degrees = true in the configuration")
 
 
 @app.command("batch")
