@@ -166,14 +166,89 @@ def python_for_opensim() -> str:
     return os.environ.get("MRS_OPENSIM_PYTHON") or sys.executable
 
 
+class TreeMemory:
+    """Peak memory of a process and all its descendants (forked solver children, the OpenSim
+    worker), sampled from ``/proc`` every ``interval_s`` in a thread of this process (Linux;
+    elsewhere nothing is measured). Per sample, the sum over the tree of each process's PSS
+    (proportional set size: pages shared by forked processes are split between them, so the
+    sum is the memory the tree holds) and of its RSS (shared pages counted once per process:
+    an upper bound). The peak between samples can be missed; the worker's own ``ru_maxrss``
+    stays beside it."""
+
+    def __init__(self, pid: int, interval_s: float = 0.05) -> None:
+        import threading
+
+        self.pid, self.interval_s = pid, interval_s
+        self.peak_pss_kb = self.peak_rss_kb = 0
+        self.peak_processes = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        if Path("/proc/self/smaps_rollup").is_file():
+            self._thread.start()
+
+    def _tree(self) -> list[int]:
+        parents: dict[int, list[int]] = {}
+        for entry in os.scandir("/proc"):
+            if not entry.name.isdigit():
+                continue
+            try:
+                with open(f"/proc/{entry.name}/stat", encoding="utf-8") as handle:
+                    ppid = int(handle.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            parents.setdefault(ppid, []).append(int(entry.name))
+        tree, todo = [], [self.pid]
+        while todo:
+            pid = todo.pop()
+            tree.append(pid)
+            todo += parents.get(pid, [])
+        return tree
+
+    def _sample(self) -> None:
+        pss = rss = n = 0
+        for pid in self._tree():
+            try:
+                with open(f"/proc/{pid}/smaps_rollup", encoding="utf-8") as handle:
+                    for line in handle:
+                        if line.startswith("Pss:"):
+                            pss += int(line.split()[1])
+                        elif line.startswith("Rss:"):
+                            rss += int(line.split()[1])
+                n += 1
+            except (OSError, ValueError):
+                continue
+        if pss > self.peak_pss_kb:
+            self.peak_pss_kb, self.peak_processes = pss, n
+        self.peak_rss_kb = max(self.peak_rss_kb, rss)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            self._sample()
+
+    def stop(self) -> dict:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        if not self.peak_pss_kb:
+            return {}
+        return {"tree_peak_pss_mb": self.peak_pss_kb / 1024.0,
+                "tree_peak_rss_sum_mb": self.peak_rss_kb / 1024.0,
+                "tree_processes_at_peak": self.peak_processes}
+
+
 def run_json_subprocess(script: str | Path, job: dict, env: dict | None = None,
-                        python: str | None = None, timeout: float | None = None) -> dict:
+                        python: str | None = None, timeout: float | None = None,
+                        tree_memory: bool = False) -> dict:
     """Run ``python script job.json out.json`` in a fresh temporary working folder.
 
     Returns the worker's JSON plus ``process_wall_s`` (parent-measured, includes interpreter
-    start and imports), ``returncode``, ``loadavg`` (1-minute, after the run) and
-    ``stderr_tail`` on failure (``print_failure`` shows it). OpenSim writes ``opensim.log`` into its
-    working folder, which is why the folder is temporary.
+    start and imports), ``returncode``, ``loadavg`` (1-minute, after the run), with
+    ``tree_memory`` the peak memory of the worker's process tree (:class:`TreeMemory`:
+    ``tree_peak_pss_mb``, ``tree_peak_rss_sum_mb``; sampling costs about 8 ms of CPU every
+    20 ms, so such a run is for memory, not for time) and ``stderr_tail`` on failure
+    (``print_failure`` shows it).
+    OpenSim writes ``opensim.log`` into its working folder, which is why the folder is
+    temporary.
     """
     with tempfile.TemporaryDirectory(prefix="mrs-bench-") as tmp:
         job_path = Path(tmp) / "job.json"
@@ -182,10 +257,20 @@ def run_json_subprocess(script: str | Path, job: dict, env: dict | None = None,
         full_env = dict(os.environ)
         full_env.update(env or {})
         started = time.perf_counter()
-        proc = subprocess.run([python or sys.executable, str(script), str(job_path),
-                               str(out_path)], cwd=tmp, env=full_env, capture_output=True,
-                              text=True, timeout=timeout)
+        proc = subprocess.Popen([python or sys.executable, str(script), str(job_path),
+                                 str(out_path)], cwd=tmp, env=full_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        memory = TreeMemory(proc.pid, interval_s=0.02) if tree_memory else None
+        try:
+            _, stderr = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            if memory:
+                memory.stop()
+            raise
         wall = time.perf_counter() - started
+        measured = memory.stop() if memory else {}
         if out_path.is_file():
             result = json.loads(out_path.read_text(encoding="utf-8"))
         else:
@@ -193,8 +278,9 @@ def run_json_subprocess(script: str | Path, job: dict, env: dict | None = None,
         result["process_wall_s"] = wall
         result["returncode"] = proc.returncode
         result["loadavg"] = loadavg()
+        result.update(measured)
         if proc.returncode != 0 or not result.get("ok", False):
-            result["stderr_tail"] = (proc.stderr or "")[-3000:]
+            result["stderr_tail"] = (stderr or "")[-3000:]
         return result
 
 
@@ -227,11 +313,13 @@ def results_folder_report(folder: str | Path) -> dict:
     }
 
 
-def run_mrs_command(args: list[str], output: str | Path, env: dict | None = None) -> dict:
+def run_mrs_command(args: list[str], output: str | Path, env: dict | None = None,
+                    tree_memory: bool = False) -> dict:
     """``mrs ARGS`` in a fresh process, as the console script runs it (``_ours_worker`` "cli"
     mode), timed from process start to exit; then what its results folder ``output`` says
     (``results_folder_report``). Exit 1 (not converged) still has a folder to read."""
-    result = run_json_subprocess(OURS_WORKER, {"mode": "cli", "args": list(args)}, env=env)
+    result = run_json_subprocess(OURS_WORKER, {"mode": "cli", "args": list(args)}, env=env,
+                                 tree_memory=tree_memory)
     summary = Path(output) / "summary.json"
     if result.get("ok") and result.get("returncode") in (0, 1) and summary.is_file():
         result.update(results_folder_report(output))

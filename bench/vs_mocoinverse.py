@@ -36,9 +36,13 @@ IPOPT ``tol`` and ``constr_viol_tol`` are 1e-3 too, and the activations are also
 ours at the package's tolerance (what the looser rule costs in accuracy).
 
 Order in each repeat of each case and variant: Moco, ours cold (each transcription), ours warm
-(each transcription). Ratios use the best time of each. Targets: 3D all compliant >= 50x faster
-than MocoInverse, 3D rigid >= 20x (Moco's solve() wall over our cold end-to-end process wall),
-our peak memory <= 500 MB on 3D.
+(each transcription); after the repeats, per transcription, one untimed cold run of ours for
+memory (the process tree's PSS sampled every 20 ms: the forked leg solvers and the OpenSim
+worker included) and one "first use" run with fresh compiled derivative kernels as well
+(``MRS_COMPILED_DIR``; the timed runs reuse the machine's, built once per formulation and curve
+set). Ratios use the best time of the converged runs of each (Moco's ``success``). Targets: 3D
+all compliant >= 50x faster than MocoInverse, 3D rigid >= 20x (Moco's solve() wall over our
+cold end-to-end process wall), our peak memory <= 500 MB on 3D.
 """
 
 from __future__ import annotations
@@ -248,6 +252,26 @@ def main(argv=None) -> int:
                                   f"{ours.get('maxrss_self_mb', float('nan')):.0f} MB",
                                   flush=True)
                             print_failure(ours)
+                for t in transcriptions:
+                    config_path = tmp / f"config_{case}_{variant}_{t}.json".replace("@", "_")
+                    extra = tmp / f"extra_{case}_{variant}_{t}".replace("@", "_")
+                    output = tmp / f"out_{case}_{variant}_{t}_extra".replace("@", "_")
+                    command = ["solve", str(config_path), "--output", str(output), "--overwrite"]
+                    # memory: a cold run with the process tree sampled (not timed: the sampling
+                    # takes CPU); first use: fresh compiled kernels too, as on a new machine
+                    memory = run_mrs_command(command, output, tree_memory=True,
+                                             env={"MRS_CACHE_DIR": str(extra / "cache_m")})
+                    first = run_mrs_command(command, output, env={
+                        "MRS_CACHE_DIR": str(extra / "cache_f"),
+                        "MRS_COMPILED_DIR": str(extra / "compiled")})
+                    runs[f"{t}/memory"], runs[f"{t}/first_use"] = [memory], [first]
+                    print(f"  ours {t}: process tree peak PSS "
+                          f"{memory.get('tree_peak_pss_mb', float('nan')):.0f} MB (RSS summed "
+                          f"{memory.get('tree_peak_rss_sum_mb', float('nan')):.0f} MB); first "
+                          f"use on this machine (kernels compiled) {first['process_wall_s']:.2f}"
+                          f" s", flush=True)
+                    print_failure(memory)
+                    print_failure(first)
                 result = summarize(case, variant, spec, runs, transcriptions)
                 data["results"][key] = result
                 _partial(stem, data, runs, key)
@@ -281,7 +305,7 @@ def main(argv=None) -> int:
     header = ["case", "variant", "ours", "Moco solve() s", "Moco process s", "Moco it",
               "ours cold e2e s", "ours warm e2e s", "ours solve-only s", "ratio vs cold",
               "ratio vs warm", "ratio vs solve-only", "ours converged", "ours it",
-              "ours peak MB", "act. RMS median", "act. RMS max", "act. max |diff|"]
+              "ours peak MB (tree PSS)", "act. RMS median", "act. RMS max", "act. max abs diff"]
     md = [f"# MocoInverse vs ours ({info['date']})", "",
           machine_line(info) + " "
           "(other work may have shared the machine). Ratios: Moco `solve()` wall over ours. "
@@ -289,8 +313,26 @@ def main(argv=None) -> int:
           "muscle analysis (2D: OpenSim in a subprocess (cold) or from the cache (warm); 3D: "
           "the function-based paths evaluated in-process, cold and warm alike), filtering, "
           "static-optimization guess, NLP build, IPOPT, writing the results folder); "
-          "solve-only = NLP build + guess + IPOPT. Activation agreement over the main muscles "
-          "(3D: 32 of 80; 2D: all 18), against this run's Moco solution.", "",
+          "solve-only = NLP build + guess + IPOPT. Only converged runs are timed (Moco's: "
+          "`success`); runs that did not converge are counted in the sections below. Our "
+          "timed runs reuse the per-machine cache of compiled derivative kernels "
+          "(`MRS_COMPILED_DIR`, built once per formulation and curve set); `first_use_s` is "
+          "one run with a fresh one as well, as on a new machine. Peak memory: the largest sum "
+          "of PSS over our command's process tree (the forked leg solvers and any OpenSim "
+          "worker included), from one extra untimed cold run sampled every 20 ms. Activation "
+          "agreement over the main muscles (3D: 32 of 80; 2D: all 18), against this run's Moco "
+          "solution.", "",
+          "Where the two problems differ (so objectives are not comparable): Moco stops at "
+          "IPOPT tolerances 1e-3 (ours 1e-6, the paper's, unless a transcription says "
+          "@moco-tolerance); Moco solves the whole body as one NLP (3D: every free coordinate, "
+          "with residual and upper-body actuators in its cost), ours the chosen leg DOFs (3D: "
+          "10, as two independent NLPs, one per leg); Moco computes the inverse dynamics from "
+          "the kinematics and the ground reaction forces (3D: coordinates.sto; 2D: the "
+          "unfiltered RRA kinematics), ours reads the shared inverse-dynamics file (3D: "
+          "id_walk.sto with coordinates_assembled.sto, unfiltered; 2D: the 60 Hz IK and ID with "
+          "the 6 Hz filter), so 2D agreement includes the inputs' differences; Moco uses "
+          "Hermite-Simpson collocation with a limited-memory Hessian and finite differences, "
+          "ours trapezoidal or Radau collocation with the exact Hessian.", "",
           md_table(header, rows), "", "## Targets", "", targets_md(targets), ""]
     for key, result in data["results"].items():
         md += [f"## {key}", "", md_table(["quantity", "value"], [
@@ -323,11 +365,13 @@ def _partial(stem: str, data: dict, runs: dict, key: str) -> None:
 
 
 def summarize(case, variant, spec, runs, transcriptions) -> dict:
-    ok_moco = [r for r in runs["moco"] if r.get("ok")]
+    ok_moco = [r for r in runs["moco"] if r.get("ok") and r.get("success")]
     out = {}
     if not ok_moco:
+        print(f"[{case}/{variant}] no MocoInverse run succeeded: nothing to compare", flush=True)
         return {"moco_failed": True, "moco_solve_s": None, "moco_process_s": None,
-                "moco_iterations": None}
+                "moco_iterations": None,
+                "moco_runs_failed": len(runs["moco"])}
     moco = min(ok_moco, key=lambda r: r["solve_wall_s"])
     out.update({
         "moco_solve_s": moco["solve_wall_s"], "moco_process_s": moco["process_wall_s"],
@@ -335,15 +379,30 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
         "moco_iterations": moco["iterations"], "moco_objective": moco["objective"],
         "moco_success": moco["success"], "moco_peak_memory_mb": moco["maxrss_self_mb"],
         "moco_all_solve_s": [r["solve_wall_s"] for r in ok_moco],
+        "moco_runs_failed": len(runs["moco"]) - len(ok_moco),
     })
     ref = reference_solution(case, variant)
     if ref is not None:
         out["this_moco_vs_shared_reference"] = agreement(moco["activations"], ref, spec["main"])
     for t in transcriptions:
-        cold = [r for r in runs[f"{t}/cold"] if r.get("ok")]
-        warm = [r for r in runs[f"{t}/warm"] if r.get("ok")]
+        def converged(kind, t=t):
+            return [r for r in runs.get(f"{t}/{kind}", []) if r.get("ok") and r.get("converged")]
+
+        cold, warm = converged("cold"), converged("warm")
+        failed = sum(1 for kind in ("cold", "warm") for r in runs.get(f"{t}/{kind}", [])
+                     if not (r.get("ok") and r.get("converged")))
         if not cold:
+            print(f"[{case}/{variant}] {t}: no cold run of ours converged: not timed",
+                  flush=True)
+            out[t] = {"converged": False, "runs_not_converged": failed,
+                      "cold_process_s": None, "warm_process_s": None, "solve_only_s": None,
+                      "ratio_solve_vs_cold": None, "ratio_solve_vs_warm": None,
+                      "ratio_solve_vs_solve_only": None, "iterations": None,
+                      "peak_memory_mb": None, "agreement": {}}
             continue
+        memory = [r for r in runs.get(f"{t}/memory", []) if r.get("tree_peak_pss_mb")]
+        first_use = [r for r in runs.get(f"{t}/first_use", []) if r.get("ok")
+                     and r.get("converged")]
         best_cold = min(r["process_wall_s"] for r in cold)
         best_warm = min(r["process_wall_s"] for r in warm) if warm else None
         solve_only = min(r["solve_only_s"] for r in cold + warm)
@@ -360,14 +419,19 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
             "ratio_solve_vs_warm": moco["solve_wall_s"] / best_warm if warm else None,
             "ratio_solve_vs_solve_only": moco["solve_wall_s"] / solve_only,
             "ratio_process_vs_cold": moco["process_wall_s"] / best_cold,
-            "converged": all(r["converged"] for r in cold + warm),
+            "converged": failed == 0, "runs_not_converged": failed,
+            "first_use_s": first_use[0]["process_wall_s"] if first_use else None,
             "iterations": first["iterations"], "objective": first["objective"],
             "nlp_variables": first["nlp_variables"], "mesh_intervals": first["mesh_intervals"],
             "muscles": first["n_muscles"], "geometry_source": first.get("geometry_source"),
             "max_reserve_torque_Nm": first["max_reserve_torque_Nm"],
             "max_moment_error_Nm": first["max_moment_error_Nm"],
-            "peak_memory_mb": max(r["maxrss_self_mb"] for r in cold + warm),
-            "peak_memory_opensim_child_mb": max(r["maxrss_children_mb"] for r in cold),
+            "peak_memory_mb": (max(r["tree_peak_pss_mb"] for r in memory) if memory
+                               else None),
+            "peak_memory_rss_summed_mb": (max(r["tree_peak_rss_sum_mb"] for r in memory)
+                                          if memory else None),
+            "maxrss_main_process_mb": max(r["maxrss_self_mb"] for r in cold + warm),
+            "maxrss_largest_child_mb": max(r["maxrss_children_mb"] for r in cold),
             "agreement": agreement(first["activations"], moco["activations"], spec["main"]),
         }
         if ref is not None:
@@ -389,7 +453,7 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
               f"{a.get('rms_median', float('nan')):.3f} max "
               f"{a.get('rms_max', float('nan')):.3f}, max |diff| "
               f"{a.get('max_abs_difference', float('nan')):.3f}; memory "
-              f"{s['peak_memory_mb']:.0f} MB", flush=True)
+              f"{fmt(s['peak_memory_mb'])} MB", flush=True)
     return out
 
 
