@@ -448,8 +448,15 @@ def test_a_static_optimizations_objective_is_said_to_be_a_sum_over_frames(report
     page = make_report(primary, [so]).of_kind("summary")[0]
     tables = page.figure.axes[0].tables
     cells = [cell.get_text().get_text() for t in tables for cell in t.get_celld().values()]
-    assert "1126 (sum over frames)" in cells and "objective (∫ cost dt)" in cells
-    assert f"{primary.summary['objective']:.4g}" in cells
+    assert "1126 (sum over frames)" in cells and "objective (∫ cost dt)" in cells  # written
+    assert f"{primary.summary['objective']:.4g}" in cells  # before the objective was integrated
+    integrated = LoadedResults(label="SO", tables=dict(rigid.tables), summary={
+        **rigid.summary, "formulation": "static-optimization", "objective": 1.474,
+        "objective_sum_over_frames": 88.77})
+    page = make_report(primary, [integrated]).of_kind("summary")[0]
+    cells = [cell.get_text().get_text() for t in page.figure.axes[0].tables
+             for cell in t.get_celld().values()]
+    assert "1.474 (over the frames' times)" in cells
 
 
 def test_the_same_moments_on_a_coarse_and_a_fine_grid_are_the_same_data():

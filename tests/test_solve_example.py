@@ -322,6 +322,28 @@ def test_the_static_optimization_command_keeps_the_activation_lower_bound(exampl
     assert floor.objective > paper.objective
 
 
+def test_the_static_optimizations_objective_is_a_time_integral_like_the_dynamic_one(example):
+    """summary.json's objective of a static optimization was the sum over its frames (88.8 on
+    gait2392's 87 frames, against 1.5 for the dynamic solve of the same trial); now it is the
+    trapezoidal rule over the frames' times, on the scale of the rigid-tendon dynamic optimum
+    (here 0.109 against 0.130: the dynamic one pays for activation dynamics and its padding;
+    the sum over the frames was about 60 times larger)."""
+    from muscle_redundancy.solving.static_optimization import static_optimization_solution
+
+    settings = Settings(formulation="rigid", transcription="trapezoidal", mesh_intervals=60)
+    so = static_optimization_solution(example.trial, settings)
+    a, reserves = so.activations.to_numpy(), so.reserve_torques_Nm.to_numpy()
+    per_frame = (a**2).sum(axis=1) + settings.reserve_weight * (
+        (reserves / settings.reserve_scale_Nm) ** 2).sum(axis=1)
+    time = so.activations.index.to_numpy()
+    assert so.objective == pytest.approx(float(np.trapezoid(per_frame, time)), rel=1e-12)
+    assert so.info["objective_sum_over_frames"] == pytest.approx(per_frame.sum(), rel=1e-12)
+    dynamic = solve(example.trial, settings)
+    assert dynamic.converged
+    assert 0.7 * dynamic.objective < so.objective < dynamic.objective
+    assert so.settings["formulation"] == "static-optimization"  # not the unused setting's F3
+
+
 def test_reserve_control_limit_bounds_the_reserves(example):
     """With 1 N m reserves (MocoInverse's) the reserves are capped at +-limit N m."""
     from muscle_redundancy.solving.static_optimization import solve_static_optimization

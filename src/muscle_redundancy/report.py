@@ -317,12 +317,15 @@ def _fmt(value, digits: int = 4) -> str:
 
 
 def _objective(results: LoadedResults) -> str | None:
-    """The objective as the summary page shows it: a static optimization's is a sum over its
-    frames, not a time integral like the others', and says so."""
+    """The objective as the summary page shows it: a static optimization's is the trapezoidal
+    rule over its frames (with ``objective_sum_over_frames`` beside it), or, written before
+    that, a sum over its frames, not a time integral like the others', and says so."""
     value = results.summary.get("objective")
     if value is None:
         return None
     if results.summary.get("formulation") == "static-optimization":
+        if "objective_sum_over_frames" in results.summary:
+            return f"{_fmt(float(value))} (over the frames' times)"
         return f"{_fmt(float(value))} (sum over frames)"
     return _fmt(float(value)) if isinstance(value, int | float) else str(value)
 

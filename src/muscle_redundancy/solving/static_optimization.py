@@ -263,6 +263,14 @@ def static_optimization_solution(trial: Trial, settings: Settings | None = None)
     forces_N = so.tendon_forces_normalized * fm0[None, :]
     muscle_moments = np.einsum("nmk,nm->nk", inputs.moment_arms_m, forces_N)
     data = settings.model_dump(mode="json")
+    # what this solve did instead of the settings' formulation and transcription
+    data.update(formulation="static-optimization", transcription="none (every sample)")
+    # the dynamic problem's objective is a time integral; so is this one (the trapezoidal rule
+    # over the frames' times), comparable with it; the sum over frames is kept in info
+    per_frame = (np.sum(so.activations**2, axis=1)
+                 + settings.reserve_weight * np.sum(so.reserve_controls**2, axis=1))
+    integral = (float(np.sum(0.5 * (per_frame[1:] + per_frame[:-1]) * np.diff(time)))
+                if len(time) > 1 else float(per_frame.sum()))
     return Solution(
         trial_name=trial.name,
         formulation="static-optimization",
@@ -270,7 +278,7 @@ def static_optimization_solution(trial: Trial, settings: Settings | None = None)
         converged=so.converged,
         status=so.status,
         iterations=so.iterations,
-        objective=so.objective,
+        objective=integral,
         wall_time_s=_time.perf_counter() - started,
         cpu_time_s=_time.process_time() - cpu_started,
         build_time_s=0.0,
@@ -284,5 +292,6 @@ def static_optimization_solution(trial: Trial, settings: Settings | None = None)
         moments_id_Nm=table(inputs.moments_Nm, coordinates),
         muscle_moments_Nm=table(muscle_moments, coordinates),
         settings=data,
-        info={"window_s": [start, end], "frames": len(time)},
+        info={"window_s": [start, end], "frames": len(time),
+              "objective_sum_over_frames": so.objective},
     )
