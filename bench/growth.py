@@ -27,7 +27,9 @@ loaded once before; its load time is reported separately).
 * Mesh: 50, 100, 200, 400 intervals with the 43 muscles.
 * Slopes: least-squares slope of log(time) against log(size), for total time and for time per
   IPOPT iteration (iteration counts change with size, which the per-iteration slope removes).
-  Target: total-time slope <= 1.2.
+  Target: total-time slope <= 1.2, for duplicated legs as one NLP and for the mesh (the other
+  two sweeps are shown, not targets); a sweep with a run that did not converge (the time
+  limit) gives a lower bound, and says so. A target run that did not converge is not timed.
 * Complex-case targets: 100 intervals, F3, arbitrary guess, wall time including the build:
   <= 2 s trapezoidal, <= 6 s Radau (degree 3), each with the package's default cost (uF
   weight 1e-3, a regularization) and with the paper's cost (uF weight 0); the sweeps use the
@@ -294,7 +296,8 @@ def main(argv=None) -> int:
             for weight in (None, 0.0):
                 runs = [timed_solve(trial, transcription, 100, extra_control_weight=weight)
                         for _ in range(max(args.repeats, 1))]
-                best = min(r["total_wall_s"] for r in runs)
+                converged = [r["total_wall_s"] for r in runs if r["converged"]]
+                best = min(converged) if converged else None  # a failed solve is not timed
                 key = transcription if weight is None else f"{transcription}/paper cost"
                 data["target"][key] = {"runs": runs, "best_total_wall_s": best}
                 cost = (f"uF weight {runs[0]['extra_control_weight']:g} (the package default)"
@@ -331,11 +334,15 @@ def main(argv=None) -> int:
                                                 args.time_limit))
                 _partial(data)
 
-    sweeps = [("muscles", "muscles", "muscles (copies on the same DOFs)", None),
-              ("legs", "muscles", "muscles (duplicated legs, one NLP)", True),
-              ("legs", "muscles", "muscles (duplicated legs, split as by default)", False),
-              ("mesh", "mesh_intervals", "mesh intervals", None)]
-    for kind, key, label, one_nlp in sweeps:
+    # (kind, size key, label, one NLP or not (None: either), a target of the issue): the
+    # issue's muscle growth is by duplicated legs, solved as one NLP; the split legs run on
+    # the second core from 86 muscles on (not the solver's growth), and copies on the same DOFs
+    # make each moment constraint couple more muscles: both are shown, not targets
+    sweeps = [("muscles", "muscles", "muscles (copies on the same DOFs)", None, False),
+              ("legs", "muscles", "muscles (duplicated legs, one NLP)", True, True),
+              ("legs", "muscles", "muscles (duplicated legs, split as by default)", False, False),
+              ("mesh", "mesh_intervals", "mesh intervals", None, True)]
+    for kind, key, label, one_nlp, is_target in sweeps:
         for transcription in sweep_transcriptions:
             rows = [r for r in data[kind] if r["transcription"] == transcription
                     and (one_nlp is None or r["one_nlp"] == one_nlp
@@ -345,12 +352,18 @@ def main(argv=None) -> int:
             x = [r[key] for r in rows]
             s_total = slope_loglog(x, [r["total_wall_s"] for r in rows])
             s_iter = slope_loglog(x, [r["per_iteration_s"] for r in rows])
-            data["slopes"][f"{label}/{transcription}"] = {"total": s_total,
-                                                          "per_iteration": s_iter}
-            targets.append(target_line(f"log-log slope of time vs {label}, {transcription}",
-                                       s_total, "<=", 1.2))
+            # a run stopped by the wall-time limit (or failed) took at least that long
+            capped = [r[key] for r in rows if not r["converged"]]
+            data["slopes"][f"{label}/{transcription}"] = {
+                "total": s_total, "per_iteration": s_iter, "target": is_target,
+                "not_converged_at": capped}
+            bound = " (a lower bound: runs not converged at " + ", ".join(map(str, capped)) + ")"
+            name = (f"log-log slope of time vs {label}, {transcription}"
+                    f"{bound if capped else ''}")
+            if is_target:
+                targets.append(target_line(name, s_total, "<=", 1.2))
             print(f"  slope {label} {transcription}: total {s_total:.2f}, per iteration "
-                  f"{s_iter:.2f}")
+                  f"{s_iter:.2f}{bound if capped else ''}{'' if is_target else ' (not a target)'}")
 
     data["targets"] = targets
     data["loadavg_at_end"] = loadavg()
@@ -401,9 +414,16 @@ def main(argv=None) -> int:
                                                                           rows_of(data["mesh"]))]
     if data["slopes"]:
         md += ["", "## Log-log slopes", "",
-               md_table(["sweep", "slope of total time", "slope of time per iteration"],
-                        [[k, v["total"], v["per_iteration"]]
-                         for k, v in data["slopes"].items()])]
+               md_table(["sweep", "slope of total time", "slope of time per iteration",
+                         "a target", "not converged at"],
+                        [[k, v["total"], v["per_iteration"], v["target"],
+                          ", ".join(map(str, v["not_converged_at"])) or "-"]
+                         for k, v in data["slopes"].items()]),
+               "", "The issue's targets are the slopes against duplicated legs solved as one "
+               "NLP and against mesh intervals. Split legs run on the second core from 86 "
+               "muscles on, so their slope is not the solver's growth; copies of the muscles on "
+               "the same DOFs make every moment constraint couple more muscles (fill in the "
+               "factorization grows faster than the muscles). Both are shown for information."]
     write_results("growth" + (f"_{args.tag}" if args.tag else ""), "\n".join(md), data)
     print("targets:")
     print_targets(targets)

@@ -114,6 +114,7 @@ def main(argv=None) -> int:
     parser.add_argument("--formulations", default=None, help="e.g. F1,F3")
     parser.add_argument("--bounds", default="0.01,0", help="activation lower bounds")
     parser.add_argument("--transcription", choices=["radau", "trapezoidal"], default="radau")
+    parser.add_argument("--tag", default="", help="suffix of the results files")
     parser.add_argument("--time-limit", type=float, default=600.0,
                         help="IPOPT max_wall_time per solve, s (0: none)")
     args = parser.parse_args(argv)
@@ -130,8 +131,12 @@ def main(argv=None) -> int:
           f"{args.transcription}{' (degree 3)' if args.transcription == 'radau' else ''}, "
           f"IPOPT exact Hessian, MUMPS, tol 1e-6, at most 2000 iterations, wall limit "
           f"{args.time_limit:g} s per solve. Wall = `solve()` (build + guess + IPOPT). "
-          "Accuracy: RMS excitation difference 100 vs 200 intervals; robustness: RMS excitation "
-          "difference between the two guesses (100 intervals).", ""]
+          "Accuracy: RMS excitation difference 100 vs 200 intervals (shown when both "
+          "converged); robustness: RMS excitation difference between the two guesses (100 "
+          "intervals; shown when both converged). Departure from the paper: our hot start is a "
+          "rigid-tendon static optimization, not De Groote et al. (2009)'s method with "
+          "activation dynamics, so the hot-start iterations and the robustness are not the "
+          "paper's measure of the same thing.", ""]
     for case in (["simple", "complex"] if args.case == "all" else [args.case]):
         trial, load_s, extra, notes = load_case(case)
         print(f"[{case}] {len(trial.muscles)} muscles, {len(trial.coordinate_names)} DOFs, "
@@ -155,6 +160,11 @@ def main(argv=None) -> int:
                 start, end = trial.cycle_s
                 robustness = rms_between(*exc[(GUESSES[0], 100)], *exc[(GUESSES[1], 100)],
                                          start, end)
+                # the difference between two guesses' solutions: only if both converged
+                both_guesses = all(r["converged"] for r in records if r["formulation"] == f
+                                   and r["mesh_intervals"] == 100)
+                if not both_guesses:
+                    robustness = None
                 for guess in GUESSES:
                     r100 = next(r for r in records if r["formulation"] == f and
                                 r["guess"] == guess and r["mesh_intervals"] == 100)
@@ -181,8 +191,8 @@ def main(argv=None) -> int:
                    PAPER_NOTES[case] + (f" Extra settings: {extra}." if extra else ""), ""]
         data["cases"][case] = case_data
     data["loadavg_at_end"] = loadavg()
-    write_results("paper_tables" + ("" if args.case == "all" else f"_{args.case}"),
-                  "\n".join(md), data)
+    write_results("paper_tables" + ("" if args.case == "all" else f"_{args.case}")
+                  + (f"_{args.tag}" if args.tag else ""), "\n".join(md), data)
     for case, c in data["cases"].items():
         for name, t in c["tables"].items():
             runs = [r for r in t["runs"] if r["mesh_intervals"] == 100]
