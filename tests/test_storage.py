@@ -240,6 +240,20 @@ def test_nan_values(tmp_path):
     assert "ankle_angle_r" not in message
 
 
+@pytest.mark.parametrize("text", ["inf", "-Infinity", "1e999"])
+def test_infinite_values_are_refused_as_nan_values_are(tmp_path, text):
+    """An inf in a used inverse-dynamics column reached SciPy's spline: a traceback, exit 1."""
+    path = _write(tmp_path, GOOD_V1.replace("1.6", text), "inf.sto")
+    with pytest.raises(StorageError) as info:
+        read_storage(path)
+    message = str(info.value)
+    assert "inf.sto" in message and "'knee_angle_r'" in message and "time 0.01" in message
+    assert "infinite" in message
+    read_storage(path, nan_checked_columns=["ankle_angle_r"])  # an unused column may hold it
+    with pytest.raises(StorageError, match="the time stamp is inf"):
+        read_storage(_write(tmp_path, GOOD_V1.replace("0.02\t", "inf\t"), "t.sto"))
+
+
 def test_duplicate_time(tmp_path):
     path = _write(tmp_path, GOOD_V1.replace("0.02\t", "0.01\t"), "dup.sto")
     with pytest.raises(StorageError) as info:

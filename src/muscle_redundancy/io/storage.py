@@ -228,14 +228,14 @@ def read_storage(
     drop_duplicate_times: if True, a row whose time stamp equals the previous row's is dropped
         (the later duplicate is dropped; the warning says whether its values differed) with a
         ``warnings.warn`` naming the file. If False (default), repeated time stamps are an error.
-    nan_checked_columns: labels (full or short) of the columns that must not hold NaN; None
+    nan_checked_columns: labels (full or short) of the columns that must not hold NaN or inf; None
         (default): every column. The others may (a column nobody uses).
 
     Raises
     ------
     StorageError, naming the file and saying what to do, for: a missing or empty file, no
     ``endheader`` line, no ``time`` column, a row with fewer (or more) values than labels, a
-    non-numeric value, NaN values, repeated or decreasing time stamps.
+    non-numeric value, NaN or infinite values, repeated or decreasing time stamps.
     A header ``nRows``/``nColumns`` that disagrees with the data only gives a warning.
     """
     path = Path(path)
@@ -354,12 +354,14 @@ def read_storage(
                 stacklevel=2,
             )
 
-    if np.isnan(time_s).any():
-        k = int(np.flatnonzero(np.isnan(time_s))[0])
+    if not np.isfinite(time_s).all():
+        k = int(np.flatnonzero(~np.isfinite(time_s))[0])
         raise StorageError(
-            f"{where}, line {row_lines[k]}: the time stamp is NaN; fix or remove that row."
+            f"{where}, line {row_lines[k]}: the time stamp is {time_s[k]}; fix or remove that "
+            "row."
         )
-    nan_cols = np.flatnonzero(np.isnan(values).any(axis=0))
+    # NaN and infinite values alike (an inf reached SciPy's spline as a traceback)
+    nan_cols = np.flatnonzero((~np.isfinite(values)).any(axis=0))
     if nan_checked_columns is not None:
         checked = {short_label(str(label)) for label in nan_checked_columns}
         nan_cols = np.array(
@@ -369,12 +371,13 @@ def read_storage(
     if nan_cols.size:
         details = []
         for c in nan_cols[:10]:
-            k = int(np.flatnonzero(np.isnan(values[:, c]))[0])
-            details.append(f"{labels[c]!r} (first at time {time_s[k]:g} s, line {row_lines[k]})")
+            k = int(np.flatnonzero(~np.isfinite(values[:, c]))[0])
+            details.append(f"{labels[c]!r} ({values[k, c]} first at time {time_s[k]:g} s, "
+                           f"line {row_lines[k]})")
         more = f" and {nan_cols.size - 10} more" if nan_cols.size > 10 else ""
         raise StorageError(
-            f"{where} has NaN values in column(s) {', '.join(details)}{more}. Fill the gaps "
-            "(e.g. interpolate) or cut the time range before using the file."
+            f"{where} has NaN or infinite values in column(s) {', '.join(details)}{more}. Fill "
+            "the gaps (e.g. interpolate) or cut the time range before using the file."
         )
 
     dt = np.diff(time_s)
