@@ -1085,3 +1085,39 @@ def test_tendon_stiffness_from_model_says_what_it_leaves_and_refuses_bad_strains
     bad = config(tmp_path, g2392, model=f"'{broken}'", tendon_stiffness_from_model="true")
     with pytest.raises(TrialInputError, match="defines no tendon stiffness"):
         load_trial(bad)
+
+
+def _rows_removed(src: Path, dst: Path, start_s: float, end_s: float) -> Path:
+    table = read_storage(src)
+    keep = (table.time_s < start_s) | (table.time_s > end_s)
+    write_storage(dst, table.time_s[keep], (list(table.labels), table.values[keep]),
+                  in_degrees=table.in_degrees, overwrite=True)
+    return dst
+
+
+def test_a_gap_in_the_time_stamps_is_refused_and_a_short_one_noted(tmp_path, g2392):
+    """A quarter of a stride missing from an ID file was bridged by the spline without a word
+    (the ankle moment off by 25 N m there). Gaps outside the window and its padding are not
+    the solve's business."""
+    ident = read_storage(g2392 / "Walking_ID.sto")
+    step = float(np.median(np.diff(ident.time_s)))
+    holed = _rows_removed(g2392 / "Walking_ID.sto", tmp_path / "holed.sto", 1.0, 1.25)
+    with pytest.raises(TrialInputError) as caught:
+        load_trial(config(tmp_path, g2392, moments=f"'{holed}'"))
+    message = str(caught.value)
+    assert "inverse-dynamics file" in message and "holed.sto" in message
+    assert "has a gap in its time stamps" in message and "samples missing" in message
+    assert "window_s that avoids the gap" in message
+    # two samples missing: bridged, and noted
+    short = _rows_removed(g2392 / "Walking_ID.sto", tmp_path / "short.sto", 1.0,
+                          1.0 + 1.5 * step)
+    with pytest.warns(UserWarning, match="short.sto.*has missing frames, bridged"):
+        trial = load_trial(config(tmp_path, g2392, moments=f"'{short}'"))
+    assert any("missing frames" in n for n in trial.metadata["notes"])
+    # far outside the window (0.6 to 1.9 s): nothing said
+    early = _rows_removed(g2392 / "Walking_ID.sto", tmp_path / "early.sto", 0.05, 0.3)
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        trial = load_trial(config(tmp_path, g2392, moments=f"'{early}'"))
+    assert not [w for w in said if "missing frames" in str(w.message)]
+    assert not [n for n in trial.metadata["notes"] if "missing frames" in n]

@@ -1,7 +1,8 @@
 """Checks and notes on a trial's inputs, beside ``workflow.load_trial``.
 
 Errors (``TrialInputError``): a coordinate that no selected muscle crosses, a motion whose units
-contradict its angles, a model tendon strain that defines no stiffness. Notes (a ``UserWarning``
+contradict its angles, a model tendon strain that defines no stiffness, a gap in a file's time
+stamps inside the window. Notes (a ``UserWarning``
 said at once and kept in the trial's metadata, summary.json's ``input_notes``): a
 ``motion_in_degrees`` that overrides the file's line, radians read as degrees, a free
 coordinate missing from the motion, and what the model says of its muscles that the solve does
@@ -312,3 +313,51 @@ def check_every_coordinate_crossed(
             f"{threshold_m:g} m): {'its' if one else 'their'} whole moment would go to the "
             f"reserve torque. Leave {'it' if one else 'them'} out of 'coordinates'{remedy}"
         )
+
+
+#: a time step this many times the file's median step is a gap in the data (two samples or
+#: more missing); one this many times the median and at least GAP_REFUSED_S long is refused
+GAP_NOTED_STEPS = 2.5
+GAP_REFUSED_STEPS = 5.0
+GAP_REFUSED_S = 0.05
+
+
+def check_time_gaps(table, what: str, path, window_s, notes: list[str]) -> None:
+    """Missing frames inside the part of a file the solve uses (the window, with 0.1 s or ten
+    samples each side for the padding): the splines would bridge them without a word (a
+    quarter of a stride missing from an inverse-dynamics file moved the ankle moment by 25 N m
+    and activations by 0.2). A gap of at least GAP_REFUSED_STEPS median steps and
+    GAP_REFUSED_S is an input error; a shorter one (GAP_NOTED_STEPS steps or more) a note."""
+    time = np.asarray(table.time_s, dtype=float)
+    if len(time) < 3:
+        return
+    steps = np.diff(time)
+    median = float(np.median(steps))
+    if median <= 0:
+        return
+    margin = max(0.1, 10 * median)
+    start, end = (time[0], time[-1]) if window_s is None else window_s
+    used = (time[1:] >= start - margin) & (time[:-1] <= end + margin)
+    gaps = np.flatnonzero(used & (steps > GAP_NOTED_STEPS * median))
+    if not gaps.size:
+        return
+
+    def described(k: int) -> str:
+        missing = int(round(steps[k] / median)) - 1
+        return (f"{time[k]:g} to {time[k + 1]:g} s ({steps[k] * 1e3:.0f} ms, about {missing} "
+                "samples missing)")
+
+    where = f"{what} file {str(path)!r} (sampled every {median * 1e3:.3g} ms)"
+    listed = ", ".join(described(k) for k in gaps[:3])
+    more = f" and {gaps.size - 3} more" if gaps.size > 3 else ""
+    refused = [k for k in gaps
+               if steps[k] >= GAP_REFUSED_STEPS * median and steps[k] >= GAP_REFUSED_S]
+    if refused:
+        raise TrialInputError(
+            f"{where} has a gap in its time stamps: {described(refused[0])}"
+            + (f"; all gaps: {listed}{more}" if gaps.size > 1 else "")
+            + ". The solve would bridge it with a spline. Compute the missing frames again "
+            "(inverse kinematics or dynamics over the whole range), or choose a window_s that "
+            "avoids the gap."
+        )
+    keep_note(notes, f"{where} has missing frames, bridged by the spline: {listed}{more}")
