@@ -1121,3 +1121,61 @@ def test_a_gap_in_the_time_stamps_is_refused_and_a_short_one_noted(tmp_path, g23
         trial = load_trial(config(tmp_path, g2392, moments=f"'{early}'"))
     assert not [w for w in said if "missing frames" in str(w.message)]
     assert not [n for n in trial.metadata["notes"] if "missing frames" in n]
+
+
+def _knee_changed(shared_dir: Path, tmp_path: Path, old: str, new: str) -> Path:
+    d = shared_dir / "data" / "gait10dof18musc_walking"
+    text = (d / "subject01.osim").read_text()
+    start = text.index('<Coordinate name="knee_angle_r">')
+    end = text.index("</Coordinate>", start)
+    block = text[start:end]
+    assert old in block
+    model = tmp_path / "knee.osim"
+    model.write_text(text[:start] + block.replace(old, new) + text[end:])
+    return model
+
+
+def _walk2d(shared_dir: Path, model: Path) -> TrialConfig:
+    d = shared_dir / "data" / "gait10dof18musc_walking"
+    return TrialConfig.from_dict({
+        "model": str(model), "motion": str(d / "subject01_walk_IK.mot"),
+        "moments": str(d / "subject01_walk_ID.sto"),
+        "coordinates": ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"],
+        "window_s": [0.6, 1.9], "cache_dir": str(model.parent / "cache")})
+
+
+def test_a_chosen_coordinate_the_model_locks_is_refused_before_opensim(shared_dir, tmp_path):
+    """It failed inside OpenSim's muscle analysis, with the advice to give a MuscleAnalysis
+    folder instead."""
+    model = _knee_changed(shared_dir, tmp_path, "<locked>false</locked>", "<locked>true</locked>")
+    with pytest.raises(TrialInputError) as caught:
+        load_trial(_walk2d(shared_dir, model))
+    message = str(caught.value)
+    assert "knee.osim" in message and "locks coordinate(s) 'knee_angle_r'" in message
+    assert "unlock them in the model, or leave them out of 'coordinates'" in message
+    assert "MuscleAnalysis" not in message
+
+
+def test_a_clamped_coordinate_the_motion_leaves_is_noted(shared_dir, tmp_path):
+    """OpenSim holds a clamped coordinate at its limit, and the lengths and moment arms there
+    are the limit's; the solve went on without a word (objective 0.347 against 0.326)."""
+    from muscle_redundancy.input_checks import check_posed_coordinates
+    from muscle_redundancy.io.osim_model import read_osim_model
+
+    clamped = _knee_changed(shared_dir, tmp_path, "<clamped>false</clamped>",
+                            "<clamped>true</clamped>")
+    text = clamped.read_text().replace("<range>-2.0943950999999998 0.17453293</range>",
+                                       "<range>-0.5 0.17453293</range>", 1)
+    clamped.write_text(text)
+    config = _walk2d(shared_dir, clamped)
+    motion = read_storage(config.motion)
+    notes: list[str] = []
+    with pytest.warns(UserWarning, match="clamps coordinate 'knee_angle_r' to -28.6 to 10.0"):
+        check_posed_coordinates(config, read_osim_model(clamped), motion, notes)
+    assert len(notes) == 1 and "runs from -69.4 to" in notes[0]
+    assert "unclamp it in the model" in notes[0]
+    wide = _knee_changed(shared_dir, tmp_path, "<clamped>false</clamped>",
+                         "<clamped>true</clamped>")  # the model's own range holds the walk
+    quiet: list[str] = []
+    check_posed_coordinates(config, read_osim_model(wide), motion, quiet)
+    assert quiet == []

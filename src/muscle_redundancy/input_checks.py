@@ -361,3 +361,53 @@ def check_time_gaps(table, what: str, path, window_s, notes: list[str]) -> None:
             "avoids the gap."
         )
     keep_note(notes, f"{where} has missing frames, bridged by the spline: {listed}{more}")
+
+
+def check_posed_coordinates(config: TrialConfig, model, motion, notes: list[str]) -> None:
+    """Where OpenSim poses the model (no MuscleAnalysis folder, no function-based paths),
+    before it starts: a chosen coordinate the model locks is an input error (OpenSim cannot
+    move it; it failed inside the muscle analysis), and a clamped coordinate whose motion
+    leaves its range is noted (OpenSim holds it at the limit, so the lengths and moment arms
+    there are the limit's: vasti_r 0.275 m against 0.264 m unclamped, with a knee range ending
+    at -29 degrees and a walk reaching -69)."""
+    if config.muscle_analysis is not None or config.function_based_paths is not None:
+        return
+    where = repr(str(config.model))
+    locked = [c for c in config.coordinates if model.coordinates[c].locked]
+    if locked:
+        raise TrialInputError(
+            f"model file {where} locks coordinate(s) {', '.join(map(repr, locked))} "
+            "(<locked>true</locked>), so OpenSim cannot pose them from the motion: unlock them "
+            "in the model, or leave them out of 'coordinates'"
+        )
+    said = config.motion_in_degrees
+    in_degrees = said if said is not None else motion.in_degrees
+    for name, info in model.coordinates.items():
+        if not info.clamped or info.range is None or info.locked or info.has_coupler_constraint:
+            continue
+        try:
+            values = np.asarray(motion.column(name), dtype=float)
+        except (ColumnNotFoundError, DuplicateColumnError):
+            continue
+        if info.is_angle and in_degrees:
+            values = np.radians(values)
+        low, high = info.range
+        outside = (values < low - 1e-6) | (values > high + 1e-6)
+        if not outside.any():
+            continue
+        times = np.asarray(motion.time_s)[outside]
+        if info.is_angle:
+            shown = (f"{math.degrees(low):.1f} to {math.degrees(high):.1f} degrees", "runs "
+                     f"from {math.degrees(values.min()):.1f} to "
+                     f"{math.degrees(values.max()):.1f} degrees")
+        else:
+            shown = (f"{low:.4g} to {high:.4g} m", f"runs from {values.min():.4g} to "
+                     f"{values.max():.4g} m")
+        keep_note(
+            notes,
+            f"model file {where} clamps coordinate {name!r} to {shown[0]}, but the motion "
+            f"{shown[1]} (outside the range from {times[0]:g} to {times[-1]:g} s): OpenSim "
+            "holds it at the limit there, so the muscle lengths and moment arms are those of "
+            "the limit. If the motion is right, unclamp it in the model "
+            "(<clamped>false</clamped>) or widen its range",
+        )

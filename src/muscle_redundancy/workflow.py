@@ -38,6 +38,7 @@ import numpy as np
 from .input_checks import (
     check_every_coordinate_crossed,
     check_motion_units,
+    check_posed_coordinates,
     check_time_gaps,
     keep_note,
     model_parameter_notes,
@@ -446,6 +447,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
         )
     notes: list[str] = []  # said as they come (``_note``), kept in the trial's metadata
     check_motion_units(config, model, motion, notes)
+    check_posed_coordinates(config, model, motion, notes)
     check_time_gaps(motion, "motion", config.motion, config.window_s, notes)
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
     # NaN only matters in the moments used (an unused coordinate's column may hold NaN)
