@@ -1179,3 +1179,28 @@ def test_a_clamped_coordinate_the_motion_leaves_is_noted(shared_dir, tmp_path):
     quiet: list[str] = []
     check_posed_coordinates(config, read_osim_model(wide), motion, quiet)
     assert quiet == []
+
+
+def test_tendons_the_model_makes_rigid_are_noted_when_solved_compliant(tmp_path, g2392):
+    """ignore_tendon_compliance = true in the model was ignored without a word."""
+    from muscle_redundancy.input_checks import model_parameter_notes
+    from muscle_redundancy.problem.settings import Settings
+
+    text = (g2392 / "subject1.osim").read_text()
+    start = text.index('<Thelen2003Muscle name="soleus_r">')
+    end = text.index("</Thelen2003Muscle>", start)
+    block = text[start:end].replace("<max_isometric_force>",
+                                    "<ignore_tendon_compliance>true</ignore_tendon_compliance>"
+                                    "<max_isometric_force>", 1)
+    model = tmp_path / "rigid_soleus.osim"
+    model.write_text(text[:start] + block + text[end:])
+    trial = load_trial(config(tmp_path, g2392, model=f"'{model}'",
+                              coordinates="['knee_angle_r', 'ankle_angle_r']"))
+    assert trial.metadata["model_rigid_tendon_muscles"] == ["soleus_r"]
+    said = [n for n in model_parameter_notes(trial, Settings()) if "ignore_tendon" in n]
+    assert len(said) == 1 and "for soleus_r (rigid tendons in OpenSim)" in said[0]
+    assert "formulation F3 gives every tendon its compliance" in said[0]
+    assert not [n for n in model_parameter_notes(trial, Settings(formulation="rigid"))
+                if "ignore_tendon" in n]
+    assert not [n for n in model_parameter_notes(trial, Settings(), static_optimization=True)
+                if "ignore_tendon" in n]

@@ -177,9 +177,11 @@ TENDON_STIFFNESS_NOTE_FRACTION = 0.05
 
 def model_parameter_notes(trial: Trial, settings, static_optimization: bool = False) -> list[str]:
     """Notes on what the model says of the trial's muscles and the solve does not use (the
-    trial's metadata ``model_tendon_strains`` and ``model_activation_time_constants_s``, from
-    ``load_trial``): tendon strains other than that of the curve set's kT (not for rigid
-    tendons or the static optimization, nor when settings.tendon_stiffness is given),
+    trial's metadata ``model_tendon_strains``, ``model_rigid_tendon_muscles`` and
+    ``model_activation_time_constants_s``, from ``load_trial``): tendon strains other than that
+    of the curve set's kT (not for rigid tendons or the static optimization, nor when
+    settings.tendon_stiffness is given), muscles the model makes rigid-tendoned while the
+    formulation is compliant,
     activation / deactivation time constants other than the default ones in use (not for the
     static optimization, which has no activation dynamics, nor when the settings give others).
     Whether a setting was given is judged by its value, not by the fields a configuration
@@ -208,6 +210,15 @@ def model_parameter_notes(trial: Trial, settings, static_optimization: bool = Fa
                 f"(curve set '{settings.curve_set}'): set tendon_stiffness_from_model = true "
                 "in the configuration to use the model's, or give kT per muscle in [overrides]"
             )
+    said_rigid = trial.metadata.get("model_rigid_tendon_muscles") or []
+    if said_rigid and not rigid:
+        notes.append(
+            f"model file {model!r} sets ignore_tendon_compliance for {_some(said_rigid)} "
+            f"(rigid tendons in OpenSim), but the solve's formulation "
+            f"{settings.formulation.value} gives every tendon its compliance: set formulation "
+            "= 'rigid' in [settings] (or --formulation rigid) for rigid tendons (for all "
+            "muscles: the formulation is one for the trial)"
+        )
     constants = trial.metadata.get("model_activation_time_constants_s") or {}
     used = (settings.activation_time_constant_s, settings.deactivation_time_constant_s)
     fields = type(settings).model_fields

@@ -577,6 +577,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
             for m in selected
             if m in model.activation_time_constants_s
         },
+        "model_rigid_tendon_muscles": [m for m in selected if m in model.rigid_tendon_muscles],
     }
     try:
         return Trial(tuple(muscles), geometry, moments, window, config.trial_name, metadata)

@@ -145,6 +145,8 @@ class OsimModel:
         ``deactivation_time_constant``).
     coordinates: coordinate name -> :class:`CoordinateInfo`, in file order.
     disabled_muscles: muscles skipped because disabled (isDisabled / appliesForce=false).
+    rigid_tendon_muscles: muscles whose ``ignore_tendon_compliance`` is true (their tendons
+        rigid in OpenSim's muscle).
     other_forces: name -> type of the ForceSet objects that are not muscles.
     defaulted_properties: muscle name -> properties absent from the file that took OpenSim's
         default (pennation_angle_at_optimal 0, max_contraction_velocity 10).
@@ -161,6 +163,7 @@ class OsimModel:
     coordinates: dict[str, CoordinateInfo]
     activation_time_constants_s: dict[str, tuple[float, float]] = field(default_factory=dict)
     disabled_muscles: tuple[str, ...] = ()
+    rigid_tendon_muscles: tuple[str, ...] = ()
     other_forces: dict[str, str] = field(default_factory=dict)
     defaulted_properties: dict[str, tuple[str, ...]] = field(default_factory=dict)
     other_constraints: tuple[str, ...] = ()
@@ -432,6 +435,7 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
     strains: dict[str, float] = {}
     time_constants: dict[str, tuple[float, float]] = {}
     disabled: list[str] = []
+    rigid: list[str] = []
     others: dict[str, str] = {}
     unknown: dict[str, list[str]] = {}
     defaulted: dict[str, tuple[str, ...]] = {}
@@ -455,6 +459,8 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
         strain = _tendon_strain(elem, elem.tag)
         if strain is not None:
             strains[name] = strain
+        if _bool(elem.findtext("ignore_tendon_compliance")):
+            rigid.append(name)
         constants = [_floats(elem.findtext(p)) for p in _TIME_CONSTANTS]
         if all(c and len(c) == 1 and c[0] > 0 for c in constants):
             time_constants[name] = (constants[0][0], constants[1][0])
@@ -484,6 +490,7 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
         coordinates=_read_coordinates(root),
         other_constraints=_other_constraints(root),
         disabled_muscles=tuple(disabled),
+        rigid_tendon_muscles=tuple(rigid),
         other_forces=others,
         defaulted_properties=defaulted,
     )
