@@ -481,3 +481,51 @@ def test_solver_settings_are_checked_on_assignment():
         settings.solver.max_iterations = -3
     with pytest.raises(ValidationError, match="tolerance"):
         settings.solver.tolerance = "x"
+
+
+def _with_moments(trial, moments):
+    from muscle_redundancy.problem.trial import Trial
+
+    return Trial(trial.muscles, trial.geometry, moments, trial.window_s, trial.name,
+                 dict(trial.metadata))
+
+
+def test_moments_out_of_reach_are_located_and_advised_on(example):
+    """A one-frame spike of the knee moment made the hot start infeasible, then 2000 iterations
+    (75 s) and the advice to raise the iteration limit. Now the static optimization says where
+    the moment is out of reach, the advice after the failed solve starts from it, and moments
+    beyond any tendon force the bounds allow (N mm for N m) are refused before solving."""
+    from muscle_redundancy.input_checks import moments_beyond_any_reach
+    from muscle_redundancy.solving.solution import non_convergence_advice
+    from muscle_redundancy.solving.solve import prepare
+    from muscle_redundancy.solving.static_optimization import solve_static_optimization
+
+    trial = example.trial
+    k, i = 1, len(trial.time_s) // 2
+    spiked = trial.moments_Nm.copy()
+    spiked[i, k] = 20 * np.abs(trial.moments_Nm[:, k]).max()
+    spike = _with_moments(trial, spiked)
+    so = solve_static_optimization(spike, Settings())
+    assert not so.converged
+    name = trial.coordinate_names[k]
+    assert f"{name} {spiked[i, k]:.4g} N m at {trial.time_s[i]:g} s (reach" in so.unreachable
+    assert all(c not in so.unreachable for c in trial.coordinate_names if c != name)
+    settings = Settings(transcription="trapezoidal", mesh_intervals=20,
+                        solver={"max_iterations": 15})
+    with pytest.warns(UserWarning, match=f"beyond what the muscles .* {name} "):
+        prepared = prepare(spike, settings)
+    solution = prepared.solve(raise_on_failure=False)
+    assert not solution.converged
+    assert name in solution.info["initial_guess_static_optimization_failed"]
+    advice = non_convergence_advice(solution)
+    assert advice.startswith("The static optimization for the initial guess had failed")
+    assert "more iterations will not reach" in advice and "raise it" not in advice
+    # within reach: nothing located
+    assert solve_static_optimization(trial, Settings()).unreachable == ""
+    assert moments_beyond_any_reach(trial, Settings()) == []
+    millimetres = moments_beyond_any_reach(_with_moments(trial, trial.moments_Nm * 1000),
+                                           Settings())
+    assert len(millimetres) == len(trial.coordinate_names)
+    assert "greatest tendon force (3 x FM0" in millimetres[0]
+    assert moments_beyond_any_reach(_with_moments(trial, trial.moments_Nm * 1000),
+                                    Settings(formulation="rigid")) == []

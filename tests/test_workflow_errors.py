@@ -1204,3 +1204,18 @@ def test_tendons_the_model_makes_rigid_are_noted_when_solved_compliant(tmp_path,
                 if "ignore_tendon" in n]
     assert not [n for n in model_parameter_notes(trial, Settings(), static_optimization=True)
                 if "ignore_tendon" in n]
+
+
+def test_moments_in_newton_millimetres_are_refused_before_solving(tmp_path, g2392):
+    table = read_storage(g2392 / "Walking_ID.sto")
+    scaled = tmp_path / "id_Nmm.sto"
+    write_storage(scaled, table.time_s, (list(table.labels), table.values * 1000),
+                  in_degrees=table.in_degrees, overwrite=True)
+    path = small_toml(tmp_path, g2392, moments=f"'{scaled}'",
+                      settings={"formulation": "'F3'"})
+    result = runner.invoke(app, ["solve", str(path), "--output", str(tmp_path / "out")])
+    assert result.exit_code == 2, result.output
+    text = flat(result)
+    assert "the problem is infeasible" in text and "'knee_angle_r'" in text
+    assert "id_Nmm.sto" in text and "not N mm" in text
+    assert not (tmp_path / "out").exists()

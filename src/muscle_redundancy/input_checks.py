@@ -422,3 +422,39 @@ def check_posed_coordinates(config: TrialConfig, model, motion, notes: list[str]
             "the limit. If the motion is right, unclamp it in the model "
             "(<clamped>false</clamped>) or widen its range",
         )
+
+
+def moments_beyond_any_reach(trial: Trial, settings) -> list[str]:
+    """Where an inverse-dynamics moment is beyond what the muscles can give at their greatest
+    tendon force (``tendon_force_bounds.upper`` x FM0, held by every compliant formulation)
+    plus the reserve at its limit, at a data sample the solve uses: such a problem is
+    infeasible whatever the solver does (moments in N mm ran 2000 iterations). One message per
+    coordinate, its worst sample. Compliant tendons only: a rigid tendon's force has no such
+    bound, and its static optimization says where it fails."""
+    if settings.formulation == "rigid":
+        return []
+    dt = trial.sample_interval_s
+    (start, end), _, _ = trial.padded_window_s(settings.padding_samples_for(dt))
+    time = trial.time_s
+    used = (time >= start - 1e-9) & (time <= end + 1e-9)
+    arms = trial.geometry.moment_arms_m[used]  # (n, M, K)
+    fm0 = np.array([m.max_isometric_force_N for m in trial.muscles])
+    most_force = settings.tendon_force_bounds.upper * fm0[None, :, None]
+    reserve = settings.reserve_scale_Nm * settings.reserve_control_limit
+    most = (np.clip(arms, 0, None) * most_force).sum(axis=1) + reserve
+    least = (np.clip(arms, None, 0) * most_force).sum(axis=1) - reserve
+    moments = trial.moments_Nm[used]
+    messages = []
+    for k, name in enumerate(trial.coordinate_names):
+        beyond = np.maximum(moments[:, k] - most[:, k], least[:, k] - moments[:, k])
+        i = int(np.argmax(beyond))
+        if beyond[i] > 0:
+            reach = most[i, k] if moments[i, k] > 0 else least[i, k]
+            messages.append(
+                f"the moment of {name!r} is {moments[i, k]:.4g} N m at {time[used][i]:g} s, "
+                f"beyond the {reach:.4g} N m its muscles give at their greatest tendon force "
+                f"({settings.tendon_force_bounds.upper:g} x FM0, "
+                f"settings.tendon_force_bounds.upper) with the reserve at its limit "
+                f"({reserve:g} N m)"
+            )
+    return messages

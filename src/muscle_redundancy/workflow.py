@@ -42,6 +42,7 @@ from .input_checks import (
     check_time_gaps,
     keep_note,
     model_parameter_notes,
+    moments_beyond_any_reach,
     note_coordinates_not_in_the_motion,
     tendon_stiffness_from_model,
 )
@@ -778,6 +779,13 @@ def solve_config(
             f"{config.trial_name}: the fiber-length and tendon-force bounds cannot both hold, so "
             "the problem is infeasible (every formulation with a compliant tendon keeps both): "
             + "; ".join(conflicts)
+        )
+    beyond = [] if static_optimization else moments_beyond_any_reach(trial, config.settings)
+    if beyond:
+        raise TrialInputError(
+            f"{config.trial_name}: the problem is infeasible: " + "; ".join(beyond)
+            + f". Check the moments file {trial.metadata.get('moments')!r} (its units must be "
+            "N m, not N mm; spikes), or raise settings.reserve_control_limit"
         )
     from .transcription.bounds import InfeasibleBoundsError
 

@@ -105,6 +105,11 @@ def merge_solutions(trial: Trial, parts: list[Solution], wall_time_s: float) -> 
         }
         for p in parts
     ]
+    hot_starts = [p.info["initial_guess_static_optimization_failed"] for p in parts
+                  if p.info.get("initial_guess_static_optimization_failed")]
+    info.pop("initial_guess_static_optimization_failed", None)
+    if hot_starts:
+        info["initial_guess_static_optimization_failed"] = "; ".join(hot_starts)
     info["nlp_variables"] = sum(p.info.get("nlp_variables", 0) for p in parts)
     info["nlp_constraints"] = sum(p.info.get("nlp_constraints", 0) for p in parts)
     log = "\n".join(

@@ -26,6 +26,17 @@ def non_convergence_advice(solution: Solution) -> str:
             f"reserve_control_limit {settings.get('reserve_control_limit')}) may be too small "
             "for them, or the muscles too few or too weak: raise the reserves or add muscles"
         )
+    hot_start = (getattr(solution, "info", None) or {}).get(
+        "initial_guess_static_optimization_failed")
+    if hot_start:
+        # more iterations cannot reach moments that are out of reach
+        return (
+            f"The static optimization for the initial guess had failed ({hot_start}); more "
+            "iterations will not reach moments out of reach. Check the moments file there "
+            "(units, spikes), raise the reserves (reserve_control_limit "
+            f"{settings.get('reserve_control_limit')}, reserve_scale_Nm "
+            f"{settings.get('reserve_scale_Nm')}), or add muscles"
+        )
     if status == "Maximum_Iterations_Exceeded":
         return (
             f"IPOPT stopped at its iteration limit ({solver.get('max_iterations')}, "

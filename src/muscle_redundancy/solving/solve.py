@@ -103,9 +103,12 @@ def prepare(trial: Trial, settings: Settings | None = None) -> PreparedProblem:
     else:
         guess, so = static_optimization_guess(nlp)
         if not so.converged:
+            where = (f": {so.unreachable}. Check the moments file there (its units: N m; "
+                     "spikes), or raise settings.reserve_control_limit" if so.unreachable
+                     else "")
             warnings.warn(
-                f"static optimization for the initial guess did not converge ({so.status}); "
-                "starting from the arbitrary guess instead",
+                f"static optimization for the initial guess did not converge ({so.status})"
+                f"{where}; starting from the arbitrary guess instead",
                 stacklevel=2,
             )
             guess = arbitrary_guess(nlp)
@@ -181,7 +184,11 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     if "sigma_min" in options["ipopt"]:
         solution.info["barrier_min_centering"] = float(options["ipopt"]["sigma_min"])
     if prepared.static_optimization is not None:
-        solution.info["static_optimization_time_s"] = prepared.static_optimization.wall_time_s
+        so = prepared.static_optimization
+        solution.info["static_optimization_time_s"] = so.wall_time_s
+        if not so.converged:  # the advice after a failed solve starts from it
+            solution.info["initial_guess_static_optimization_failed"] = (
+                so.unreachable or so.status)
     if raise_on_failure:
         solution.require_converged()
     return solution

@@ -47,6 +47,8 @@ class StaticOptimizationResult:
     muscle_names: tuple[str, ...]
     coordinate_names: tuple[str, ...]
     reserve_scale_Nm: float
+    #: where a failed solve's moments are out of reach (``unreachable_moments``), else ""
+    unreachable: str = ""
 
     @property
     def reserve_torques_Nm(self) -> np.ndarray:
@@ -99,6 +101,9 @@ def solve_static_optimization(
             coeff, rhs, Tmax, settings, a_lower
         )
     wall = _time.perf_counter() - started
+    unreachable = "" if converged else unreachable_moments(
+        coeff, rhs, a_lower, Tmax * settings.reserve_control_limit, inputs, trial
+    )
     objective = float(np.sum(a**2) + settings.reserve_weight * np.sum(eT**2))
     result = StaticOptimizationResult(
         time_s=t,
@@ -115,8 +120,34 @@ def solve_static_optimization(
         muscle_names=trial.muscle_names,
         coordinate_names=trial.coordinate_names,
         reserve_scale_Nm=Tmax,
+        unreachable=unreachable,
     )
     return result
+
+
+def unreachable_moments(coeff, rhs, a_lower, reserve_limit_Nm, inputs, trial) -> str:
+    """Where the inverse-dynamics moment is beyond what the muscles (rigid tendons, every
+    activation at its bound) and the reserve can give, one coordinate at a time (a muscle
+    crossing two coordinates cannot give its most to both, so this finds only some of the
+    frames of an infeasible problem): the coordinate, time, moment and reach of the worst
+    frame of each such coordinate, or "" if none. ``coeff`` (n, M, K) and ``rhs`` (n, K) as in
+    the solve: moment per unit activation and the moment less the passive forces'."""
+    most = np.maximum(coeff, coeff * a_lower[:, :, None]).sum(axis=1) + reserve_limit_Nm
+    least = np.minimum(coeff, coeff * a_lower[:, :, None]).sum(axis=1) - reserve_limit_Nm
+    passive = inputs.moments_Nm - rhs  # the passive forces' moments
+    over, under = rhs - most, least - rhs
+    found = []
+    for k, name in enumerate(trial.coordinate_names):
+        worst = np.maximum(over[:, k], under[:, k])
+        i = int(np.argmax(worst))
+        if worst[i] > 1e-6:
+            reach = (most if over[i, k] > under[i, k] else least)[i, k] + passive[i, k]
+            found.append(f"{name} {inputs.moments_Nm[i, k]:.4g} N m at {inputs.time_s[i]:g} s "
+                         f"(reach {reach:.4g} N m)")
+    if not found:
+        return ""
+    return ("the inverse-dynamics moments are beyond what the muscles (rigid tendons) and the "
+            f"reserves (at most {reserve_limit_Nm:g} N m) can give: " + "; ".join(found))
 
 
 def _solve_frames_newton(
