@@ -1219,3 +1219,22 @@ def test_moments_in_newton_millimetres_are_refused_before_solving(tmp_path, g239
     assert "the problem is infeasible" in text and "'knee_angle_r'" in text
     assert "id_Nmm.sto" in text and "not N mm" in text
     assert not (tmp_path / "out").exists()
+
+
+def test_a_reserve_that_carries_a_large_share_of_the_moment_is_noted():
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    from muscle_redundancy.workflow import large_reserve_notes
+
+    time = pd.Index([0.0, 0.1, 0.2], name="time")
+    moments = pd.DataFrame({"hip": [10.0, -60.0, 20.0], "knee": [30.0, 40.0, 5.0]}, index=time)
+    reserves = pd.DataFrame({"hip": [0.5, -12.0, 1.0], "knee": [0.3, 0.9, 0.1]}, index=time)
+    notes = large_reserve_notes(SimpleNamespace(reserve_torques_Nm=reserves,
+                                                moments_id_Nm=moments))
+    assert len(notes) == 1  # the knee's 0.9 N m is below 1 N m (and 2 % of its moment)
+    assert "'hip' reaches -12 N m at 0.1 s (20% of its largest moment, 60 N m)" in notes[0]
+    small = reserves.assign(hip=[0.5, -5.0, 1.0])  # 8 % of the hip's moment: not noted
+    assert large_reserve_notes(SimpleNamespace(reserve_torques_Nm=small,
+                                               moments_id_Nm=moments)) == []

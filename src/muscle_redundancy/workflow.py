@@ -675,6 +675,36 @@ def cancelled_passive_force_notes(solution, settings, found=None) -> list[str]:
     ]
 
 
+#: a reserve torque is noted when it reaches this share of its coordinate's largest moment ...
+RESERVE_SHARE_NOTED = 0.1
+#: ... and at least this many N m
+RESERVE_NOTED_NM = 1.0
+
+
+def large_reserve_notes(solution) -> list[str]:
+    """A note per coordinate whose reserve torque carries a notable share of its moment within
+    the window (at least RESERVE_SHARE_NOTED of the largest inverse-dynamics moment and
+    RESERVE_NOTED_NM): the selected muscles cannot give that moment (a hip flexion crossed only
+    by a weak muscle carried 55 N m in its reserve, and the solve said only "converged")."""
+    reserves, moments = solution.reserve_torques_Nm, solution.moments_id_Nm
+    if reserves.empty or moments.empty:
+        return []
+    notes = []
+    for name in reserves.columns:
+        values = reserves[name].to_numpy()
+        i = int(np.argmax(np.abs(values)))
+        largest = float(np.abs(moments[name].to_numpy()).max()) if name in moments else 0.0
+        if abs(values[i]) >= max(RESERVE_NOTED_NM, RESERVE_SHARE_NOTED * largest):
+            share = f" ({abs(values[i]) / largest:.0%} of its largest moment, {largest:.3g} N m)"
+            notes.append(
+                f"the reserve torque of {name!r} reaches {values[i]:.3g} N m at "
+                f"{reserves.index[i]:g} s{share if largest > 0 else ''}: the selected muscles "
+                "cannot give that part of the moment. Add muscles that cross it ('muscles'), "
+                "check their parameters, or check the moments there"
+            )
+    return notes
+
+
 def check_output_folder(folder: Path, overwrite: bool, config: TrialConfig) -> None:
     """Before the solve (and again before writing): an existing output folder is an error,
     unless ``overwrite`` and it may be replaced (``check_replaceable``: a results folder
@@ -799,7 +829,10 @@ def solve_config(
     cancelling = cancelled_passive_force_muscles(solution, config.settings)
     solution.info.update(
         {
-            "solution_notes": cancelled_passive_force_notes(solution, config.settings, cancelling),
+            "solution_notes": [
+                *large_reserve_notes(solution),
+                *cancelled_passive_force_notes(solution, config.settings, cancelling),
+            ],
             # muscle -> its largest activation at a slack tendon (the report marks peaks)
             "passive_force_cancelling_muscles": {
                 muscle: float(activation) for activation, muscle, *_ in cancelling
