@@ -27,7 +27,8 @@ muscle-analysis cache (fresh MRS_CACHE_DIR) and a warm one; then, in Python, ``l
 ``solve_static_optimization`` at OpenSim's frame times (warm cache): the SO call alone, and the
 activations compared with OpenSim's.
 
-Runs alternate (OpenSim, ours cold, ours warm, OpenSim, ...). Target: 3D >= 50x faster.
+Runs alternate (OpenSim, ours cold, ours warm, OpenSim, ...). Target: 3D >= 50x faster, end
+to end (OpenSim's ``tool.run()`` over our command's process, cold and warm).
 """
 
 from __future__ import annotations
@@ -164,7 +165,13 @@ def main(argv=None) -> int:
     targets = []
     md = [f"# Our static optimization vs OpenSim Static Optimization ({info['date']})", "",
           machine_line(info) + " "
-          "(other work may have shared the machine). Runs alternate OpenSim / ours.", ""]
+          "(other work may have shared the machine). Runs alternate OpenSim / ours. Only "
+          "converged runs of ours are timed. The target compares processes end to end "
+          "(OpenSim's tool.run() includes its own analysis set-up; ours, from the user's files "
+          "to written results); the SO call alone is shown beside. 2D: OpenSim solves every "
+          "frame of the RRA kinematics (1 kHz), our command every sample of the 60 Hz IK in "
+          "the window, so the 2D process ratios compare different frame counts; the SO call "
+          "is timed at OpenSim's frames.", ""]
     with tempfile.TemporaryDirectory(prefix="mrs-bench-so-") as tmp:
         tmp = Path(tmp)
         all_cases = cases(tmp)
@@ -208,10 +215,11 @@ def main(argv=None) -> int:
                       f"{ours.get('load_trial_s', float('nan')):.2f} s, process "
                       f"{ours['process_wall_s']:.2f} s, frames {ours.get('frames')}", flush=True)
                 print_failure(ours)
+            # only runs that succeeded and converged are timed
             ok_peer = [r for r in runs["peer"] if r.get("ok")]
-            ok_cold = [r for r in runs["ours_cold"] if r.get("ok")]
-            ok_warm = [r for r in runs["ours_warm"] if r.get("ok")]
-            ok_call = [r for r in runs["ours_call"] if r.get("ok")]
+            ok_cold = [r for r in runs["ours_cold"] if r.get("ok") and r.get("converged")]
+            ok_warm = [r for r in runs["ours_warm"] if r.get("ok") and r.get("converged")]
+            ok_call = [r for r in runs["ours_call"] if r.get("ok") and r.get("converged")]
             summary = {}
             if ok_peer and ok_cold and ok_warm and ok_call:
                 peer_run = min(r["run_wall_s"] for r in ok_peer)
@@ -257,10 +265,7 @@ def main(argv=None) -> int:
                       f"median {agree.get('rms_median', float('nan')):.3f}, max "
                       f"{agree.get('rms_max', float('nan')):.3f} ({agree.get('rms_max_muscle')})"
                       f"; |peak diff| max {agree.get('peak_abs_max', float('nan')):.3f}")
-                if case == "3d":
-                    targets.append(target_line("3D SO speed-up, OpenSim tool.run() / our SO "
-                                               "call", summary["ratio_run_vs_so_call"], ">=",
-                                               50, "x"))
+                if case == "3d":  # end to end, as the issue's targets are
                     targets.append(target_line("3D SO speed-up, processes end to end (ours "
                                                "warm cache)",
                                                summary["ratio_process_vs_process_warm"], ">=",
@@ -288,7 +293,9 @@ def main(argv=None) -> int:
                      ["ours: SO call s", summary["ours_so_call_s"]],
                      ["ours: mrs solve --static-optimization process s, warm cache",
                       summary["ours_process_warm_s"]],
-                     ["ours: the same, cold cache (OpenSim muscle analysis inside)",
+                     ["ours: the same, cold cache (" + (
+                         "the function-based paths evaluated in-process: the same work as "
+                         "warm)" if case == "3d" else "OpenSim muscle analysis inside)"),
                       summary["ours_process_cold_s"]],
                      ["ours: SO-call process s (Python, warm cache) / its load_trial s",
                       f"{summary['ours_call_process_warm_s']:.2f} / "
@@ -298,7 +305,7 @@ def main(argv=None) -> int:
                      ["ratio process / process (cold)", summary["ratio_process_vs_process_cold"]],
                      ["ours converged, IPOPT iterations",
                       f"{summary['ours_converged']}, {summary['ours_iterations']}"],
-                     ["ours peak memory MB", summary["ours_peak_memory_mb"]],
+                     ["ours peak memory MB (the main process)", summary["ours_peak_memory_mb"]],
                      ["activation RMS ours vs OpenSim: median / max (muscle)",
                       f"{a.get('rms_median', float('nan')):.3f} / "
                       f"{a.get('rms_max', float('nan')):.3f} ({a.get('rms_max_muscle')})"],
@@ -310,9 +317,11 @@ def main(argv=None) -> int:
                       ref_check.get("rms_max")],
                      ]), ""]
             else:
-                md += [f"## {case.upper()}", "", "A run failed; see the JSON.", ""]
+                md += [f"## {case.upper()}", "", "A run failed or did not converge; see the "
+                       "JSON.", ""]
     data["targets"] = targets
-    md += ["## Targets", "", targets_md(targets)]
+    md += ["## Targets", "", targets_md(targets) if targets else
+           "None for this case (the issue's target is the 3D case's)."]
     write_results(stem, "\n".join(md), data)
     print("targets:")
     print_targets(targets)
