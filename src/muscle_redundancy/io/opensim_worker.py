@@ -108,10 +108,7 @@ def read_motion(path: str) -> tuple[list[str], np.ndarray, bool]:
         label_line += 1
     if label_line >= len(lines):
         raise WorkerError(f"motion file {path} has no column labels")
-    labels = lines[label_line].strip().split("\t")
-    if len(labels) == 1:
-        labels = lines[label_line].split()
-    labels = [lab.strip() for lab in labels]
+    labels = split_label_line(lines[label_line])
     rows = [ln for ln in lines[label_line + 1 :] if ln.strip()]
     try:
         data = np.array([[float(v) for v in ln.split()] for ln in rows], dtype=float)
@@ -126,6 +123,17 @@ def read_motion(path: str) -> tuple[list[str], np.ndarray, bool]:
     if labels[0].lower() != "time":
         raise WorkerError(f"motion file {path}: first column is {labels[0]!r}, expected 'time'")
     return labels[1:], data, in_degrees
+
+
+def split_label_line(line: str) -> list[str]:
+    """The column labels of a storage file's label line, the one rule of this worker and of the
+    package's reader (``storage.read_storage`` uses this function): a line with a tab is split
+    at tabs, empty fields dropped (double tabs, a trailing tab), so a label may hold a space;
+    a line without one is split at runs of spaces."""
+    line = line.strip()
+    if "\t" in line:
+        return [label.strip() for label in line.split("\t") if label.strip()]
+    return line.split()
 
 
 def means_yes(text: str) -> bool:

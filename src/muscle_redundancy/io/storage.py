@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from muscle_redundancy.io.opensim_worker import split_label_line
 from muscle_redundancy.io.temporary_files import create_temporary_file
 
 __all__ = [
@@ -284,11 +285,7 @@ def read_storage(
             f"{where} has nothing after 'endheader' (no label line, no data); re-export it."
         )
     label_line = lines[label_i].strip()
-    labels_all = (
-        [s.strip() for s in label_line.split("\t") if s.strip()]
-        if "\t" in label_line
-        else label_line.split()
-    )
+    labels_all = split_label_line(label_line)  # the OpenSim worker's rule too
     if not labels_all or labels_all[0].lower() != "time":
         elsewhere = [s for s in labels_all if s.lower() == "time"]
         hint = " ('time' is there, but not as the first column; move it first)" if elsewhere else ""
