@@ -199,6 +199,30 @@ def test_empty_file(tmp_path):
     assert "empty.sto" in str(info.value) and "is empty" in str(info.value)
 
 
+@pytest.mark.parametrize(
+    "encoding, said",
+    [
+        ("utf-16", "is UTF-16 text"),  # Excel's 'Unicode Text': little-endian, with a mark
+        ("utf-16-be", "has NUL bytes"),  # no byte-order mark
+        ("utf-32", "is UTF-32 text"),
+    ],
+)
+def test_a_utf16_file_is_said_to_be_and_to_save_as_utf8(tmp_path, encoding, said):
+    path = tmp_path / "unicode.mot"
+    path.write_bytes(GOOD_V1.replace("\n", "\r\n").encode(encoding))
+    with pytest.raises(StorageError) as info:
+        read_storage(path)
+    message = str(info.value)
+    assert "unicode.mot" in message and said in message and "save the file as UTF-8" in message
+    assert "endheader" not in message
+
+
+def test_a_utf8_byte_order_mark_is_read(tmp_path):
+    path = tmp_path / "bom.mot"
+    path.write_bytes(GOOD_V1.encode("utf-8-sig"))
+    assert read_storage(path).labels == ("knee_angle_r", "ankle_angle_r")
+
+
 def test_no_endheader(tmp_path):
     path = _write(tmp_path, GOOD_V1.replace("endheader\n", ""), "noend.sto")
     with pytest.raises(StorageError) as info:

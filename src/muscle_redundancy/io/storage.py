@@ -210,6 +210,29 @@ def _parse_float(token: str) -> float:
         raise
 
 
+_BYTE_ORDER_MARKS = (  # UTF-32 first: its little-endian mark begins with UTF-16's
+    (b"\xff\xfe\x00\x00", "UTF-32"),
+    (b"\x00\x00\xfe\xff", "UTF-32"),
+    (b"\xff\xfe", "UTF-16"),
+    (b"\xfe\xff", "UTF-16"),
+)
+
+
+def _not_utf8_text(raw: bytes) -> str | None:
+    """What makes a file's bytes other than UTF-8 text (a UTF-16 or UTF-32 byte-order mark,
+    NUL bytes), said for an error message; None for text this reader reads."""
+    for mark, encoding in _BYTE_ORDER_MARKS:
+        if raw.startswith(mark):
+            return f"is {encoding} text (it starts with a {encoding} byte-order mark)"
+    nul = raw.find(b"\x00")
+    if nul >= 0:
+        return (
+            f"has NUL bytes (the first at byte {nul}), so it is not UTF-8 text: UTF-16 text "
+            "without a byte-order mark, or a binary file"
+        )
+    return None
+
+
 def _is_key_value(line: str) -> bool:
     key, sep, _ = line.partition("=")
     return bool(sep) and bool(key.strip()) and " " not in key.strip()
@@ -243,8 +266,15 @@ def read_storage(
     where = f"storage file {str(path)!r}"
     if not path.is_file():
         raise StorageError(f"{where} does not exist (or is not a file); check the path.")
-    text = path.read_text(encoding="utf-8", errors="replace")
-    lines = text.splitlines()
+    raw = path.read_bytes()
+    not_text = _not_utf8_text(raw)
+    if not_text:
+        raise StorageError(
+            f"{where} {not_text}; this reader takes UTF-8 (or ASCII) text: save the file as "
+            "UTF-8 (in Excel: 'Text (Tab delimited)' rather than 'Unicode Text'), or re-export "
+            "it from OpenSim."
+        )
+    lines = raw.decode("utf-8", errors="replace").splitlines()
     if not any(line.strip() for line in lines):
         raise StorageError(
             f"{where} is empty; re-export it from OpenSim (it needs a header, 'endheader', "
