@@ -470,6 +470,8 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
             config.filter.cutoff("moments"),
             config.filter.order,
             what="inverse-dynamics moments",
+            source=f"moments file {str(config.moments)!r}",
+            setting=config.filter.cutoff_setting("moments"),
         )
         import scipy.interpolate  # noqa: F401  (resampling below; loads while OpenSim runs)
 
@@ -524,7 +526,12 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
 
     order = config.filter.order
     geometry = filter_geometry(
-        geometry, config.filter.cutoff("lengths"), config.filter.cutoff("moment_arms"), order
+        geometry,
+        config.filter.cutoff("lengths"),
+        config.filter.cutoff("moment_arms"),
+        order,
+        source=where,
+        settings={s: config.filter.cutoff_setting(s) for s in ("lengths", "moment_arms")},
     )
 
     # Common times: the geometry's samples inside the moments' time range, give or take a

@@ -122,6 +122,14 @@ class FilterConfig(BaseModel):
             value = self.cutoff_hz
         return None if value in (None, "off") else float(value)
 
+    def cutoff_setting(self, signal: Literal["lengths", "moment_arms", "moments"]) -> str:
+        """The configuration key(s) that set one signal's cutoff, for a message saying what
+        to change: its own key if given, else ``filter.cutoff_hz`` and its own key."""
+        own = f"filter.{signal}_hz"
+        if getattr(self, f"{signal}_hz") is not None:
+            return own
+        return f"filter.cutoff_hz (or {own} for this signal alone)"
+
 
 class TrialConfig(BaseModel):
     """Everything a real-trial solve needs (see the module docstring for a TOML example)."""

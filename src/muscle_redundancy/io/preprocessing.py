@@ -52,6 +52,10 @@ def _uniform(time: np.ndarray, rtol: float = 1e-3) -> bool:
     return bool(dt.size) and float(np.ptp(dt)) <= rtol * float(np.median(dt))
 
 
+#: a sampling rate below this is implausible for motion data (time stamps in milliseconds?)
+IMPLAUSIBLE_RATE_HZ = 1.0
+
+
 def lowpass(
     time_s: Sequence[float] | np.ndarray,
     values: np.ndarray,
@@ -59,42 +63,68 @@ def lowpass(
     order: int = 4,
     *,
     what: str = "signal",
+    source: str | None = None,
+    setting: str | None = None,
 ) -> np.ndarray:
     """Zero-phase Butterworth low-pass of ``values`` (time along axis 0) sampled at ``time_s``.
 
     ``cutoff_hz`` None (or 0) returns a copy unfiltered. ``order`` is the designed order (the
     forward-backward pass doubles it). Raises :class:`TrialInputError` if the cutoff is not
-    below the Nyquist frequency or there are too few samples for the filter.
+    below the Nyquist frequency or there are too few samples for the filter; the message names
+    ``source`` (where the data come from, e.g. ``"moments file 'ID.sto'"``) and ``setting``
+    (the configuration key(s) that set this cutoff), when given.
     """
     time = np.asarray(time_s, dtype=float)
     data = np.asarray(values, dtype=float)
     if not cutoff_hz:
         return data.copy()
+    of = f" of {source}" if source else ""
     if order < 1:
         raise TrialInputError(f"filter order for the {what} must be at least 1, got {order}")
     if time.size < 2 or np.any(np.diff(time) <= 0):
-        raise TrialInputError(f"cannot filter the {what}: time stamps must increase")
+        raise TrialInputError(f"cannot filter the {what}{of}: time stamps must increase")
     if not _uniform(time):
         grid = np.linspace(
             time[0], time[-1], int(round((time[-1] - time[0]) / np.median(np.diff(time)))) + 1
         )
         from scipy.interpolate import CubicSpline  # imported when used (0.4 s)
 
-        filtered = lowpass(grid, CubicSpline(time, data, axis=0)(grid), cutoff_hz, order, what=what)
+        filtered = lowpass(
+            grid,
+            CubicSpline(time, data, axis=0)(grid),
+            cutoff_hz,
+            order,
+            what=what,
+            source=source,
+            setting=setting,
+        )
         return CubicSpline(grid, filtered, axis=0)(time)
     fs = 1.0 / float(np.median(np.diff(time)))
     nyquist = fs / 2
+    switch_off = (
+        f"lower {setting} below {nyquist:.3g} Hz, or set it to false to switch this filter off"
+        if setting
+        else "lower the cutoff or switch the filter off"
+    )
     if not 0 < cutoff_hz < nyquist:
+        data_were = f"{source}, sampled at {fs:g} Hz" if source else f"sampled at {fs:g} Hz"
+        remedy = switch_off
+        if fs < IMPLAUSIBLE_RATE_HZ:
+            remedy = (
+                f"a rate below {IMPLAUSIBLE_RATE_HZ:g} Hz is implausible for motion data: the "
+                "time column may not be in seconds (milliseconds?); give the time stamps in "
+                f"seconds. If the rate is right, {switch_off}"
+            )
         raise TrialInputError(
             f"the {what} filter cutoff {cutoff_hz:g} Hz must be positive and below the "
-            f"Nyquist frequency {nyquist:g} Hz of the data (sampled at {fs:g} Hz); lower the "
-            "cutoff or switch the filter off"
+            f"Nyquist frequency {nyquist:g} Hz of the data ({data_were}); {remedy}"
         )
     padlen = edge_extension_samples(order)
     if time.size <= padlen:
+        off = f"set {setting} to false" if setting else "switch the filter off"
         raise TrialInputError(
-            f"cannot filter the {what}: {time.size} samples, the order-{order} filter needs "
-            f"more than {padlen}; use more data, a lower order, or switch the filter off"
+            f"cannot filter the {what}{of}: {time.size} samples, the order-{order} filter "
+            f"needs more than {padlen}; use more data, a lower order, or {off}"
         )
     return zero_phase_lowpass(data, order, cutoff_hz / nyquist)
 
@@ -143,8 +173,16 @@ def filter_geometry(
     lengths_cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
     moment_arms_cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
     order: int = 4,
+    *,
+    source: str | None = None,
+    settings: Mapping[str, str] | None = None,
 ) -> MuscleGeometry:
-    """The geometry with lMT and moment arms low-pass filtered (each cutoff None: unfiltered)."""
+    """The geometry with lMT and moment arms low-pass filtered (each cutoff None: unfiltered).
+
+    ``source`` (where the geometry comes from) and ``settings`` (``"lengths"`` and
+    ``"moment_arms"`` -> the configuration key(s) of that cutoff) go into the errors of
+    :func:`lowpass`."""
+    settings = settings or {}
     return MuscleGeometry(
         time_s=geometry.time_s,
         muscle_names=geometry.muscle_names,
@@ -155,6 +193,8 @@ def filter_geometry(
             lengths_cutoff_hz,
             order,
             what="muscle-tendon lengths",
+            source=source,
+            setting=settings.get("lengths"),
         ),
         moment_arms_m=lowpass(
             geometry.time_s,
@@ -162,6 +202,8 @@ def filter_geometry(
             moment_arms_cutoff_hz,
             order,
             what="moment arms",
+            source=source,
+            setting=settings.get("moment_arms"),
         ),
     )
 

@@ -1,0 +1,84 @@
+"""Messages on the user's inputs that name what to change: a filter cutoff the data's sampling
+cannot carry names the file and the configuration key (and a time column that looks like
+milliseconds); a per-muscle override of a muscle that is not solved is noted; '~' in the
+command line's paths is the home folder, as in the configuration.
+
+Bad files are modified copies of the shared gait2392 data written into pytest's tmp_path (its
+MuscleAnalysis folder: no OpenSim needed).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from muscle_redundancy.io.config import TrialConfig
+from muscle_redundancy.io.storage import read_storage, write_storage
+from muscle_redundancy.workflow import TrialInputError, load_trial
+
+COORDS = ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+
+
+@pytest.fixture()
+def g2392(shared_dir: Path) -> Path:
+    return shared_dir / "data" / "gait2392_walking"
+
+
+def write_config(tmp_path: Path, d: Path, extra: str = "", **fields: str) -> Path:
+    base = {
+        "name": "'gait2392'",
+        "model": f"'{d / 'subject1.osim'}'",
+        "motion": f"'{d / 'Walking_IK.mot'}'",
+        "moments": f"'{d / 'Walking_ID.sto'}'",
+        "muscle_analysis": f"'{d / 'muscle_analysis'}'",
+        "coordinates": str(COORDS),
+        "window_s": "[0.6, 1.9]",
+        **fields,
+    }
+    path = tmp_path / "trial.toml"
+    path.write_text("".join(f"{k} = {v}\n" for k, v in base.items()) + extra)
+    return path
+
+
+def load(path: Path):
+    return load_trial(TrialConfig.from_toml(path))
+
+
+# ----------------------------------------------------------------------------- filter cutoffs
+@pytest.mark.parametrize(
+    "section, key",
+    [
+        ("[filter]\ncutoff_hz = 40\n", "filter.cutoff_hz (or filter.moments_hz"),
+        ("[filter]\nmoments_hz = 40\n", "filter.moments_hz below 30 Hz"),
+    ],
+)
+def test_a_cutoff_above_the_nyquist_frequency_names_the_file_and_the_key(
+    tmp_path, g2392, section, key
+):
+    with pytest.raises(TrialInputError) as error:
+        load(write_config(tmp_path, g2392, section))
+    message = str(error.value)
+    assert "moments file" in message and "Walking_ID.sto" in message
+    assert "sampled at 60 Hz" in message and key in message
+    assert "not be in seconds" not in message
+
+
+def test_a_geometry_cutoff_names_the_muscle_analysis_and_its_key(tmp_path, g2392):
+    with pytest.raises(TrialInputError) as error:
+        load(write_config(tmp_path, g2392, "[filter]\nlengths_hz = 40\n"))
+    message = str(error.value)
+    assert "muscle-tendon lengths" in message and "muscle_analysis" in message
+    assert "filter.lengths_hz below 30 Hz" in message
+
+
+def test_a_time_column_in_milliseconds_is_said_to_be_perhaps_not_seconds(tmp_path, g2392):
+    table = read_storage(g2392 / "Walking_ID.sto")
+    moments = write_storage(
+        tmp_path / "ID_ms.sto", table.time_s * 1000, (list(table.labels), table.values)
+    )
+    with pytest.raises(TrialInputError) as error:
+        load(write_config(tmp_path, g2392, moments=f"'{moments}'"))
+    message = str(error.value)
+    assert "ID_ms.sto" in message and "sampled at 0.06 Hz" in message
+    assert "time column may not be in seconds" in message
