@@ -283,3 +283,34 @@ def test_bad_pennation(tmp_path):
         read_osim_model(path)
     message = str(info.value)
     assert "pen.osim" in message and "'pen'" in message and "pennation_angle_at_optimal" in message
+
+
+def test_a_forceset_in_a_file_of_its_own_is_read_from_beside_the_model(tmp_path):
+    forces = [
+        _muscle_xml("Millard2012EquilibriumMuscle", "soleus_r"),
+        _muscle_xml("Thelen2003Muscle", "tib_ant_r", "<isDisabled>true</isDisabled>"),
+    ]
+    inline = read_osim_model(_write(tmp_path, _model_xml(forces), "inline.osim"))
+    folder = tmp_path / "model"
+    folder.mkdir()
+    (folder / "forces.xml").write_text(
+        '<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40000">'
+        f'<ForceSet name="forceset"><objects>{"".join(forces)}</objects></ForceSet>'
+        "</OpenSimDocument>\n"
+    )
+    text = _model_xml([]).replace(
+        '<ForceSet name="forceset"><objects></objects></ForceSet>', '<ForceSet file="forces.xml"/>'
+    )
+    assert 'file="forces.xml"' in text
+    split = read_osim_model(_write(folder, text, "split.osim"))
+    assert split.muscles == inline.muscles and split.muscle_names == ("soleus_r",)
+    assert split.muscle_types == inline.muscle_types
+    assert split.disabled_muscles == ("tib_ant_r",)
+
+    (folder / "forces.xml").unlink()
+    with pytest.raises(OsimModelError) as info:
+        read_osim_model(folder / "split.osim")
+    message = str(info.value)
+    assert "split.osim" in message and "'forces.xml'" in message and "does not exist" in message
+    assert "no enabled muscles" not in message
+

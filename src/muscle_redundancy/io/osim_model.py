@@ -14,7 +14,9 @@ muscle. Those three must be present and positive. ``pennation_angle_at_optimal``
 ``max_contraction_velocity`` take OpenSim's defaults (0 rad and 10 optimal lengths per second)
 when absent; :attr:`OsimModel.defaulted_properties` lists where that happened. The maximal
 contraction velocity in :class:`Muscle` is in m/s: ``max_contraction_velocity x lM0``.
-``tendon_stiffness`` is left None (the solver chooses its default).
+``tendon_stiffness`` is left None (the solver chooses its default). A ForceSet kept in a file
+of its own (``<ForceSet file="forces.xml"/>``) is read from that file, relative to the model's
+folder, as OpenSim reads it.
 
 Coordinate motion types
 -----------------------
@@ -204,15 +206,15 @@ def _floats(text: str | None) -> list[float] | None:
         return None
 
 
-def _parse(path: Path) -> ET.Element:
+def _parse(path: Path, what: str = "model file") -> ET.Element:
     if not path.is_file():
-        raise OsimModelError(f"model file {str(path)!r} does not exist; check the path.")
+        raise OsimModelError(f"{what} {str(path)!r} does not exist; check the path.")
     try:
         return ET.parse(path).getroot()
     except ET.ParseError as exc:
         line, column = exc.position
         raise OsimModelError(
-            f"model file {str(path)!r} is not well-formed XML (line {line}, column {column}: "
+            f"{what} {str(path)!r} is not well-formed XML (line {line}, column {column}: "
             f"{exc}); fix the file there, or re-save the model from OpenSim."
         ) from None
 
@@ -242,9 +244,11 @@ def _tendon_strain(elem: ET.Element, kind: str) -> float | None:
     return None
 
 
-def _read_muscle(path: Path, elem: ET.Element, kind: str) -> tuple[Muscle, tuple[str, ...]]:
+def _read_muscle(
+    path: Path, elem: ET.Element, kind: str, document: str = "model file"
+) -> tuple[Muscle, tuple[str, ...]]:
     name = elem.get("name") or "<unnamed>"
-    where = f"model file {str(path)!r}, muscle {name!r} ({kind})"
+    where = f"{document} {str(path)!r}, muscle {name!r} ({kind})"
     values: dict[str, float] = {}
     defaulted = []
     for prop in (*_REQUIRED, *_OPENSIM_DEFAULTS):
@@ -289,14 +293,35 @@ def _read_muscle(path: Path, elem: ET.Element, kind: str) -> tuple[Muscle, tuple
     return muscle, tuple(defaulted)
 
 
-def _force_set_objects(root: ET.Element) -> list[ET.Element]:
+def _force_set_objects(root: ET.Element, path: Path) -> tuple[list[ET.Element], Path]:
+    """The ForceSet's objects and the file that holds them: the model file, or the file its
+    ``<ForceSet file="forces.xml"/>`` names (relative to the model's folder, as OpenSim reads
+    it; the file's objects are used, as OpenSim does, even if the model has some inline)."""
     model = root.find("Model")
     if model is None:
         model = root if root.tag == "Model" else None
     if model is None:
-        return []
-    objs = model.find("ForceSet/objects")
-    return list(objs) if objs is not None else []
+        return [], path
+    force_set = model.find("ForceSet")
+    included = (force_set.get("file") or "").strip() if force_set is not None else ""
+    if included:
+        source = path.parent / included
+        if not source.is_file():
+            raise OsimModelError(
+                f"model file {str(path)!r} reads its ForceSet (the muscles) from the file "
+                f"{included!r}, but {str(source)!r} does not exist; put that file beside the "
+                "model, or inline its ForceSet in the model."
+            )
+        inner = _parse(source, "ForceSet file")
+        force_set = inner if inner.tag == "ForceSet" else next(inner.iter("ForceSet"), None)
+        if force_set is None:
+            raise OsimModelError(
+                f"ForceSet file {str(source)!r}, named by model file {str(path)!r}, holds no "
+                "<ForceSet>; give the file OpenSim saved, or inline the ForceSet in the model."
+            )
+        path = source
+    objs = force_set.find("objects") if force_set is not None else None
+    return (list(objs) if objs is not None else []), path
 
 
 def _is_muscle(elem: ET.Element) -> bool:
@@ -439,7 +464,9 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
     others: dict[str, str] = {}
     unknown: dict[str, list[str]] = {}
     defaulted: dict[str, tuple[str, ...]] = {}
-    for elem in _force_set_objects(root):
+    forces, forces_file = _force_set_objects(root, path)
+    document = "model file" if forces_file == path else "ForceSet file"
+    for elem in forces:
         name = elem.get("name") or "<unnamed>"
         if not _is_muscle(elem):
             others[name] = elem.tag
@@ -451,9 +478,9 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
             continue
         if name in types:
             raise OsimModelError(
-                f"model file {str(path)!r}: two muscles are named {name!r}; rename one."
+                f"{document} {str(forces_file)!r}: two muscles are named {name!r}; rename one."
             )
-        muscle, used_defaults = _read_muscle(path, elem, elem.tag)
+        muscle, used_defaults = _read_muscle(forces_file, elem, elem.tag, document)
         muscles.append(muscle)
         types[name] = elem.tag
         strain = _tendon_strain(elem, elem.tag)
@@ -474,9 +501,10 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
         )
     if not muscles:
         extra = f" ({len(disabled)} disabled muscles were skipped)" if disabled else ""
+        in_file = f" (read from {str(forces_file)!r})" if forces_file != path else ""
         raise OsimModelError(
-            f"model file {str(path)!r} has no enabled muscles in its ForceSet{extra}; use a "
-            "model with muscles (Thelen2003Muscle, Millard2012EquilibriumMuscle, "
+            f"model file {str(path)!r} has no enabled muscles in its ForceSet{in_file}{extra}; "
+            "use a model with muscles (Thelen2003Muscle, Millard2012EquilibriumMuscle, "
             "DeGrooteFregly2016Muscle, ...)."
         )
     return OsimModel(
