@@ -314,3 +314,28 @@ def test_a_forceset_in_a_file_of_its_own_is_read_from_beside_the_model(tmp_path)
     assert "split.osim" in message and "'forces.xml'" in message and "does not exist" in message
     assert "no enabled muscles" not in message
 
+
+def test_inspect_notes_clamped_and_locked_coordinates(tmp_path):
+    from typer.testing import CliRunner
+
+    from muscle_redundancy.cli import app
+
+    coordinates = """
+    <PinJoint name="knee_r"><coordinates>
+      <Coordinate name="knee_angle_r"><range>-2 0.2</range><clamped>true</clamped></Coordinate>
+    </coordinates></PinJoint>
+    <PinJoint name="ankle_r"><coordinates>
+      <Coordinate name="ankle_angle_r"><locked>true</locked></Coordinate>
+    </coordinates></PinJoint>
+    <PinJoint name="hip_r"><coordinates>
+      <Coordinate name="hip_flexion_r"></Coordinate>
+    </coordinates></PinJoint>"""
+    forces = [_muscle_xml("Thelen2003Muscle", "m")]
+    path = _write(tmp_path, _model_xml(forces, coordinates=coordinates), "clamped.osim")
+    assert read_osim_model(path).coordinates["knee_angle_r"].clamped
+    result = CliRunner().invoke(app, ["inspect", str(path)], terminal_width=200)
+    assert result.exit_code == 0, result.output
+    rows = {line.split()[1]: line for line in result.output.splitlines() if "_r " in line}
+    assert "clamped" in rows["knee_angle_r"] and "locked" not in rows["knee_angle_r"]
+    assert "locked" in rows["ankle_angle_r"] and "clamped" not in rows["ankle_angle_r"]
+    assert "clamped" not in rows["hip_flexion_r"] and "locked" not in rows["hip_flexion_r"]

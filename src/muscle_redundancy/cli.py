@@ -657,6 +657,8 @@ def _inspect_model(model, all_rows: bool) -> None:
         notes = []
         if c.locked:
             notes.append("locked")
+        if c.clamped:
+            notes.append("clamped")
         if c.has_coupler_constraint:
             notes.append("coupled to " + ", ".join(c.coupler_independent_coordinates))
         coords.add_row(
