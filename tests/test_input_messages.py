@@ -9,6 +9,7 @@ MuscleAnalysis folder: no OpenSim needed).
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -82,3 +83,38 @@ def test_a_time_column_in_milliseconds_is_said_to_be_perhaps_not_seconds(tmp_pat
     message = str(error.value)
     assert "ID_ms.sto" in message and "sampled at 0.06 Hz" in message
     assert "time column may not be in seconds" in message
+
+
+# ----------------------------------------------------------------------------- '~' in paths
+def test_tilde_in_the_command_lines_paths_is_the_home_folder(tmp_path, g2392, monkeypatch):
+    from typer.testing import CliRunner
+
+    from muscle_redundancy.cli import app
+
+    home, work = tmp_path / "home", tmp_path / "work"
+    (home / "data").mkdir(parents=True)
+    work.mkdir()
+    shutil.copy(g2392 / "subject1.osim", home / "data" / "model.osim")  # resolve() keeps it
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.chdir(work)
+    write_config(home, g2392, coordinates="['ankle_angle_r']")
+    runner = CliRunner()
+    quick = ["--static-optimization", "--muscle", "soleus_r,tib_ant_r,med_gas_r"]
+    result = runner.invoke(
+        app,
+        ["solve", "~/trial.toml", "--output", "~/results/t2", "--model", "~/data/model.osim"]
+        + quick,
+    )
+    assert result.exit_code == 0, result.output
+    assert (home / "results" / "t2" / "summary.json").is_file()
+    assert TrialConfig.load(home / "results" / "t2" / "config.json").model == (
+        home / "data" / "model.osim"
+    )
+    result = runner.invoke(app, ["solve", "~/trial.toml", "--set", "output=~/results/t3"] + quick)
+    assert result.exit_code == 0, result.output
+    assert (home / "results" / "t3" / "summary.json").is_file()
+    assert not (work / "~").exists()
+    result = runner.invoke(app, ["inspect", "~/results/t2"])
+    assert result.exit_code == 0 and "converged" in result.output, result.output
+    result = runner.invoke(app, ["inspect", "~/data/model.osim"])
+    assert result.exit_code == 0 and "enabled muscles" in result.output, result.output

@@ -59,6 +59,7 @@ def demo(
     ),
 ) -> None:
     """Solve the built-in synthetic walking example (3 DOFs, 9 muscles) with a known answer."""
+    output = _user_path(output)
     from .examples.demo import run_demo
     from .problem.settings import Settings
     from .solving.solution import SolverDidNotConverge
@@ -108,6 +109,21 @@ def demo(
         table.add_row(name, f"{r:.3f}", f"{report.rms_tendon_force_difference_N[name]:.1f}")
     console.print(table)
     console.print(f"results and figure written to [bold]{report.folder}[/bold]")
+
+
+def _user_path(path):
+    """A path given on the command line with ``~`` (or ``~user``) expanded to the home folder,
+    as the configuration's paths are: quoted (``--output '~/results'``) the shell leaves it,
+    and a folder named ``~`` appeared in the current one. None stays None."""
+    return None if path is None else Path(path).expanduser()
+
+
+def _user_path_entry(entry: str) -> str:
+    """A ``--compare`` entry, a path or ``label=path``, with ``~`` expanded in its path."""
+    if "=" in entry and not _user_path(entry).exists():
+        label, _, path = entry.partition("=")
+        return f"{label}={_user_path(path)}"
+    return str(_user_path(entry))
 
 
 def _fail(message: str, code: int = 2) -> typer.Exit:
@@ -307,9 +323,10 @@ def solve_command(
 
     from pydantic import ValidationError
 
-    from .io.config import TrialConfig
+    from .io.config import PATH_FIELDS, TrialConfig
     from .workflow import TrialInputError, prestart_muscle_analysis, solve_config
 
+    config, output = _user_path(config), _user_path(output)
     changes: dict = {}
     for key, value in (
         ("settings.formulation", formulation),
@@ -343,7 +360,7 @@ def solve_command(
             if not value.strip():
                 raise _fail(f"--{key.replace('_', '-')} was given an empty path; name the file "
                             "or folder, or leave the option out to use the configuration's")
-            changes[key] = str(Path(value).resolve())
+            changes[key] = str(_user_path(value).resolve())
     if mesh_intervals is not None:
         changes.setdefault("settings.mesh_interval_s", None)
     if mesh_interval_s is not None:
@@ -356,6 +373,8 @@ def solve_command(
             raise _fail(f"--set {item!r}: expected KEY=VALUE, e.g. settings.solver.tolerance=1e-4")
         key = key.strip().replace("'", "").replace('"', "")
         changes[key] = _parse_value(text.strip(), key)
+        if key in PATH_FIELDS and isinstance(changes[key], str) and changes[key].strip():
+            changes[key] = str(_user_path(changes[key]))
 
     try:
         with warnings.catch_warnings():
@@ -472,6 +491,7 @@ def inspect_command(
     results folder of 'mrs solve' (converged or not, objective, reserves, peak activations)."""
     import warnings
 
+    file = _user_path(file)
     if file.is_dir():
         from .io.results import ResultsError, load_results
 
@@ -742,6 +762,7 @@ def batch_cli(
     """
     from .batch import batch_command
 
+    manifest, output_root = _user_path(manifest), _user_path(output_root)
     code = batch_command(
         manifest,
         workers=workers,
@@ -780,6 +801,8 @@ def report_cli(
     """Figures of a solution: activations, tendon forces, reserves, moments, fiber lengths."""
     from .report import report_command
 
+    results, output = _user_path(results), _user_path(output)
+    compare = [_user_path_entry(entry) for entry in compare]
     try:
         figures = report_command(
             results, compare, output, percent_of_trial=percent, overwrite=overwrite
