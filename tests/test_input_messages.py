@@ -118,3 +118,32 @@ def test_tilde_in_the_command_lines_paths_is_the_home_folder(tmp_path, g2392, mo
     assert result.exit_code == 0 and "converged" in result.output, result.output
     result = runner.invoke(app, ["inspect", "~/data/model.osim"])
     assert result.exit_code == 0 and "enabled muscles" in result.output, result.output
+
+
+# ----------------------------------------------------------------------------- overrides
+def test_an_override_of_a_muscle_not_solved_is_noted_with_the_name(tmp_path, g2392):
+    overrides = (
+        '[overrides.soleus_l]\ntendon_stiffness = 20\n'
+        '[overrides."*gas_l"]\nmax_isometric_force = 500\n'
+        '[overrides."soleus_r|tib_ant_l"]\ntendon_stiffness = 30\n'
+        '[overrides."*gas*"]\ntendon_stiffness = 25\n'  # changes solved muscles: no note
+    )
+    with pytest.warns(UserWarning) as caught:
+        trial = load(write_config(tmp_path, g2392, overrides))
+    notes = [n for n in trial.metadata["notes"] if "override" in n]
+    assert [str(w.message) for w in caught if "override" in str(w.message)] == notes
+    assert len(notes) == 3
+    assert notes[0].startswith("muscle override 'soleus_l' is not used for soleus_l: it is not ")
+    assert "med_gas_l, lat_gas_l: they are not among the solved muscles" in notes[1]
+    assert "is not used for tib_ant_l:" in notes[2] and "; close: tib_ant_r)" in notes[2]
+    assert "; close: soleus_r)" in notes[0]
+    assert "(_r / _l)" in notes[0]
+    kt = {m.name: m.tendon_stiffness for m in trial.muscles}
+    assert kt["soleus_r"] == 30 and kt["med_gas_r"] == 25 and "soleus_l" not in kt
+
+
+def test_an_override_of_no_muscle_of_the_model_stays_an_error_naming_the_close_ones(
+    tmp_path, g2392
+):
+    with pytest.raises(TrialInputError, match="'soleus_x' matches no muscle.*soleus_r"):
+        load(write_config(tmp_path, g2392, "[overrides.soleus_x]\ntendon_stiffness = 20\n"))

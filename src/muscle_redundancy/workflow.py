@@ -55,6 +55,7 @@ from .io.preprocessing import (
     resample,
     resample_geometry,
     spanned_coordinates,
+    unused_override_notes,
 )
 from .io.solution_files import CONFIG_FILE, NOT_CONVERGED_FILE
 from .io.storage import DuplicateColumnError
@@ -563,6 +564,8 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     if config.tendon_stiffness_from_model:
         chosen = tendon_stiffness_from_model(config, model, chosen, notes)
     muscles = apply_overrides(chosen, config.overrides, known_names=model.muscle_names)
+    for message in unused_override_notes(config.overrides, selected, model.muscle_names):
+        keep_note(notes, message)
     metadata = {
         "model": str(config.model),
         "motion": str(config.motion),

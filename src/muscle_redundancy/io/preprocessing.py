@@ -36,6 +36,7 @@ __all__ = [
     "resample_geometry",
     "select_spanning_muscles",
     "spanned_coordinates",
+    "unused_override_notes",
 ]
 
 DEFAULT_CUTOFF_HZ = 6.0
@@ -293,3 +294,45 @@ def apply_overrides(
                 except ValueError as error:
                     raise TrialInputError(f"muscle override {pattern!r}: {error}") from None
     return tuple(result[m.name] for m in muscles)
+
+
+def _some(names: list[str], most: int) -> str:
+    """Names joined by commas, the first ``most`` of them and how many in all if more."""
+    more = f", ... ({len(names)} muscles)" if len(names) > most else ""
+    return ", ".join(names[:most]) + more
+
+
+def unused_override_notes(
+    overrides: Mapping[str, Mapping[str, float]] | None,
+    solved: Sequence[str],
+    known_names: Sequence[str],
+) -> list[str]:
+    """Notes on the overrides (as :func:`apply_overrides` takes them) that change no solved
+    muscle: one per pattern, naming the muscles of ``known_names`` that a part of it (an exact
+    name, or a fnmatch pattern matching no solved muscle) names but that are not among
+    ``solved``. A ``_l`` for ``_r`` slip would otherwise go unnoticed. A part matching no
+    muscle at all is :func:`apply_overrides`'s error."""
+    solved_set = set(solved)
+    names = list(known_names)
+    notes = []
+    for pattern in overrides or {}:
+        unused: list[str] = []
+        for alternative in (p.strip() for p in str(pattern).split("|")):
+            if not alternative:
+                continue
+            hits = _match(alternative, names)
+            if not solved_set.intersection(hits):
+                unused += [n for n in hits if n not in unused]
+        if not unused:
+            continue
+        one = len(unused) == 1
+        close = [c for n in unused for c in difflib.get_close_matches(n, list(solved), n=1)]
+        near = f"; close: {_some(list(dict.fromkeys(close)), 5)}" if close else ""
+        notes.append(
+            f"muscle override {str(pattern)!r} is not used for {_some(unused, 5)}: "
+            f"{'it is' if one else 'they are'} not among the solved muscles "
+            f"({_some(list(solved), 8)}{near}). Check "
+            "the name's side (_r / _l), or solve the muscle too ('muscles', or a coordinate it "
+            "spans in 'coordinates')"
+        )
+    return notes
