@@ -90,6 +90,20 @@ def _file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
+#: an object an .osim model reads from a file of its own (``<ForceSet file="forces.xml"/>``)
+_INCLUDED_FILE = re.compile(rb"<[A-Za-z_][\w.:-]*\s[^>]*?\bfile\s*=\s*\"([^\"]+)\"")
+
+
+def _included_files(model: Path) -> dict[str, Path]:
+    """The files that ``model`` reads objects from (``file="..."`` attributes, relative to its
+    folder as OpenSim reads them) and that exist, by the name the model gives: their
+    contents are the model's too."""
+    with open(model, "rb") as f:
+        names = [os.fsdecode(m.group(1)) for m in _INCLUDED_FILE.finditer(f.read())]
+    found = {name: model.parent / name for name in names}
+    return {name: path for name, path in found.items() if path.is_file()}
+
+
 def _cache_key(
     model: Path,
     motion: Path,
@@ -111,6 +125,9 @@ def _cache_key(
         "stride": stride,
         **({"in_degrees": in_degrees} if in_degrees is not None else {}),
     }
+    included = _included_files(model)
+    if included:  # a model without any keeps the key it had
+        payload["model_includes"] = {name: _file_digest(p) for name, p in included.items()}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
