@@ -1238,3 +1238,21 @@ def test_a_reserve_that_carries_a_large_share_of_the_moment_is_noted():
     small = reserves.assign(hip=[0.5, -5.0, 1.0])  # 8 % of the hip's moment: not noted
     assert large_reserve_notes(SimpleNamespace(reserve_torques_Nm=small,
                                                moments_id_Nm=moments)) == []
+
+
+def test_a_refused_input_file_gets_no_advice_to_avoid_opensim():
+    """The worker's own refusals (a motion file it cannot read, a locked coordinate: its exit
+    status 2) were followed by 'Alternatively give a precomputed MuscleAnalysis folder', which
+    sent users away from the file to fix; an OpenSim failure still gets that advice."""
+    import pickle
+
+    from muscle_redundancy.io.muscle_analysis import MuscleAnalysisError
+    from muscle_redundancy.workflow import _analysis_failed
+
+    refused = MuscleAnalysisError("motion file q.mot: 21 column labels", input_error=True)
+    assert "Alternatively" not in str(_analysis_failed(refused))
+    assert "q.mot: 21 column labels" in str(_analysis_failed(refused))
+    crashed = MuscleAnalysisError("RuntimeError: SimTK exception")
+    assert "Alternatively give a precomputed MuscleAnalysis folder" in str(
+        _analysis_failed(crashed))
+    assert pickle.loads(pickle.dumps(refused)).input_error is True

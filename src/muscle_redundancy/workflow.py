@@ -332,6 +332,8 @@ def _finish_geometry(pending, where: str, frame_times_s=None) -> MuscleGeometry:
 
 
 def _analysis_failed(error: Exception) -> TrialInputError:
+    if getattr(error, "input_error", False):  # the inputs to fix, not OpenSim to avoid
+        return TrialInputError(f"the OpenSim muscle analysis failed: {error}")
     return TrialInputError(
         f"the OpenSim muscle analysis failed: {error}\nAlternatively give a precomputed "
         "MuscleAnalysis folder as 'muscle_analysis' in the configuration."

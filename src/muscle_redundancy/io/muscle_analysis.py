@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from muscle_redundancy.io.opensim_worker import WORKER_INPUT_ERROR_STATUS
 from muscle_redundancy.io.temporary_files import create_temporary_file
 from muscle_redundancy.parallelism import available_cpus, in_daemonic_process
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
@@ -49,7 +50,16 @@ _INSTALL_HINT = (
 
 
 class MuscleAnalysisError(RuntimeError):
-    """The muscle analysis failed; the message includes the worker's stderr."""
+    """The muscle analysis failed; the message includes the worker's stderr. ``input_error``:
+    the worker refused the inputs themselves (a motion file, the model's coordinates: its exit
+    status 2), rather than OpenSim failing on them."""
+
+    def __init__(self, message: str, input_error: bool = False) -> None:
+        super().__init__(message)
+        self.input_error = input_error
+
+    def __reduce__(self):
+        return (type(self), (str(self), self.input_error))
 
 
 def opensim_python() -> str:
@@ -321,7 +331,8 @@ def _finish_workers(
             )
         raise MuscleAnalysisError(
             f"muscle analysis of {motion} with model {model} failed "
-            f"(worker exit status {proc.returncode}):\n{stderr or stdout.strip()}"
+            f"(worker exit status {proc.returncode}):\n{stderr or stdout.strip()}",
+            input_error=proc.returncode == WORKER_INPUT_ERROR_STATUS,
         )
     outputs = [out for _, out in running]
     for out in outputs:

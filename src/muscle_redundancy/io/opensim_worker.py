@@ -72,6 +72,11 @@ _CONSTRAINT_TOL = 1e-8
 _SPAN_TOL = 1e-10
 
 
+#: the worker's exit status when it refuses its inputs (a ``WorkerError``: the motion file, the
+#: model's coordinates), as opposed to 1 for an OpenSim exception
+WORKER_INPUT_ERROR_STATUS = 2
+
+
 class WorkerError(Exception):
     """An error with a message meant for the user (printed on stderr, exit status 2)."""
 
@@ -640,7 +645,7 @@ def _run(args: argparse.Namespace, preloaded=None, load_error: Exception | None 
         os.replace(tmp, args.output)
     except WorkerError as exc:
         print(f"muscle analysis failed: {exc}", file=sys.stderr)
-        return 2
+        return WORKER_INPUT_ERROR_STATUS
     except Exception as exc:  # an OpenSim exception or a bug: say what happened
         print(f"muscle analysis failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
