@@ -405,6 +405,17 @@ def test_the_padding_added_is_recorded_and_short_padding_is_noted(example):
     assert "at its start (the data end there)" in first and "5 ms at its end" in second
     assert edge_notes(at_1_khz, 0) == []  # no padding asked for, none noted
     assert edge_notes({"window_s": window, "padded_window_s": [0.495, 1.505]}, 5)  # older info
+    # the largest reserve at an end the data leave unpadded: the one away from it is given too
+    import pandas as pd
+
+    times = np.linspace(0.5, 1.5, 11)
+    reserves = pd.DataFrame({"hip": [0.2] * 10 + [3.0], "knee": [0.7] + [0.1] * 10},
+                            index=pd.Index(times, name="time"))
+    end_only = dict(at_100_hz, padded_window_s=[0.45, 1.5], padding_added_samples=[5, 0])
+    (note,) = edge_notes(end_only, 5, reserves)
+    assert "the largest reserve torque, 3 N m, lies there (0.7 N m away from it)" in note
+    quiet = reserves.assign(hip=[0.2] * 11)  # the largest is away from the end: nothing added
+    assert "largest reserve" not in edge_notes(end_only, 5, quiet)[0]
 
 
 def test_ctrl_c_during_ipopt_is_an_interrupt_not_a_failed_solve(example, monkeypatch):

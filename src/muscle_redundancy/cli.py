@@ -167,12 +167,34 @@ EDGE_EFFECT_S = 0.05
 SHORT_PADDING_S = 0.03
 
 
-def edge_notes(info: dict, padding_samples: int) -> list[str]:
+def _edge_reserve(reserves, window, sides) -> str:
+    """'; the largest reserve torque, X N m, lies there (Y N m away from it)' or ''."""
+    if reserves is None or getattr(reserves, "empty", True):
+        return ""
+    import numpy as np
+
+    time = reserves.index.to_numpy()
+    values = np.abs(reserves.to_numpy()).max(axis=1)
+    near = np.zeros(len(time), dtype=bool)
+    if "start" in sides:
+        near |= time < window[0] + EDGE_EFFECT_S
+    if "end" in sides:
+        near |= time > window[1] - EDGE_EFFECT_S
+    if not near.any() or near.all() or values[near].max() <= values[~near].max():
+        return ""
+    return (f"; the largest reserve torque, {values[near].max():.3g} N m, lies there "
+            f"({values[~near].max():.3g} N m away from it)")
+
+
+def edge_notes(info: dict, padding_samples: int, reserves=None) -> list[str]:
     """Notes for the ends of the window padded by less than :data:`SHORT_PADDING_S`, where the
     free initial / final state shapes the results: the data end there, or the padding's samples
     span little time (high sampling rates; the note says how many samples pad
     :data:`EDGE_EFFECT_S`). ``padding_samples``: the samples asked for at each end
-    (``Settings.padding_samples_for``); none asked for, no note."""
+    (``Settings.padding_samples_for``); none asked for, no note. ``reserves`` (the solution's
+    reserve torques, N m): where the largest lies within :data:`EDGE_EFFECT_S` of an end that
+    could not be padded, the note gives the largest away from it (gait2392's data end at its
+    window: 3.0 N m at the last row, 0.78 N m elsewhere)."""
     padded, window = info.get("padded_window_s"), info.get("window_s")
     added = info.get("padding_added_samples")
     if not (padded and window) or padding_samples <= 0:
@@ -193,7 +215,8 @@ def edge_notes(info: dict, padding_samples: int) -> list[str]:
         notes.append(
             f"the window could not be padded (fully) at its {' and '.join(unreachable)} (the "
             f"data end there), so results within about {EDGE_EFFECT_S * 1000:.0f} ms of it are "
-            "affected by the free initial/final state"
+            "affected by the free initial/final state" + _edge_reserve(reserves, window,
+                                                                       unreachable)
         )
     if short:
         _, padding_s, samples = min(short, key=lambda item: item[1])
@@ -420,7 +443,8 @@ def solve_command(
         raise _fail(f"{error}; the results were not written") from None
     folder = solution.info.get("output_folder")
     asked = solution.info.get("padding_asked_samples", cfg.settings.padding_samples)
-    for note in [*edge_notes(solution.info, asked), *solution.info.get("solution_notes", [])]:
+    for note in [*edge_notes(solution.info, asked, solution.reserve_torques_Nm),
+                 *solution.info.get("solution_notes", [])]:
         show_note(note)
     if not solution.converged:
         console.print(
