@@ -498,6 +498,20 @@ def test_check_results(fake_trial, tmp_path):
     assert check_results(tmp_path / "f1", f1)[0]
     (tmp_path / "a_ID.mot").write_text("edited")
     assert check_results(folder, trial.config) == (False, "input file(s) changed: moments")
+
+
+def test_a_resumed_batch_sees_an_edit_of_the_models_forceset_file(fake_trial, tmp_path):
+    """The muscles of <ForceSet file="forces.xml"/> are read from that file: editing it must
+    solve the trial again, as editing the model does."""
+    _, trial = fake_trial
+    (tmp_path / "model.osim").write_text('<Model><ForceSet file="forces.xml"/></Model>')
+    (tmp_path / "forces.xml").write_text("<ForceSet>FM0 1000</ForceSet>")
+    folder = tmp_path / "r"
+    _fake_results(folder, trial.config)
+    assert check_results(folder, trial.config) == (True, "complete results found")
+    (tmp_path / "forces.xml").write_text("<ForceSet>FM0 2000</ForceSet>")
+    assert check_results(folder, trial.config) == (
+        False, "input file(s) changed: model file forces.xml")
     (tmp_path / "a_ID.mot").write_text("a_ID.mot")
     (folder / "NOT_CONVERGED.txt").write_text("x")
     assert "did not converge" in check_results(folder, trial.config)[1]

@@ -126,3 +126,25 @@ def test_several_runs_need_prefix(tmp_path):
         read_muscle_analysis_folder(folder, ["knee_angle_r"])
     geometry = read_muscle_analysis_folder(folder, ["knee_angle_r"], prefix="run")
     assert geometry.muscle_names == ("a", "b")
+
+
+def test_the_cache_key_follows_a_forceset_the_model_reads_from_a_file(tmp_path):
+    """A model with <ForceSet file="forces.xml"/> has its muscle paths in that file: editing it
+    must not reuse the analysis cached for the old paths (no OpenSim needed)."""
+    from muscle_redundancy.io.muscle_analysis import _cache_key
+
+    model = tmp_path / "split.osim"
+    model.write_text('<OpenSimDocument><Model><ForceSet file="forces.xml"/></Model>'
+                     "</OpenSimDocument>\n")
+    motion = tmp_path / "motion.mot"
+    motion.write_text("m\nendheader\ntime\tq\n0\t0\n")
+    forces = tmp_path / "forces.xml"
+
+    def key():
+        return _cache_key(model, motion, None, ["q"], None, None, 1)
+
+    forces.write_text("<ForceSet><objects><Thelen2003Muscle name='a'/></objects></ForceSet>")
+    first = key()
+    assert key() == first
+    forces.write_text("<ForceSet><objects><Thelen2003Muscle name='b'/></objects></ForceSet>")
+    assert key() != first

@@ -436,23 +436,3 @@ def test_motion_without_indegrees_line_in_degrees(shared_dir, tmp_path):
     assert 0.2 < geometry.lengths_m.min() < geometry.lengths_m.max() < 0.4
     assert -0.07 < geometry.moment_arms_m.min() < -0.02
 
-
-
-def test_the_cache_key_follows_a_forceset_the_model_reads_from_a_file(tmp_path):
-    """A model with <ForceSet file="forces.xml"/> has its muscle paths in that file: editing it
-    must not reuse the analysis cached for the old paths (no OpenSim needed)."""
-    model = tmp_path / "split.osim"
-    model.write_text('<OpenSimDocument><Model><ForceSet file="forces.xml"/></Model>'
-                     "</OpenSimDocument>\n")
-    motion = tmp_path / "motion.mot"
-    motion.write_text("m\nendheader\ntime\tq\n0\t0\n")
-    forces = tmp_path / "forces.xml"
-
-    def key():
-        return ma._cache_key(model, motion, None, ["q"], None, None, 1)
-
-    forces.write_text("<ForceSet><objects><Thelen2003Muscle name='a'/></objects></ForceSet>")
-    first = key()
-    assert key() == first
-    forces.write_text("<ForceSet><objects><Thelen2003Muscle name='b'/></objects></ForceSet>")
-    assert key() != first

@@ -554,8 +554,17 @@ def _digest_path(path: Path) -> str:
 
 
 def input_digests(config: TrialConfig) -> dict[str, str]:
-    """SHA-256 of each input file (a folder: of its files) of a configuration."""
-    return {key: _digest_path(path) for key, path in config.input_paths().items()}
+    """SHA-256 of each input file (a folder: of its files) of a configuration, and of the
+    files the model reads objects from (``<ForceSet file="forces.xml"/>``: its muscles), as
+    ``model file <name>``."""
+    from .io.muscle_analysis import included_files
+
+    digests = {key: _digest_path(path) for key, path in config.input_paths().items()}
+    model = Path(config.model)
+    if model.is_file():
+        for name, path in included_files(model).items():
+            digests[f"model file {name}"] = _digest_path(path)
+    return digests
 
 
 def _comparable(config: TrialConfig) -> dict:

@@ -104,7 +104,7 @@ def _file_digest(path: Path) -> str:
 _INCLUDED_FILE = re.compile(rb"<[A-Za-z_][\w.:-]*\s[^>]*?\bfile\s*=\s*\"([^\"]+)\"")
 
 
-def _included_files(model: Path) -> dict[str, Path]:
+def included_files(model: Path) -> dict[str, Path]:
     """The files that ``model`` reads objects from (``file="..."`` attributes, relative to its
     folder as OpenSim reads them) and that exist, by the name the model gives: their
     contents are the model's too."""
@@ -135,7 +135,7 @@ def _cache_key(
         "stride": stride,
         **({"in_degrees": in_degrees} if in_degrees is not None else {}),
     }
-    included = _included_files(model)
+    included = included_files(model)
     if included:  # a model without any keeps the key it had
         payload["model_includes"] = {name: _file_digest(p) for name, p in included.items()}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
