@@ -529,8 +529,9 @@ def test_moments_out_of_reach_are_located_and_advised_on(example):
     assert not solution.converged
     assert name in solution.info["initial_guess_static_optimization_failed"]
     advice = non_convergence_advice(solution)
-    assert advice.startswith("The static optimization for the initial guess had failed")
-    assert "more iterations will not reach" in advice and "raise it" not in advice
+    assert advice.startswith("The rigid-tendon static optimization of the initial guess had "
+                             "failed: the inverse-dynamics moments are beyond")
+    assert "more iterations will not help" in advice and "raise it" not in advice
     # within reach: nothing located
     assert solve_static_optimization(trial, Settings()).unreachable == ""
     assert moments_beyond_any_reach(trial, Settings()) == []

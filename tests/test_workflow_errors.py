@@ -1242,7 +1242,7 @@ def test_a_reserve_that_carries_a_large_share_of_the_moment_is_noted():
 
 def test_a_refused_input_file_gets_no_advice_to_avoid_opensim():
     """The worker's own refusals (a motion file it cannot read, a locked coordinate: its exit
-    status 2) were followed by 'Alternatively give a precomputed MuscleAnalysis folder', which
+    status 3) were followed by 'Alternatively give a precomputed MuscleAnalysis folder', which
     sent users away from the file to fix; an OpenSim failure still gets that advice."""
     import pickle
 

@@ -332,7 +332,8 @@ def _finish_workers(
         raise MuscleAnalysisError(
             f"muscle analysis of {motion} with model {model} failed "
             f"(worker exit status {proc.returncode}):\n{stderr or stdout.strip()}",
-            input_error=proc.returncode == WORKER_INPUT_ERROR_STATUS,
+            input_error=(proc.returncode == WORKER_INPUT_ERROR_STATUS
+                         and stderr.startswith("muscle analysis failed:")),
         )
     outputs = [out for _, out in running]
     for out in outputs:

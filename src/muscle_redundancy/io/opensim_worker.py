@@ -73,8 +73,9 @@ _SPAN_TOL = 1e-10
 
 
 #: the worker's exit status when it refuses its inputs (a ``WorkerError``: the motion file, the
-#: model's coordinates), as opposed to 1 for an OpenSim exception
-WORKER_INPUT_ERROR_STATUS = 2
+#: model's coordinates), as opposed to 1 for an OpenSim exception (not 2, which Python itself and
+#: argparse use for a script or arguments they cannot take)
+WORKER_INPUT_ERROR_STATUS = 3
 
 
 class WorkerError(Exception):

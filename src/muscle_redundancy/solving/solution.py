@@ -31,11 +31,11 @@ def non_convergence_advice(solution: Solution) -> str:
     if hot_start:
         # more iterations cannot reach moments that are out of reach
         return (
-            f"The static optimization for the initial guess had failed ({hot_start}); more "
-            "iterations will not reach moments out of reach. Check the moments file there "
-            "(units, spikes), raise the reserves (reserve_control_limit "
-            f"{settings.get('reserve_control_limit')}, reserve_scale_Nm "
-            f"{settings.get('reserve_scale_Nm')}), or add muscles"
+            f"The rigid-tendon static optimization of the initial guess had failed: "
+            f"{hot_start}. If the compliant tendons cannot make up for it either, more "
+            "iterations will not help: check the moments file there (units, spikes), raise the "
+            f"reserves (reserve_control_limit {settings.get('reserve_control_limit')}, "
+            f"reserve_scale_Nm {settings.get('reserve_scale_Nm')}), or add muscles"
         )
     if status == "Maximum_Iterations_Exceeded":
         return (

@@ -186,9 +186,8 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     if prepared.static_optimization is not None:
         so = prepared.static_optimization
         solution.info["static_optimization_time_s"] = so.wall_time_s
-        if not so.converged:  # the advice after a failed solve starts from it
-            solution.info["initial_guess_static_optimization_failed"] = (
-                so.unreachable or so.status)
+        if not so.converged and so.unreachable:  # the advice after a failed solve starts there
+            solution.info["initial_guess_static_optimization_failed"] = so.unreachable
     if raise_on_failure:
         solution.require_converged()
     return solution
