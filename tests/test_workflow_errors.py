@@ -1123,6 +1123,27 @@ def test_a_gap_in_the_time_stamps_is_refused_and_a_short_one_noted(tmp_path, g23
     assert not [n for n in trial.metadata["notes"] if "missing frames" in n]
 
 
+def test_a_variable_step_file_is_not_judged_for_gaps():
+    """A forward simulation's states come at steps of 1 to 60 ms: complete data, not gaps."""
+    from types import SimpleNamespace
+
+    from muscle_redundancy.input_checks import check_time_gaps
+
+    steps = np.random.default_rng(0).uniform(0.001, 0.06, 200)
+    variable = SimpleNamespace(time_s=np.concatenate([[0.0], np.cumsum(steps)]))
+    notes: list[str] = []
+    check_time_gaps(variable, "motion", "states.sto", None, notes)
+    assert notes == []
+    even = SimpleNamespace(time_s=np.delete(np.arange(0, 2, 0.01), [100, 101]))
+    with pytest.warns(UserWarning, match="about 2 samples missing"):
+        check_time_gaps(even, "motion", "q.mot", None, notes)
+    # a gap inside a long padding (50 samples of 10 ms before the window) is checked
+    gap_early = SimpleNamespace(time_s=np.delete(np.arange(0, 2, 0.01), np.arange(40, 50)))
+    with pytest.raises(TrialInputError, match="about 10 samples missing"):
+        check_time_gaps(gap_early, "motion", "q.mot", (0.9, 1.5), [], padding_samples=50)
+    check_time_gaps(gap_early, "motion", "q.mot", (0.9, 1.5), [], padding_samples=5)
+
+
 def _knee_changed(shared_dir: Path, tmp_path: Path, old: str, new: str) -> Path:
     d = shared_dir / "data" / "gait10dof18musc_walking"
     text = (d / "subject01.osim").read_text()

@@ -333,12 +333,20 @@ GAP_REFUSED_STEPS = 5.0
 GAP_REFUSED_S = 0.05
 
 
-def check_time_gaps(table, what: str, path, window_s, notes: list[str]) -> None:
-    """Missing frames inside the part of a file the solve uses (the window, with 0.1 s or ten
-    samples each side for the padding): the splines would bridge them without a word (a
-    quarter of a stride missing from an inverse-dynamics file moved the ankle moment by 25 N m
-    and activations by 0.2). A gap of at least GAP_REFUSED_STEPS median steps and
-    GAP_REFUSED_S is an input error; a shorter one (GAP_NOTED_STEPS steps or more) a note."""
+#: a file is sampled evenly (its gaps missing frames) when this share of its steps is within
+#: 1 % of the median step; a variable-step output (a forward simulation's states) is not judged
+EVEN_SAMPLING_SHARE = 0.9
+
+
+def check_time_gaps(table, what: str, path, window_s, notes: list[str],
+                    padding_samples: int = 0) -> None:
+    """Missing frames inside the part of an evenly sampled file the solve uses (the window,
+    with its padding of ``padding_samples`` and at least 0.1 s or ten samples each side): the
+    splines would bridge them without a word (a quarter of a stride missing from an
+    inverse-dynamics file moved the ankle moment by 25 N m and activations by 0.2). A gap of at
+    least GAP_REFUSED_STEPS median steps and GAP_REFUSED_S is an input error; a shorter one
+    (GAP_NOTED_STEPS steps or more) a note. A file whose steps vary (fewer than
+    EVEN_SAMPLING_SHARE of them at the median) is not judged: its long steps are its own."""
     time = np.asarray(table.time_s, dtype=float)
     if len(time) < 3:
         return
@@ -346,7 +354,9 @@ def check_time_gaps(table, what: str, path, window_s, notes: list[str]) -> None:
     median = float(np.median(steps))
     if median <= 0:
         return
-    margin = max(0.1, 10 * median)
+    if np.mean(np.abs(steps - median) <= 0.01 * median) < EVEN_SAMPLING_SHARE:
+        return
+    margin = max(0.1, 10 * median, (padding_samples + 2) * median)
     start, end = (time[0], time[-1]) if window_s is None else window_s
     used = (time[1:] >= start - margin) & (time[:-1] <= end + margin)
     gaps = np.flatnonzero(used & (steps > GAP_NOTED_STEPS * median))
@@ -354,9 +364,9 @@ def check_time_gaps(table, what: str, path, window_s, notes: list[str]) -> None:
         return
 
     def described(k: int) -> str:
-        missing = int(round(steps[k] / median)) - 1
+        missing = max(1, int(np.floor(steps[k] / median + 0.5)) - 1)
         return (f"{time[k]:g} to {time[k + 1]:g} s ({steps[k] * 1e3:.0f} ms, about {missing} "
-                "samples missing)")
+                f"sample{'s' if missing > 1 else ''} missing)")
 
     where = f"{what} file {str(path)!r} (sampled every {median * 1e3:.3g} ms)"
     listed = ", ".join(described(k) for k in gaps[:3])
