@@ -147,3 +147,16 @@ def test_an_override_of_no_muscle_of_the_model_stays_an_error_naming_the_close_o
 ):
     with pytest.raises(TrialInputError, match="'soleus_x' matches no muscle.*soleus_r"):
         load(write_config(tmp_path, g2392, "[overrides.soleus_x]\ntendon_stiffness = 20\n"))
+
+
+def test_one_kilohertz_data_stamped_in_milliseconds_gets_the_hint_too():
+    """1 kHz data stamped in ms read as 1 Hz, just above the first threshold (below 1 Hz):
+    the message advised a cutoff below 0.5 Hz."""
+    import numpy as np
+
+    from muscle_redundancy.io.preprocessing import lowpass
+
+    time_ms = np.arange(0.0, 2000.0, 1.0)
+    with pytest.raises(TrialInputError, match="time column may not be in seconds"):
+        lowpass(time_ms, np.sin(time_ms / 300.0)[:, None], 6.0, 4, what="inverse-dynamics "
+                "moments", source="id.sto", setting="filter.moments_hz")

@@ -54,7 +54,7 @@ def _uniform(time: np.ndarray, rtol: float = 1e-3) -> bool:
 
 
 #: a sampling rate below this is implausible for motion data (time stamps in milliseconds?)
-IMPLAUSIBLE_RATE_HZ = 1.0
+IMPLAUSIBLE_RATE_HZ = 10.0  # 1 kHz data stamped in ms read as 1 Hz
 
 
 def lowpass(
