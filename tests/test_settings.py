@@ -241,6 +241,7 @@ def test_with_changes_changes_a_section_key_by_key():
     u = t.with_changes(solver={"options": {"max_wall_time": 5.0}})
     assert u.solver.options == {"print_level": 3, "max_wall_time": 5.0}
     assert s.solver.max_iterations == 2000 and s.solver.options == {"print_level": 3}  # unchanged
+    assert u.with_changes(solver={"options": {}}).solver.options == {}  # empty: cleared
     whole = u.with_changes(solver=SolverSettings(max_iterations=10))
     assert (whole.solver.tolerance, whole.solver.options) == (1e-6, {})
     with pytest.raises(ValidationError, match="lower bound 1.9 must be below upper bound 1.7"):

@@ -791,6 +791,8 @@ def test_config_with_changes_merges_tables_as_a_manifest_does():
     assert (changed.settings.solver.tolerance, changed.settings.solver.max_iterations) == (1e-4, 9)
     assert changed.filter.cutoff_hz == 8 and changed.filter.enabled == config.filter.enabled
     assert config.settings.formulation.value == "F3"  # the original is unchanged
+    overridden = TrialConfig.from_dict({**base, "overrides": {"a_r": {"tendon_stiffness": 20}}})
+    assert overridden.with_changes({"overrides": {}}).overrides == {}  # an empty table clears
 
 
 def test_activation_that_only_cancels_a_negative_passive_force_is_noted():

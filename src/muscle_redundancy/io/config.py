@@ -343,7 +343,7 @@ class TrialConfig(BaseModel):
                         raise TrialInputError(f"option {key!r}: {part!r} is not a section")
                     target[part] = {}
                 target = target[part]
-            if isinstance(value, Mapping) and isinstance(target.get(parts[-1]), dict):
+            if isinstance(value, Mapping) and value and isinstance(target.get(parts[-1]), dict):
                 target[parts[-1]] = deep_merge(target[parts[-1]], value)  # tables key by key
             else:
                 target[parts[-1]] = value

@@ -304,13 +304,14 @@ class Settings(BaseModel):
     def with_changes(self, **changes) -> Settings:
         """A validated copy with some fields changed. A section given as a dict is changed
         key by key: ``with_changes(solver={"max_iterations": 50})`` keeps the other solver
-        settings (and ``solver={"options": {...}}`` the other IPOPT options); a section given
-        as an object (``solver=SolverSettings(...)``) replaces the whole section."""
+        settings (and ``solver={"options": {...}}`` the other IPOPT options; an empty
+        ``{}`` clears them); a section given as an object (``solver=SolverSettings(...)``)
+        replaces the whole section."""
         data = self.model_dump()
         for key, value in changes.items():
             if isinstance(value, BaseModel):
                 data[key] = value.model_dump()
-            elif isinstance(value, Mapping) and isinstance(data.get(key), dict):
+            elif isinstance(value, Mapping) and value and isinstance(data.get(key), dict):
                 data[key] = deep_merge(data[key], value)
             else:
                 data[key] = value
