@@ -1195,11 +1195,20 @@ def test_a_clamped_coordinate_the_motion_leaves_is_noted(shared_dir, tmp_path):
     notes: list[str] = []
     with pytest.warns(UserWarning, match="clamps coordinate 'knee_angle_r' to -28.6 to 10.0"):
         check_posed_coordinates(config, read_osim_model(clamped), motion, notes)
-    assert len(notes) == 1 and "runs from -69.4 to" in notes[0]
+    assert len(notes) == 1  # within the window (0.6 to 1.9 s) and its margin:
+    assert "goes up to 40.7 degrees beyond that range (from 0.35 to 1.7 s)" in notes[0]
     assert "unclamp it in the model" in notes[0]
     wide = _knee_changed(shared_dir, tmp_path, "<clamped>false</clamped>",
                          "<clamped>true</clamped>")  # the model's own range holds the walk
     quiet: list[str] = []
+    check_posed_coordinates(config, read_osim_model(wide), motion, quiet)
+    assert quiet == []
+    # a filtered IK overshooting a limit by a hundredth of a degree is not worth a note
+    knee = np.degrees(read_storage(config.motion).column("knee_angle_r")).max()
+    text = wide.read_text().replace("<range>-2.0943950999999998 0.17453293</range>",
+                                    f"<range>-2.0943950999999998 {np.radians(knee - 0.01)}"
+                                    "</range>", 1)
+    wide.write_text(text)
     check_posed_coordinates(config, read_osim_model(wide), motion, quiet)
     assert quiet == []
 

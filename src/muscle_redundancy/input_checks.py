@@ -384,6 +384,14 @@ def check_time_gaps(table, what: str, path, window_s, notes: list[str],
     keep_note(notes, f"{where} has missing frames, bridged by the spline: {listed}{more}")
 
 
+#: a clamped coordinate is noted when the motion passes its range by more than this (a
+#: filtered IK may overshoot a limit by a hundredth of a degree)
+CLAMP_TOLERANCE_RAD = math.radians(0.05)
+CLAMP_TOLERANCE_M = 1e-4
+#: the motion is checked within the window and this much on each side (the padding)
+CLAMP_MARGIN_S = 0.25
+
+
 def check_posed_coordinates(config: TrialConfig, model, motion, notes: list[str]) -> None:
     """Where OpenSim poses the model (no MuscleAnalysis folder, no function-based paths),
     before it starts: a chosen coordinate the model locks is an input error (OpenSim cannot
@@ -391,7 +399,10 @@ def check_posed_coordinates(config: TrialConfig, model, motion, notes: list[str]
     leaves its range is noted (OpenSim holds it at the limit, so the lengths and moment arms
     there are the limit's: vasti_r 0.275 m against 0.264 m unclamped, with a knee range ending
     at -29 degrees and a walk reaching -69)."""
-    if config.muscle_analysis is not None or config.function_based_paths is not None:
+    if config.muscle_analysis is not None or (
+        config.function_based_paths is not None
+        and config.function_based_paths_evaluation != "opensim"
+    ):
         return
     where = repr(str(config.model))
     locked = [c for c in config.coordinates if model.coordinates[c].locked]
@@ -403,33 +414,38 @@ def check_posed_coordinates(config: TrialConfig, model, motion, notes: list[str]
         )
     said = config.motion_in_degrees
     in_degrees = said if said is not None else motion.in_degrees
+    time = np.asarray(motion.time_s, dtype=float)
+    used = np.ones(len(time), dtype=bool)
+    if config.window_s is not None:  # the part OpenSim poses: the window, padding and margin
+        used = (time >= config.window_s[0] - CLAMP_MARGIN_S) & (
+            time <= config.window_s[1] + CLAMP_MARGIN_S)
     for name, info in model.coordinates.items():
         if not info.clamped or info.range is None or info.locked or info.has_coupler_constraint:
             continue
         try:
-            values = np.asarray(motion.column(name), dtype=float)
+            values = np.asarray(motion.column(name), dtype=float)[used]
         except (ColumnNotFoundError, DuplicateColumnError):
             continue
         if info.is_angle and in_degrees:
             values = np.radians(values)
         low, high = info.range
-        outside = (values < low - 1e-6) | (values > high + 1e-6)
+        tolerance = CLAMP_TOLERANCE_RAD if info.is_angle else CLAMP_TOLERANCE_M
+        beyond = np.maximum(low - values, values - high)
+        outside = beyond > tolerance
         if not outside.any():
             continue
-        times = np.asarray(motion.time_s)[outside]
+        times = time[used][outside]
         if info.is_angle:
-            shown = (f"{math.degrees(low):.1f} to {math.degrees(high):.1f} degrees", "runs "
-                     f"from {math.degrees(values.min()):.1f} to "
-                     f"{math.degrees(values.max()):.1f} degrees")
+            shown = (f"{math.degrees(low):.1f} to {math.degrees(high):.1f} degrees",
+                     f"{math.degrees(beyond.max()):.3g} degrees")
         else:
-            shown = (f"{low:.4g} to {high:.4g} m", f"runs from {values.min():.4g} to "
-                     f"{values.max():.4g} m")
+            shown = (f"{low:.4g} to {high:.4g} m", f"{beyond.max():.3g} m")
         keep_note(
             notes,
             f"model file {where} clamps coordinate {name!r} to {shown[0]}, but the motion "
-            f"{shown[1]} (outside the range from {times[0]:g} to {times[-1]:g} s): OpenSim "
-            "holds it at the limit there, so the muscle lengths and moment arms are those of "
-            "the limit. If the motion is right, unclamp it in the model "
+            f"goes up to {shown[1]} beyond that range (from {times[0]:g} to {times[-1]:g} s): "
+            "OpenSim holds it at the limit there, so the muscle lengths and moment arms are "
+            "those of the limit. If the motion is right, unclamp it in the model "
             "(<clamped>false</clamped>) or widen its range",
         )
 
