@@ -691,28 +691,44 @@ def cancelled_passive_force_notes(solution, settings, found=None) -> list[str]:
 
 #: a reserve torque is noted when it reaches this share of its coordinate's largest moment ...
 RESERVE_SHARE_NOTED = 0.1
-#: ... and at least this many N m
+#: ... and at least this many N m, farther than EDGE_S from an end padded by less than
+#: UNPADDED_S (where the free initial / final state shapes the results: the CLI's edge note)
 RESERVE_NOTED_NM = 1.0
+EDGE_S = 0.05
+UNPADDED_S = 0.03
 
 
 def large_reserve_notes(solution) -> list[str]:
     """A note per coordinate whose reserve torque carries a notable share of its moment within
     the window (at least RESERVE_SHARE_NOTED of the largest inverse-dynamics moment and
-    RESERVE_NOTED_NM): the selected muscles cannot give that moment (a hip flexion crossed only
-    by a weak muscle carried 55 N m in its reserve, and the solve said only "converged")."""
+    RESERVE_NOTED_NM; not near an end the data leave unpadded, nor for a solve that did not
+    converge): the selected muscles cannot give that moment (a hip flexion crossed only by a
+    weak muscle carried 55 N m in its reserve, and the solve said only "converged")."""
     reserves, moments = solution.reserve_torques_Nm, solution.moments_id_Nm
-    if reserves.empty or moments.empty:
+    if reserves.empty or moments.empty or not getattr(solution, "converged", True):
+        return []  # a last iterate's reserves say nothing of the muscles
+    time = reserves.index.to_numpy()
+    away = np.ones(len(time), dtype=bool)  # from an end the data left (nearly) unpadded
+    info = getattr(solution, "info", None) or {}
+    window, padded = info.get("window_s"), info.get("padded_window_s")
+    if window and padded:
+        if window[0] - padded[0] < UNPADDED_S:
+            away &= time >= window[0] + EDGE_S
+        if padded[1] - window[1] < UNPADDED_S:
+            away &= time <= window[1] - EDGE_S
+    if not away.any():
         return []
     notes = []
     for name in reserves.columns:
-        values = reserves[name].to_numpy()
+        values = np.where(away, reserves[name].to_numpy(), 0.0)
         i = int(np.argmax(np.abs(values)))
         largest = float(np.abs(moments[name].to_numpy()).max()) if name in moments else 0.0
         if abs(values[i]) >= max(RESERVE_NOTED_NM, RESERVE_SHARE_NOTED * largest):
-            share = f" ({abs(values[i]) / largest:.0%} of its largest moment, {largest:.3g} N m)"
+            share = (f" ({abs(values[i]) / largest:.0%} of its largest moment, {largest:.3g} N m)"
+                     if largest > 0 else "")
             notes.append(
                 f"the reserve torque of {name!r} reaches {values[i]:.3g} N m at "
-                f"{reserves.index[i]:g} s{share if largest > 0 else ''}: the selected muscles "
+                f"{reserves.index[i]:g} s{share}: the selected muscles "
                 "cannot give that part of the moment. Add muscles that cross it ('muscles'), "
                 "check their parameters, or check the moments there"
             )
