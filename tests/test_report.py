@@ -553,6 +553,16 @@ def test_mrs_inspect_a_results_folder(solved_folders, tmp_path):
     assert "not a solution" in " ".join(result.output.split())
     assert "note: 2 muscle(s) are active" in " ".join(result.output.split())
 
+    for written, says in (({"objective_sum_over_frames": 88.8}, "(over the frames' times)"),
+                          ({}, "(sum over frames)")):  # a static optimization, new and old
+        so = tmp_path / f"so{len(written)}"
+        shutil.copytree(folder, so)
+        summary = json.loads((so / "summary.json").read_text())
+        summary.update(formulation="static-optimization", objective=1.47, **written)
+        (so / "summary.json").write_text(json.dumps(summary))
+        result = runner.invoke(app, ["inspect", str(so)])
+        assert f"objective 1.47 {says}" in " ".join(result.output.split())
+
     (tmp_path / "empty").mkdir()
     result = runner.invoke(app, ["inspect", str(tmp_path / "empty")])
     flat = " ".join(result.output.split())

@@ -595,8 +595,12 @@ def _inspect_results(loaded, all_rows: bool) -> None:
             soft_wrap=True,
         )
     figures = []
+    objective = "objective {:.6g}"
+    if summary.get("formulation") == "static-optimization":  # which kind of figure it is
+        objective += (" (over the frames' times)" if "objective_sum_over_frames" in summary
+                      else " (sum over frames)")
     for key, text in (
-        ("objective", "objective {:.6g}"),
+        ("objective", objective),
         ("max_reserve_torque_Nm", "largest reserve torque {:.3f} N m"),
         ("max_moment_error_Nm", "largest moment error {:.2e} N m"),
         ("wall_time_s", "solver wall time {:.1f} s"),

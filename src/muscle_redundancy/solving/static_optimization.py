@@ -297,7 +297,8 @@ def static_optimization_solution(trial: Trial, settings: Settings | None = None)
     # what this solve did instead of the settings' formulation and transcription
     data.update(formulation="static-optimization", transcription="none (every sample)")
     # the dynamic problem's objective is a time integral; so is this one (the trapezoidal rule
-    # over the frames' times), comparable with it; the sum over frames is kept in info
+    # over the frames' times), on its scale, though the dynamic one also covers the padding,
+    # costs excitations and adds uF / uv; the sum over frames is kept in info
     per_frame = (np.sum(so.activations**2, axis=1)
                  + settings.reserve_weight * np.sum(so.reserve_controls**2, axis=1))
     integral = (float(np.sum(0.5 * (per_frame[1:] + per_frame[:-1]) * np.diff(time)))
