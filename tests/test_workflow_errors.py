@@ -755,8 +755,9 @@ def test_cli_inspect_says_a_files_quirks_as_notes(tmp_path):
     assert "med_gas_l reaches 61, more than 2 pi" in flat(result)  # not plausible radians
     assert "set motion_in_degrees = true" in flat(result)
     radians = tmp_path / "radians.mot"
-    radians.write_text("ik\nendheader\ntime\tknee_angle_r\tpelvis_tx\tknee_angle_r_moment\n"
-                       "0\t-1.2\t40\t80\n0.1\t0.1\t41\t90\n")
+    radians.write_text("ik\nendheader\ntime\tknee_angle_r\tpelvis_tx\tknee_angle_r_moment"
+                       "\tground_force_vy\tground_force_px\tground_torque_y\n"
+                       "0\t-1.2\t40\t80\t810\t12\t9\n0.1\t0.1\t41\t90\t700\t13\t8\n")
     result = runner.invoke(app, ["inspect", str(radians)])
     assert result.exit_code == 0, result.output
     assert "2 pi" not in flat(result)  # translations and moments may be large

@@ -751,13 +751,19 @@ def _inspect_table(table, all_rows: bool) -> None:
 
 def _note_values_beyond_radians(table) -> None:
     """A table without an inDegrees line whose largest value, outside the columns that are
-    translations, moments or forces by their names, is beyond 2 pi: as a motion it would be
+    translations, moments, forces or torques by their names (ground reactions' ``_vx``, ``_px``
+    included), is beyond 2 pi: as a motion it would be
     read as radians, and ``mrs solve`` refuses it once the model says which are angles."""
     import numpy as np
 
-    not_angles = ("_tx", "_ty", "_tz", "_moment", "_force")
+    translations = ("_tx", "_ty", "_tz")
+    loads = ("moment", "force", "torque")  # inverse dynamics, ground reactions (_vx, _px ...)
+
+    def maybe_angle(short: str) -> bool:
+        return not short.endswith(translations) and not any(w in short.lower() for w in loads)
+
     candidates = [i for i, short in enumerate(table.short_labels)
-                  if not short.endswith(not_angles) and np.isfinite(table.values[:, i]).any()]
+                  if maybe_angle(short) and np.isfinite(table.values[:, i]).any()]
     if not candidates:
         return
     peaks = [float(np.nanmax(np.abs(table.values[:, i]))) for i in candidates]
