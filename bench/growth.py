@@ -302,9 +302,13 @@ def main(argv=None) -> int:
                 data["target"][key] = {"runs": runs, "best_total_wall_s": best}
                 cost = (f"uF weight {runs[0]['extra_control_weight']:g} (the package default)"
                         if weight is None else "the paper's cost (uF weight 0)")
-                targets.append(target_line(f"complex F3 100 intervals arbitrary guess, "
-                                           f"{transcription}, {cost}, wall incl. build", best,
-                                           "<=", limit, " s"))
+                line = target_line(f"complex F3 100 intervals arbitrary guess, "
+                                   f"{transcription}, {cost}, wall incl. build"
+                                   + ("" if converged else " (no run converged)"), best,
+                                   "<=", limit, " s")
+                if not converged:
+                    line["met"] = False  # a solve that failed meets no time target
+                targets.append(line)
                 data["profile"].append(profiled_solve(trial, transcription, 100, weight))
                 _partial(data)
 
@@ -352,7 +356,8 @@ def main(argv=None) -> int:
             x = [r[key] for r in rows]
             s_total = slope_loglog(x, [r["total_wall_s"] for r in rows])
             s_iter = slope_loglog(x, [r["per_iteration_s"] for r in rows])
-            # a run stopped by the wall-time limit (or failed) took at least that long
+            # a run stopped by the wall-time limit (or failed) took at least that long: with
+            # the largest sizes capped, the slope is a lower bound (below 1.2 it shows nothing)
             capped = [r[key] for r in rows if not r["converged"]]
             data["slopes"][f"{label}/{transcription}"] = {
                 "total": s_total, "per_iteration": s_iter, "target": is_target,
@@ -361,7 +366,10 @@ def main(argv=None) -> int:
             name = (f"log-log slope of time vs {label}, {transcription}"
                     f"{bound if capped else ''}")
             if is_target:
-                targets.append(target_line(name, s_total, "<=", 1.2))
+                line = target_line(name, s_total, "<=", 1.2)
+                if capped and line["met"]:
+                    line["met"] = None  # a lower bound cannot show that a slope is small
+                targets.append(line)
             print(f"  slope {label} {transcription}: total {s_total:.2f}, per iteration "
                   f"{s_iter:.2f}{bound if capped else ''}{'' if is_target else ' (not a target)'}")
 

@@ -278,6 +278,11 @@ def main(argv=None) -> int:
                 for t in transcriptions:
                     s = result.get(t)
                     if not s:
+                        if case == "3d":  # nothing to compare with: said, not left out
+                            need = 20 if variant == "rigid" else 50
+                            targets.append(target_line(
+                                f"3D {variant} {t}: Moco solve() / our cold end-to-end (no "
+                                "successful MocoInverse run)", None, ">=", need, "x"))
                         continue
                     rows.append([case.upper(), variant, t, result["moco_solve_s"],
                                  result["moco_process_s"], result["moco_iterations"],
@@ -400,7 +405,8 @@ def summarize(case, variant, spec, runs, transcriptions) -> dict:
                       "ratio_solve_vs_solve_only": None, "iterations": None,
                       "peak_memory_mb": None, "agreement": {}}
             continue
-        memory = [r for r in runs.get(f"{t}/memory", []) if r.get("tree_peak_pss_mb")]
+        memory = [r for r in runs.get(f"{t}/memory", []) if r.get("tree_peak_pss_mb")
+                  and r.get("ok") and r.get("converged")]  # a failed run's peak flatters
         first_use = [r for r in runs.get(f"{t}/first_use", []) if r.get("ok")
                      and r.get("converged")]
         best_cold = min(r["process_wall_s"] for r in cold)

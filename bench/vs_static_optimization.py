@@ -241,7 +241,9 @@ def main(argv=None) -> int:
                     "ratio_process_vs_process_warm": peer_proc / warm,
                     "ratio_process_vs_process_cold": peer_proc / cold,
                     "ratio_run_vs_process_cold": peer_run / cold,
-                    "ours_converged": all(r["converged"] for r in ok_cold + ok_warm + ok_call),
+                    "ours_runs_not_converged": sum(
+                        1 for kind in ("ours_cold", "ours_warm", "ours_call")
+                        for r in runs[kind] if not (r.get("ok") and r.get("converged"))),
                     "ours_iterations": ok_call[0]["iterations"],
                     "ours_max_abs_reserve_Nm": ok_call[0]["max_abs_reserve_Nm"],
                     "ours_peak_memory_mb": max(r["maxrss_self_mb"]
@@ -303,8 +305,8 @@ def main(argv=None) -> int:
                      ["ratio tool.run() / SO call", summary["ratio_run_vs_so_call"]],
                      ["ratio process / process (warm)", summary["ratio_process_vs_process_warm"]],
                      ["ratio process / process (cold)", summary["ratio_process_vs_process_cold"]],
-                     ["ours converged, IPOPT iterations",
-                      f"{summary['ours_converged']}, {summary['ours_iterations']}"],
+                     ["ours runs not converged (not timed), IPOPT iterations",
+                      f"{summary['ours_runs_not_converged']}, {summary['ours_iterations']}"],
                      ["ours peak memory MB (the main process)", summary["ours_peak_memory_mb"]],
                      ["activation RMS ours vs OpenSim: median / max (muscle)",
                       f"{a.get('rms_median', float('nan')):.3f} / "
@@ -319,6 +321,11 @@ def main(argv=None) -> int:
             else:
                 md += [f"## {case.upper()}", "", "A run failed or did not converge; see the "
                        "JSON.", ""]
+                if case == "3d":
+                    line = target_line("3D SO speed-up, processes end to end (no complete set "
+                                       "of converged runs)", None, ">=", 50, "x")
+                    line["met"] = False
+                    targets.append(line)
     data["targets"] = targets
     md += ["## Targets", "", targets_md(targets) if targets else
            "None for this case (the issue's target is the 3D case's)."]
