@@ -71,3 +71,5 @@ def test_a_single_string_of_names_is_refused(example):
 def test_a_window_that_is_not_start_and_end_is_refused(example):
     with pytest.raises(ValueError, match=r"window_s must be \(start, end\) in s"):
         Trial(example.muscles, example.geometry, example.moments_Nm, (0.0, 0.5, 1.0))
+    with pytest.raises(ValueError, match=r"window_s must be \(start, end\) in s"):
+        Trial(example.muscles, example.geometry, example.moments_Nm, (0.0, None))

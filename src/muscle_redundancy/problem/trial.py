@@ -51,10 +51,14 @@ class Trial:
         object.__setattr__(self, "muscles", tuple(self.muscles))
         object.__setattr__(self, "moments_Nm", np.asarray(self.moments_Nm, dtype=float))
         if self.window_s is not None:
-            if np.shape(self.window_s) != (2,):
+            try:
+                if np.shape(self.window_s) != (2,):
+                    raise ValueError
+                window = tuple(float(t) for t in self.window_s)
+            except (TypeError, ValueError):
                 raise ValueError(f"trial {self.name!r}: window_s must be (start, end) in s, "
-                                 f"not {self.window_s!r}")
-            object.__setattr__(self, "window_s", tuple(float(t) for t in self.window_s))
+                                 f"not {self.window_s!r}") from None
+            object.__setattr__(self, "window_s", window)
         names = tuple(m.name for m in self.muscles)
         if names != self.geometry.muscle_names:
             raise ValueError(
