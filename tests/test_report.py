@@ -68,11 +68,13 @@ def pdf_page_count(path: Path) -> int:
     return len(re.findall(rb"/Type\s*/Page(?![s\w])", path.read_bytes()))
 
 
-def expected_pages(n_muscles: int, n_panels: int, n_coordinates: int, grid=GRID) -> dict:
+def expected_pages(n_muscles: int, n_panels: int, n_coordinates: int, grid=GRID,
+                   notes: bool = False) -> dict:
     per_page = grid[0] * grid[1]
     per_coordinate_page = COORDINATE_GRID[0] * COORDINATE_GRID[1]
     return {
         "summary": 1,
+        **({"notes": 1} if notes else {}),
         "activations": math.ceil(n_panels / per_page),
         "tendon_forces": math.ceil(n_panels / per_page),
         "reserves": math.ceil(n_coordinates / per_coordinate_page),
@@ -594,3 +596,45 @@ def test_mrs_inspect_lists_the_ten_most_active_muscles_unless_all(tmp_path):
     everything = runner.invoke(app, ["inspect", str(folder), "--all"])
     assert all(name in everything.output for name in peaks)
     assert "more (use --all)" not in everything.output
+
+
+def test_the_solves_notes_padding_and_marked_muscles_reach_the_report(report):
+    """The notes kept in summary.json (input_notes, solution_notes) never reached the report,
+    nor the padding the window actually got; muscles whose activation only cancels a negative
+    passive force were not marked; gait2392's piriformis ('peri') was sorted as an ankle
+    muscle; a MocoInverse objective stood beside ours as if comparable."""
+    from muscle_redundancy.report import anatomical_key, muscle_group
+
+    _, primary, rigid = report
+    muscle = primary.muscles[0]
+    noted = LoadedResults(label=primary.label, tables=dict(primary.tables), summary={
+        **primary.summary,
+        "input_notes": ["model file 'm.osim' gives activation time constants of 10 / 40 ms"],
+        "solution_notes": ["the reserve torque of 'hip' reaches 12 N m at 0.5 s"],
+        "passive_force_cancelling_muscles": {muscle: 0.9},
+        "padding_added_samples": [0, 5], "padding_asked_samples": 5})
+    pages = make_report(noted, [rigid])
+    (notes_page,) = pages.of_kind("notes")
+    text = " ".join(t.get_text() for t in notes_page.figure.axes[0].texts)
+    assert "compliant (F3): model file 'm.osim' gives activation time constants" in text
+    assert "reserve torque of 'hip' reaches 12 N m" in text
+    summary = pages.of_kind("summary")[0].figure.axes[0]
+    assert any("2 notes on the inputs" in t.get_text() for t in summary.texts)
+    cells = [c.get_text().get_text() for t in summary.tables for c in t.get_celld().values()]
+    assert "0 / 5 (data end)" in cells and "mesh intervals" in cells
+    base = muscle_panels([muscle])[0][0]
+    titles = [ax.get_title(loc="left") for p in pages.of_kind("activations")
+              for ax in p.figure.axes]
+    assert any(title.startswith(f"{base}*") for title in titles)
+    assert make_report(primary, [rigid]).of_kind("notes") == []  # nothing to say: no page
+    assert muscle_group("peri_r") == "hip" and muscle_group("per_brev_r") == "ankle"
+    assert anatomical_key("peri_r")[0] == 0
+
+
+def test_a_peers_objective_is_said_not_to_be_comparable(report, shared_dir):
+    _, primary, _ = report
+    moco = load_reference(shared_dir / "reference" / MOCO, label="MocoInverse")
+    assert moco.summary.get("objective") is not None  # from its summary .json
+    notes = make_report(primary, [moco]).notes
+    assert any("MocoInverse is a MocoInverse solution of its own problem" in n
+               and "not comparable with compliant (F3)'s" in n for n in notes)

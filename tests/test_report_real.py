@@ -30,7 +30,12 @@ GAIT2392_COORDINATES = [
 
 def _check_pages(pages, primary, n_results, trial_name):
     n_panels = len(muscle_panels(primary.muscles))
-    counts = expected_pages(len(primary.muscles), n_panels, len(primary.coordinates))
+    # a notes page after the summary: the comparison's notes and the solves' (summary.json)
+    noted = bool(pages.notes) or bool(primary.summary.get("input_notes")
+                                      or primary.summary.get("solution_notes"))
+    assert noted  # these real trials have something to say
+    counts = expected_pages(len(primary.muscles), n_panels, len(primary.coordinates),
+                            notes=noted)
     assert pdf_page_count(pages.pdf) == sum(counts.values()) == len(pages)
     expected = [
         page_title(kind, trial_name, i, n) for kind, n in counts.items() for i in range(1, n + 1)

@@ -64,6 +64,7 @@ PNG_DPI = 100
 
 TITLES = {
     "summary": "Summary",
+    "notes": "Notes on the inputs, the solves and the comparison",
     "activations": "Muscle activations",
     "tendon_forces": "Tendon forces",
     "reserves": "Reserve torques",
@@ -98,7 +99,7 @@ _GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
             r"glut|glmax|glmed|glmin|gmax|gmed|gmin",
             r"ilio|iliacus|psoas",
             r"add|pect",
-            r"piri|gem|quad|obt",
+            r"piri|peri$|gem|quad|obt",  # gait2392 names the piriformis peri
             r"tfl|tensor",
             r"sar",
         ),
@@ -269,8 +270,13 @@ def _x_label(percent: bool) -> str:
     return "time (% of trial)" if percent else "time (s)"
 
 
+#: Okabe and Ito's colour-blind-safe palette (blue, vermillion, bluish green, reddish purple,
+#: orange, sky blue, yellow, black): matplotlib's default orange and green are a poor pair
+PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000")
+
+
 def _color(i: int) -> str:
-    return f"C{i % 10}"
+    return PALETTE[i % len(PALETTE)]
 
 
 def _result_label(result: LoadedResults) -> str:
@@ -354,7 +360,9 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
         ("max moment error (N m)", lambda r: r.summary.get("max_moment_error_Nm")),
         ("muscles", lambda r: len(r.muscles)),
         ("coordinates", lambda r: len(r.coordinates) or None),
-        ("time window (s)", lambda r: "{:.3f} – {:.3f}".format(*r.time_range_s)),
+        ("mesh intervals", lambda r: r.summary.get("mesh_intervals")),
+        ("time window (s)", _window),
+        ("padding added (samples)", _padding),
     ]
     width = max(14, int(96 / len(results)))
 
@@ -437,20 +445,60 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
                 family="monospace",
                 linespacing=1.35,
             )
-    if notes:
-        wrapped = [textwrap.fill(f"• {n}", 150, subsequent_indent="   ") for n in notes[:6]]
-        if len(notes) > 6:
-            wrapped.append(f"• ... and {len(notes) - 6} more")
+    if notes:  # in full on the notes page, which nothing else shares
         ax.text(
             0.0,
-            0.05,
-            "Notes:\n" + "\n".join(wrapped),
+            0.0,
+            f"{len(notes)} note{'s' if len(notes) > 1 else ''} on the inputs, the solves or the "
+            "comparison: see the next page",
             transform=ax.transAxes,
-            va="top",
-            fontsize=8,
+            va="bottom",
+            fontsize=9,
+            fontweight="bold",
             color="#8a4b00",
         )
     return fig
+
+
+def _window(results: LoadedResults) -> str:
+    """The window the solve was asked for (summary.json's ``window_s``), else the data's."""
+    window = results.summary.get("window_s")
+    if isinstance(window, list | tuple) and len(window) == 2:
+        return "{:.3f} – {:.3f}".format(*window)
+    return "{:.3f} – {:.3f}".format(*results.time_range_s)
+
+
+def _padding(results: LoadedResults) -> str | None:
+    """'5 / 0 (the data end there)': the samples the window was padded by at each end."""
+    added = results.summary.get("padding_added_samples")
+    if not (isinstance(added, list | tuple) and len(added) == 2):
+        return None
+    asked = results.summary.get("padding_asked_samples")
+    short = isinstance(asked, int) and asked > 0 and min(added) < asked
+    return f"{added[0]} / {added[1]}" + (" (data end)" if short else "")
+
+
+def _notes_page(notes: Sequence[str], title: str):
+    fig = _new_figure(title)
+    ax = fig.add_subplot(111)
+    ax.axis("off")
+    wrapped = [textwrap.fill(f"• {n}", 170, subsequent_indent="   ") for n in notes]
+    lines = sum(w.count("\n") + 1 for w in wrapped)
+    size = 9 if lines <= 40 else max(5.5, 9 * 40 / lines)
+    ax.text(0.0, 1.0, "\n".join(wrapped), transform=ax.transAxes, va="top",
+            fontsize=size, color="#5a3200", linespacing=1.4)
+    return fig
+
+
+def solve_notes(results: Sequence[LoadedResults]) -> list[str]:
+    """The notes each solve's summary.json keeps (``input_notes``, ``solution_notes``), each
+    prefixed with its set's label."""
+    found = []
+    for result in results:
+        for key in ("input_notes", "solution_notes"):
+            for note in result.summary.get(key) or []:
+                found.append(f"{result.label}: {note}")
+    return found
 
 
 def _muscle_grid_pages(
@@ -459,6 +507,8 @@ def _muscle_grid_pages(
     panels = muscle_panels(primary.muscles)
     pages = _chunks(panels, grid[0] * grid[1])
     any_left = any(split_side(n)[1] == "_l" for _, names in panels for n in names)
+    # muscles active only to cancel a negative passive force (summary.json), marked with *
+    cancelling = set(primary.summary.get("passive_force_cancelling_muscles") or {})
     figures = []
     for p, chunk in enumerate(pages, start=1):
         title = page_title(kind, trial, p, len(pages))
@@ -486,7 +536,9 @@ def _muscle_grid_pages(
                     )
                     top = max(top, float(np.nanmax(table[name].to_numpy())))
             group = muscle_group(names[0])
-            ax.set_title(f"{base}" + (f"  ({group})" if group != "other" else ""), loc="left")
+            marked = "*" if any(n in cancelling for n in names) else ""
+            ax.set_title(f"{base}{marked}" + (f"  ({group})" if group != "other" else ""),
+                         loc="left")
             if y_from_zero:
                 ax.set_ylim(0, max(top * 1.08, min_top or 0) or 1)
             if k % cols == 0:
@@ -499,8 +551,21 @@ def _muscle_grid_pages(
             if (table_name(r) if callable(table_name) else r.tables.get(table_name)) is not None
         ]
         _legend(fig, shown, sides=any_left)
+        if any(n in cancelling for _, names in chunk for n in names):
+            fig.text(0.01, 0.005, f"* at times active while its tendon carries almost no "
+                     f"force in {primary.label}: there the activation only cancels a negative "
+                     "passive fiber force (the notes page says when)", fontsize=7.5,
+                     color="#8a4b00")
         figures.append((fig, title))
     return figures
+
+
+def _corner_text(ax, text: str) -> None:
+    """A panel's figure of merit in its upper right corner, over a faint white box."""
+    ax.text(0.99, 0.97, text, transform=ax.transAxes, ha="right", va="top", fontsize=7,
+            color="0.3", zorder=6,
+            bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "alpha": 0.7,
+                  "edgecolor": "none"})
 
 
 def _tendon_table_choice(results):
@@ -541,13 +606,8 @@ def _reserve_pages(primary, results, trial, percent):
             ax.plot(_x_values(result, table.index, percent), values, color=_color(i))
             peaks.append(float(np.abs(values).max()))
         ax.set_title(coordinate, loc="left")
-        if peaks:
-            ax.set_title(
-                f"max |T$_R$| = {peaks[0]:.3g} N m ({having[0][1].label})",
-                loc="right",
-                fontsize=8,
-                color="0.3",
-            )
+        if peaks:  # inside the panel: beside the title it ran over it in three columns
+            _corner_text(ax, f"max |T$_R$| = {peaks[0]:.3g} N m ({having[0][1].label})")
         ax.set_ylabel("reserve torque (N m)")
         if bottom:
             ax.set_xlabel(_x_label(percent))
@@ -589,12 +649,8 @@ def _moment_pages(primary, results, trial, percent):
             ax.plot(x, reserve, color=_color(i), ls="--", lw=1.0, zorder=2)
             errors.append(float(np.abs(id_table[coordinate].to_numpy() - muscles - reserve).max()))
         if errors:
-            ax.set_title(
-                f"max |ID − muscles − reserve| = {errors[0]:.2g} N m ({having[0][1].label})",
-                loc="right",
-                fontsize=8,
-                color="0.3",
-            )
+            _corner_text(ax, f"max |ID − muscles − reserve| = {errors[0]:.2g} N m "
+                             f"({having[0][1].label})")
         ax.set_title(coordinate, loc="left")
         ax.set_ylabel("moment (N m)")
         if bottom:
@@ -781,6 +837,13 @@ def make_report(
         mismatch = _input_mismatch(primary, other)
         if mismatch is not None:
             notes.append(mismatch)
+        if other.kind != primary.kind and other.summary.get("objective") is not None:
+            peer = "a MocoInverse" if other.kind == "moco" else "an OpenSim"
+            notes.append(
+                f"{other.label} is {peer} solution of its own problem (its inputs, muscle "
+                f"curves, cost and tolerances): its objective is not comparable with "
+                f"{primary.label}'s"
+            )
     for result in all_results:
         notes.extend(
             f"{result.label}: {note}" for note in result.notes if not note.startswith("not muscles")
@@ -790,7 +853,11 @@ def make_report(
     with matplotlib.rc_context(_STYLE):
         drawn: list[tuple[str, object, str]] = []
         title = page_title("summary", trial)
-        drawn.append(("summary", _summary_page(all_results, title, notes), title))
+        shown_notes = [*notes, *solve_notes(all_results)]
+        drawn.append(("summary", _summary_page(all_results, title, shown_notes), title))
+        if shown_notes:
+            title = page_title("notes", trial)
+            drawn.append(("notes", _notes_page(shown_notes, title), title))
         for fig, title in _muscle_grid_pages(
             "activations",
             primary,
