@@ -17,6 +17,7 @@ import pytest
 from muscle_redundancy.io.config import TrialConfig
 from muscle_redundancy.io.storage import read_storage, write_storage
 from muscle_redundancy.workflow import TrialInputError, load_trial
+from test_workflow_errors import toml_text
 
 COORDS = ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
 
@@ -27,18 +28,10 @@ def g2392(shared_dir: Path) -> Path:
 
 
 def write_config(tmp_path: Path, d: Path, extra: str = "", **fields: str) -> Path:
-    base = {
-        "name": "'gait2392'",
-        "model": f"'{d / 'subject1.osim'}'",
-        "motion": f"'{d / 'Walking_IK.mot'}'",
-        "moments": f"'{d / 'Walking_ID.sto'}'",
-        "muscle_analysis": f"'{d / 'muscle_analysis'}'",
-        "coordinates": str(COORDS),
-        "window_s": "[0.6, 1.9]",
-        **fields,
-    }
+    """test_workflow_errors' gait2392 configuration on three coordinates, plus ``extra``
+    TOML at its end."""
     path = tmp_path / "trial.toml"
-    path.write_text("".join(f"{k} = {v}\n" for k, v in base.items()) + extra)
+    path.write_text(toml_text(d, **{"coordinates": str(COORDS), **fields}) + extra)
     return path
 
 
