@@ -1302,3 +1302,20 @@ def test_a_refused_input_file_gets_no_advice_to_avoid_opensim():
     assert "Alternatively give a precomputed MuscleAnalysis folder" in str(
         _analysis_failed(crashed))
     assert pickle.loads(pickle.dumps(refused)).input_error is True
+
+
+def test_moments_offset_from_the_motion_by_part_of_a_sample_are_noted(tmp_path, g2392):
+    """An ID file shifted by 30 ms against its IK solved without a word."""
+    table = read_storage(g2392 / "Walking_ID.sto")
+    step = float(np.median(np.diff(table.time_s)))
+    shifted = tmp_path / "id_shifted.sto"
+    write_storage(shifted, table.time_s + 0.5 * step, (list(table.labels), table.values),
+                  in_degrees=table.in_degrees, overwrite=True)
+    with pytest.warns(UserWarning, match="id_shifted.sto' are offset from the motion file's"):
+        trial = load_trial(config(tmp_path, g2392, moments=f"'{shifted}'"))
+    assert any("are they of the same trial?" in n for n in trial.metadata["notes"])
+    whole = tmp_path / "id_whole.sto"  # a whole number of samples: nothing to say
+    write_storage(whole, table.time_s + 2 * step, (list(table.labels), table.values),
+                  in_degrees=table.in_degrees, overwrite=True)
+    trial = load_trial(config(tmp_path, g2392, moments=f"'{whole}'"))
+    assert not any("offset from the motion" in n for n in trial.metadata["notes"])

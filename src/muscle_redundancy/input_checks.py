@@ -484,3 +484,26 @@ def moments_beyond_any_reach(trial: Trial, settings) -> list[str]:
                 f"({reserve:g} N m)"
             )
     return messages
+
+
+def note_time_offset(motion, moments, config: TrialConfig, notes: list[str]) -> None:
+    """Motion and moments sampled at the same rate whose time stamps are offset by a fraction
+    of a sample (more than a tenth): files of two trials, or one shifted (an ID file shifted by
+    30 ms against its IK solved without a word). The moments are interpolated onto the
+    motion's times either way; this only says so."""
+    t_motion, t_moments = np.asarray(motion.time_s), np.asarray(moments.time_s)
+    if len(t_motion) < 2 or len(t_moments) < 2:
+        return
+    step = float(np.median(np.diff(t_motion)))
+    if step <= 0 or abs(float(np.median(np.diff(t_moments))) - step) > 0.01 * step:
+        return  # different rates: nothing to tell from the grids
+    offset = float(t_moments[0] - t_motion[0])
+    fraction = (offset / step) % 1.0
+    if min(fraction, 1.0 - fraction) > 0.1:
+        keep_note(
+            notes,
+            f"the time stamps of the moments file {str(config.moments)!r} are offset from the "
+            f"motion file's by {offset * 1e3:.3g} ms, not a whole number of their "
+            f"{step * 1e3:.3g} ms samples: are they of the same trial? The moments are "
+            "interpolated onto the motion's times",
+        )

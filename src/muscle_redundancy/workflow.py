@@ -44,6 +44,7 @@ from .input_checks import (
     model_parameter_notes,
     moments_beyond_any_reach,
     note_coordinates_not_in_the_motion,
+    note_time_offset,
     tendon_stiffness_from_model,
 )
 from .io.config import TrialConfig
@@ -464,6 +465,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     )
     check_time_gaps(id_table, "inverse-dynamics", config.moments, config.window_s, notes,
                     padding)
+    note_time_offset(motion, id_table, config, notes)
     pending, where, frame_times, posed = _start_geometry(
         config, model, motion, id_table.time_s, opensim_worker
     )
