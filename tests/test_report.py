@@ -638,3 +638,17 @@ def test_a_peers_objective_is_said_not_to_be_comparable(report, shared_dir):
     notes = make_report(primary, [moco]).notes
     assert any("MocoInverse is a MocoInverse solution of its own problem" in n
                and "not comparable with compliant (F3)'s" in n for n in notes)
+
+
+def test_the_fiber_pages_draw_the_bounds_used_and_the_passive_curves_dip(report):
+    from muscle_redundancy.physics.curves import CurveSet
+
+    pages, primary, _ = report
+    bounds = primary.summary["settings"]["fiber_length_bounds"]
+    page = pages.of_kind("fiber_lengths")[0].figure
+    top, bottom = page.axes[:2]
+    dashed = {round(float(line.get_xdata()[0]), 6) for line in bottom.get_lines()
+              if line.get_linestyle() == "--"}
+    assert {round(bounds["lower"], 6), round(bounds["upper"], 6)} <= dashed
+    if CurveSet.named(primary.summary["settings"]["curve_set"]).passive_force_length(0.5) < 0:
+        assert top.get_ylim()[0] < 0  # the paper's passive curve below zero is shown

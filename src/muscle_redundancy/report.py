@@ -686,7 +686,7 @@ def _fiber_pages(primary, results, trial):
     muscles = [name for _, names in muscle_panels(primary.muscles) for name in names]
     pages = _chunks(muscles, FIBER_ROWS_PER_PAGE)
     curves, curve_name = _curves_for(primary)
-    lengths = np.linspace(0.3, 1.8, 400)
+    lengths = np.linspace(0.2, 1.9, 400)  # the widest fiber-length bounds in use, 0.2 to 1.8
     active = np.asarray(curves.active_force_length(lengths), dtype=float)
     passive = np.asarray(curves.passive_force_length(lengths), dtype=float)
     figures = []
@@ -699,7 +699,10 @@ def _fiber_pages(primary, results, trial):
         )
         top.plot(lengths, active, color="k", lw=2, label="active f$_{act}$")
         top.plot(lengths, passive, color="0.5", lw=1.4, ls="--", label="passive f$_{pas}$")
-        top.set_ylim(0, 1.25)
+        # the paper's passive curve dips below zero under the optimal length (to -0.019):
+        # shown, as it is why a short fiber with a slack tendon can be active at no force
+        top.set_ylim(min(0.0, float(passive.min()) * 1.5), 1.25)
+        top.axhline(0.0, color="0.6", lw=0.6)
         top.set_ylabel("force multiplier (–)")
         top.set_title(f"Force-length curves ({curve_name} constants)", loc="left")
         top.legend(loc="upper left", frameon=False)
@@ -742,8 +745,18 @@ def _fiber_pages(primary, results, trial):
             "Range of each muscle's fiber length over the trial (bar: min–max, dot: median)",
             loc="left",
         )
-        lo = min([0.4, *span_lo]) - 0.05
-        hi = max([1.6, *span_hi]) + 0.05
+        bounds = (primary.summary.get("settings") or {}).get("fiber_length_bounds") or {}
+        drawn_bounds = [float(bounds[k]) for k in ("lower", "upper")
+                        if isinstance(bounds.get(k), int | float)]
+        for value in drawn_bounds:  # the bounds the primary solve used
+            bottom.axvline(value, color="#8a4b00", lw=1.0, ls="--")
+        if drawn_bounds:
+            bottom.text(1.0, 1.0, "dashed: the fiber-length bounds of "
+                        f"{primary.label} ({', '.join(f'{b:g}' for b in drawn_bounds)})",
+                        transform=bottom.transAxes, ha="right", va="bottom", fontsize=7.5,
+                        color="#8a4b00")
+        lo = min([0.4, *span_lo, *drawn_bounds]) - 0.05
+        hi = max([1.6, *span_hi, *drawn_bounds]) + 0.05
         bottom.set_xlim(lo, hi)
         _legend(fig, [r for _, r in having])
         figures.append((fig, title))
