@@ -779,3 +779,25 @@ def test_a_script_without_the_main_guard_gets_one_clear_message(tmp_path):
     assert "move the call under it" in run.stderr.splitlines()[-1]  # the script's error
     assert len(run.stderr.splitlines()) < 40, run.stderr
     assert not (tmp_path / "out" / "t").exists()
+
+
+def test_an_empty_settings_table_in_a_trial_keeps_the_bases(tmp_path):
+    """A trial's [trials.settings] with everything commented out kept nothing of
+    [base.settings] for a while (an empty table cleared its section); an empty overrides table
+    still clears the base's overrides."""
+    for name in ("model.osim", "a_IK.mot", "a_ID.mot"):
+        (tmp_path / name).write_text(name)
+    manifest = tmp_path / "m.toml"
+    manifest.write_text(
+        "[base]\nmodel = 'model.osim'\ncoordinates = ['knee_angle_r']\n"
+        "[base.settings]\nformulation = 'rigid'\nmesh_intervals = 40\n"
+        "[base.overrides.soleus_r]\ntendon_stiffness = 20\n"
+        "[[trials]]\nname = 'a'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n"
+        "[trials.settings]\n# formulation = 'F3'\n"
+        "[[trials]]\nname = 'b'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n"
+        "overrides = {}\n"
+    )
+    a, b = load_manifest(manifest).trials
+    assert (a.config.settings.formulation.value, a.config.settings.mesh_intervals) == ("rigid", 40)
+    assert a.config.overrides and b.config.overrides == {}
+    assert b.config.settings.mesh_intervals == 40

@@ -242,6 +242,8 @@ def test_with_changes_changes_a_section_key_by_key():
     assert u.solver.options == {"print_level": 3, "max_wall_time": 5.0}
     assert s.solver.max_iterations == 2000 and s.solver.options == {"print_level": 3}  # unchanged
     assert u.with_changes(solver={"options": {}}).solver.options == {}  # empty: cleared
+    kept = u.with_changes(solver={})  # an empty section of fixed fields changes nothing
+    assert (kept.solver.tolerance, kept.solver.options) == (1e-4, u.solver.options)
     whole = u.with_changes(solver=SolverSettings(max_iterations=10))
     assert (whole.solver.tolerance, whole.solver.options) == (1e-6, {})
     with pytest.raises(ValidationError, match="lower bound 1.9 must be below upper bound 1.7"):

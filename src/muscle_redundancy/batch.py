@@ -186,7 +186,7 @@ def _nest(flat: Mapping[str, Any]) -> dict:
             if not isinstance(target, dict):
                 raise ValueError(f"{key!r}: {part!r} is not a table")
         if isinstance(value, Mapping) and isinstance(target.get(parts[-1]), dict):
-            target[parts[-1]] = deep_merge(target[parts[-1]], value)
+            target[parts[-1]] = deep_merge(target, {parts[-1]: value})[parts[-1]]
         else:
             target[parts[-1]] = value
     return out

@@ -343,8 +343,9 @@ class TrialConfig(BaseModel):
                         raise TrialInputError(f"option {key!r}: {part!r} is not a section")
                     target[part] = {}
                 target = target[part]
-            if isinstance(value, Mapping) and value and isinstance(target.get(parts[-1]), dict):
-                target[parts[-1]] = deep_merge(target[parts[-1]], value)  # tables key by key
+            if isinstance(value, Mapping) and isinstance(target.get(parts[-1]), dict):
+                # tables key by key (an empty overrides / options table clears)
+                target[parts[-1]] = deep_merge(target, {parts[-1]: value})[parts[-1]]
             else:
                 target[parts[-1]] = value
         try:

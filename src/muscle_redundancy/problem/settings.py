@@ -305,14 +305,14 @@ class Settings(BaseModel):
         """A validated copy with some fields changed. A section given as a dict is changed
         key by key: ``with_changes(solver={"max_iterations": 50})`` keeps the other solver
         settings (and ``solver={"options": {...}}`` the other IPOPT options; an empty
-        ``{}`` clears them); a section given as an object (``solver=SolverSettings(...)``)
-        replaces the whole section."""
+        ``options`` table clears them, an empty section changes nothing); a section given as
+        an object (``solver=SolverSettings(...)``) replaces the whole section."""
         data = self.model_dump()
         for key, value in changes.items():
             if isinstance(value, BaseModel):
                 data[key] = value.model_dump()
-            elif isinstance(value, Mapping) and value and isinstance(data.get(key), dict):
-                data[key] = deep_merge(data[key], value)
+            elif isinstance(value, Mapping) and isinstance(data.get(key), dict):
+                data[key] = deep_merge(data, {key: value})[key]
             else:
                 data[key] = value
         return Settings.model_validate(data)
