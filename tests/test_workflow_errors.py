@@ -1141,10 +1141,22 @@ def test_a_variable_step_file_is_not_judged_for_gaps():
     with pytest.warns(UserWarning, match="about 2 samples missing"):
         check_time_gaps(even, "motion", "q.mot", None, notes)
     # a gap inside a long padding (50 samples of 10 ms before the window) is checked
+    from muscle_redundancy.problem.settings import Settings
+
     gap_early = SimpleNamespace(time_s=np.delete(np.arange(0, 2, 0.01), np.arange(40, 50)))
     with pytest.raises(TrialInputError, match="about 10 samples missing"):
-        check_time_gaps(gap_early, "motion", "q.mot", (0.9, 1.5), [], padding_samples=50)
-    check_time_gaps(gap_early, "motion", "q.mot", (0.9, 1.5), [], padding_samples=5)
+        check_time_gaps(gap_early, "motion", "q.mot", (0.9, 1.5), [],
+                        Settings(padding_samples=50))
+    check_time_gaps(gap_early, "motion", "q.mot", (0.9, 1.5), [], Settings())
+    # rounded time stamps (120 Hz to the millisecond: steps of 8 and 9 ms) are even: judged
+    for rate, decimals in ((120, 3), (150, 3), (60, 3), (120, 4)):
+        stamps = np.round(np.arange(0, 3, 1 / rate), decimals)
+        holed = SimpleNamespace(time_s=stamps[(stamps < 1.0) | (stamps > 1.3)])
+        with pytest.raises(TrialInputError, match="has a gap in its time stamps"):
+            check_time_gaps(holed, "motion", "q.mot", (0.5, 2.5), [])
+    short = SimpleNamespace(time_s=np.delete(np.arange(0, 0.1, 0.01), [4, 5]))
+    with pytest.warns(UserWarning, match="missing frames"):  # one long step of seven
+        check_time_gaps(short, "motion", "q.mot", None, [])
 
 
 def _knee_changed(shared_dir: Path, tmp_path: Path, old: str, new: str) -> Path:

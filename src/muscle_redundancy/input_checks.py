@@ -333,20 +333,23 @@ GAP_REFUSED_STEPS = 5.0
 GAP_REFUSED_S = 0.05
 
 
-#: a file is sampled evenly (its gaps missing frames) when this share of its steps is within
-#: 1 % of the median step; a variable-step output (a forward simulation's states) is not judged
-EVEN_SAMPLING_SHARE = 0.9
+#: a file is sampled evenly (its long steps missing frames) when this share of its steps lies
+#: within half a median step of the median (rounded time stamps, 0.0017 and 0.0016 s, are
+#: even); a variable-step output (a forward simulation's states, 1 to 60 ms) is not judged
+EVEN_SAMPLING_SHARE = 0.8
 
 
 def check_time_gaps(table, what: str, path, window_s, notes: list[str],
-                    padding_samples: int = 0) -> None:
+                    settings=None) -> None:
     """Missing frames inside the part of an evenly sampled file the solve uses (the window,
-    with its padding of ``padding_samples`` and at least 0.1 s or ten samples each side): the
-    splines would bridge them without a word (a quarter of a stride missing from an
-    inverse-dynamics file moved the ankle moment by 25 N m and activations by 0.2). A gap of at
-    least GAP_REFUSED_STEPS median steps and GAP_REFUSED_S is an input error; a shorter one
-    (GAP_NOTED_STEPS steps or more) a note. A file whose steps vary (fewer than
-    EVEN_SAMPLING_SHARE of them at the median) is not judged: its long steps are its own."""
+    with the padding ``settings`` give at this file's sampling
+    (``Settings.padding_samples_for``) and at least 0.1 s or ten samples each side): the
+    splines would bridge
+    them without a word (a quarter of a stride missing from an inverse-dynamics file moved the
+    ankle moment by 25 N m and activations by 0.2). A gap of at least GAP_REFUSED_STEPS median
+    steps and GAP_REFUSED_S is an input error; a shorter one (GAP_NOTED_STEPS steps or more) a
+    note. A file whose steps vary (fewer than EVEN_SAMPLING_SHARE of them near the median) is
+    not judged: its long steps are its own."""
     time = np.asarray(table.time_s, dtype=float)
     if len(time) < 3:
         return
@@ -354,9 +357,10 @@ def check_time_gaps(table, what: str, path, window_s, notes: list[str],
     median = float(np.median(steps))
     if median <= 0:
         return
-    if np.mean(np.abs(steps - median) <= 0.01 * median) < EVEN_SAMPLING_SHARE:
+    if np.mean(np.abs(steps - median) <= 0.5 * median) < EVEN_SAMPLING_SHARE:
         return
-    margin = max(0.1, 10 * median, (padding_samples + 2) * median)
+    padding_s = settings.padding_samples_for(median) * median if settings is not None else 0.0
+    margin = max(0.1, 10 * median, padding_s + 2 * median)
     start, end = (time[0], time[-1]) if window_s is None else window_s
     used = (time[1:] >= start - margin) & (time[:-1] <= end + margin)
     gaps = np.flatnonzero(used & (steps > GAP_NOTED_STEPS * median))

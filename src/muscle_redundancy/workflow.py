@@ -453,8 +453,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     notes: list[str] = []  # said as they come (``_note``), kept in the trial's metadata
     check_motion_units(config, model, motion, notes)
     check_posed_coordinates(config, model, motion, notes)
-    padding = config.settings.padding_samples
-    check_time_gaps(motion, "motion", config.motion, config.window_s, notes, padding)
+    check_time_gaps(motion, "motion", config.motion, config.window_s, notes, config.settings)
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
     # NaN only matters in the moments used (an unused coordinate's column may hold NaN)
     id_table = _read_table(
@@ -464,7 +463,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
         nan_checked_columns=[f"{c}_moment" for c in coords],
     )
     check_time_gaps(id_table, "inverse-dynamics", config.moments, config.window_s, notes,
-                    padding)
+                    config.settings)
     note_time_offset(motion, id_table, config, notes)
     pending, where, frame_times, posed = _start_geometry(
         config, model, motion, id_table.time_s, opensim_worker
