@@ -1206,10 +1206,11 @@ def test_a_clamped_coordinate_the_motion_leaves_is_noted(shared_dir, tmp_path):
     config = _walk2d(shared_dir, clamped)
     motion = read_storage(config.motion)
     notes: list[str] = []
-    with pytest.warns(UserWarning, match="clamps coordinate 'knee_angle_r' to -28.6 to 10.0"):
+    with pytest.warns(UserWarning, match="clamps coordinate 'knee_angle_r' to -28.6 degrees to "
+                      "10.0 degrees"):
         check_posed_coordinates(config, read_osim_model(clamped), motion, notes)
     assert len(notes) == 1  # within the window (0.6 to 1.9 s) and its margin:
-    assert "goes up to 40.7 degrees beyond that range (from 0.35 to 1.7 s)" in notes[0]
+    assert "but the motion reaches -69.4 degrees, 40.7 degrees below the lower limit" in notes[0]
     assert "unclamp it in the model" in notes[0]
     wide = _knee_changed(shared_dir, tmp_path, "<clamped>false</clamped>",
                          "<clamped>true</clamped>")  # the model's own range holds the walk

@@ -392,7 +392,7 @@ def check_time_gaps(table, what: str, path, window_s, notes: list[str],
 #: filtered IK may overshoot a limit by a hundredth of a degree)
 CLAMP_TOLERANCE_RAD = math.radians(0.05)
 CLAMP_TOLERANCE_M = 1e-4
-#: the motion is checked within the window and this much on each side (the padding)
+#: the motion is checked within the window, its padding and this much more on each side
 CLAMP_MARGIN_S = 0.25
 
 
@@ -403,11 +403,13 @@ def check_posed_coordinates(config: TrialConfig, model, motion, notes: list[str]
     leaves its range is noted (OpenSim holds it at the limit, so the lengths and moment arms
     there are the limit's: vasti_r 0.275 m against 0.264 m unclamped, with a knee range ending
     at -29 degrees and a walk reaching -69)."""
-    if config.muscle_analysis is not None or (
-        config.function_based_paths is not None
-        and config.function_based_paths_evaluation != "opensim"
-    ):
+    if config.muscle_analysis is not None:
         return
+    if config.function_based_paths is not None and config.function_based_paths_evaluation == "auto":
+        from .io.function_based_paths import evaluates_natively
+
+        if evaluates_natively(config.function_based_paths):  # polynomials: no OpenSim
+            return
     where = repr(str(config.model))
     locked = [c for c in config.coordinates if model.coordinates[c].locked]
     if locked:
@@ -420,9 +422,11 @@ def check_posed_coordinates(config: TrialConfig, model, motion, notes: list[str]
     in_degrees = said if said is not None else motion.in_degrees
     time = np.asarray(motion.time_s, dtype=float)
     used = np.ones(len(time), dtype=bool)
-    if config.window_s is not None:  # the part OpenSim poses: the window, padding and margin
-        used = (time >= config.window_s[0] - CLAMP_MARGIN_S) & (
-            time <= config.window_s[1] + CLAMP_MARGIN_S)
+    if config.window_s is not None and len(time) > 1:
+        # the part OpenSim poses: the window, its padding and a margin
+        step = float(np.median(np.diff(time)))
+        margin = CLAMP_MARGIN_S + config.settings.padding_samples_for(step) * step
+        used = (time >= config.window_s[0] - margin) & (time <= config.window_s[1] + margin)
     for name, info in model.coordinates.items():
         if not info.clamped or info.range is None or info.locked or info.has_coupler_constraint:
             continue
@@ -434,20 +438,25 @@ def check_posed_coordinates(config: TrialConfig, model, motion, notes: list[str]
             values = np.radians(values)
         low, high = info.range
         tolerance = CLAMP_TOLERANCE_RAD if info.is_angle else CLAMP_TOLERANCE_M
-        beyond = np.maximum(low - values, values - high)
-        outside = beyond > tolerance
+        outside = (values < low - tolerance) | (values > high + tolerance)
         if not outside.any():
             continue
         times = time[used][outside]
-        if info.is_angle:
-            shown = (f"{math.degrees(low):.1f} to {math.degrees(high):.1f} degrees",
-                     f"{math.degrees(beyond.max()):.3g} degrees")
-        else:
-            shown = (f"{low:.4g} to {high:.4g} m", f"{beyond.max():.3g} m")
+
+        def shown(value: float, angle: bool = info.is_angle) -> str:
+            return f"{math.degrees(value):.1f} degrees" if angle else f"{value:.4g} m"
+
+        passed = []
+        if values.min() < low - tolerance:
+            passed.append(f"reaches {shown(values.min())}, {shown(low - values.min())} below "
+                          "the lower limit")
+        if values.max() > high + tolerance:
+            passed.append(f"reaches {shown(values.max())}, {shown(values.max() - high)} above "
+                          "the upper limit")
         keep_note(
             notes,
-            f"model file {where} clamps coordinate {name!r} to {shown[0]}, but the motion "
-            f"goes up to {shown[1]} beyond that range (from {times[0]:g} to {times[-1]:g} s): "
+            f"model file {where} clamps coordinate {name!r} to {shown(low)} to {shown(high)}, "
+            f"but the motion {' and '.join(passed)} (from {times[0]:g} to {times[-1]:g} s): "
             "OpenSim holds it at the limit there, so the muscle lengths and moment arms are "
             "those of the limit. If the motion is right, unclamp it in the model "
             "(<clamped>false</clamped>) or widen its range",
