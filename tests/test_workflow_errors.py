@@ -1284,14 +1284,17 @@ def test_a_reserve_that_carries_a_large_share_of_the_moment_is_noted():
     small = reserves.assign(hip=[0.5, -5.0, 1.0])  # 8 % of the hip's moment: not noted
     assert large_reserve_notes(SimpleNamespace(reserve_torques_Nm=small,
                                                moments_id_Nm=moments)) == []
-    # near an end the data leave unpadded, the edge note speaks for it; a zero moment's
-    # reserve is noted without a share (no division by zero)
+    # near an end the data leave unpadded, the note says so and gives the reserve away from
+    # it; a zero moment's reserve is noted without a share (no division by zero)
     edge = reserves.assign(hip=[0.5, 0.4, -12.0])
     unpadded = {"window_s": [0.0, 0.2], "padded_window_s": [-0.05, 0.2]}
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert large_reserve_notes(SimpleNamespace(
-            reserve_torques_Nm=edge, moments_id_Nm=moments, info=unpadded, converged=True)) == []
+        (at_edge,) = large_reserve_notes(SimpleNamespace(
+            reserve_torques_Nm=edge, moments_id_Nm=moments, info=unpadded, converged=True))
+        assert "reaches -12 N m at 0.2 s" in at_edge
+        assert "within 50 ms of an end of the window the data leave unpadded" in at_edge
+        assert "(away from it, 0.5 N m)" in at_edge
         (zero,) = large_reserve_notes(SimpleNamespace(
             reserve_torques_Nm=reserves, moments_id_Nm=moments.assign(hip=0.0)))
     assert "reaches -12 N m at 0.1 s: the selected muscles" in zero

@@ -702,12 +702,14 @@ UNPADDED_S = 0.03
 def large_reserve_notes(solution) -> list[str]:
     """A note per coordinate whose reserve torque carries a notable share of its moment within
     the window (at least RESERVE_SHARE_NOTED of the largest inverse-dynamics moment and
-    RESERVE_NOTED_NM; not near an end the data leave unpadded, nor for a solve that did not
-    converge): the selected muscles cannot give that moment (a hip flexion crossed only by a
-    weak muscle carried 55 N m in its reserve, and the solve said only "converged")."""
+    RESERVE_NOTED_NM): the selected muscles cannot give that moment (a hip flexion crossed only
+    by a weak muscle carried 55 N m in its reserve, and the solve said only "converged"). Where
+    the largest lies within EDGE_S of an end padded by less than UNPADDED_S, the note says so
+    and gives the largest away from it (the free initial / final state shapes the edge). None
+    for a solve that did not converge (a last iterate's reserves say nothing of the muscles)."""
     reserves, moments = solution.reserve_torques_Nm, solution.moments_id_Nm
     if reserves.empty or moments.empty or not getattr(solution, "converged", True):
-        return []  # a last iterate's reserves say nothing of the muscles
+        return []
     time = reserves.index.to_numpy()
     away = np.ones(len(time), dtype=bool)  # from an end the data left (nearly) unpadded
     info = getattr(solution, "info", None) or {}
@@ -717,21 +719,30 @@ def large_reserve_notes(solution) -> list[str]:
             away &= time >= window[0] + EDGE_S
         if padded[1] - window[1] < UNPADDED_S:
             away &= time <= window[1] - EDGE_S
-    if not away.any():
-        return []
     notes = []
     for name in reserves.columns:
-        values = np.where(away, reserves[name].to_numpy(), 0.0)
+        values = reserves[name].to_numpy()
         i = int(np.argmax(np.abs(values)))
         largest = float(np.abs(moments[name].to_numpy()).max()) if name in moments else 0.0
-        if abs(values[i]) >= max(RESERVE_NOTED_NM, RESERVE_SHARE_NOTED * largest):
-            share = (f" ({abs(values[i]) / largest:.0%} of its largest moment, {largest:.3g} N m)"
-                     if largest > 0 else "")
+        if abs(values[i]) < max(RESERVE_NOTED_NM, RESERVE_SHARE_NOTED * largest):
+            continue
+        share = (f" ({abs(values[i]) / largest:.0%} of its largest moment, {largest:.3g} N m)"
+                 if largest > 0 else "")
+        said = (f"the reserve torque of {name!r} reaches {values[i]:.3g} N m at "
+                f"{time[i]:g} s{share}")
+        if not away[i]:
+            inner = float(np.abs(values[away]).max()) if away.any() else 0.0
             notes.append(
-                f"the reserve torque of {name!r} reaches {values[i]:.3g} N m at "
-                f"{reserves.index[i]:g} s{share}: the selected muscles "
-                "cannot give that part of the moment. Add muscles that cross it ('muscles'), "
-                "check their parameters, or check the moments there"
+                f"{said}, within {EDGE_S * 1e3:.0f} ms of an end of the window the data leave "
+                "unpadded, where the free initial / final state shapes the results (away from "
+                f"it, {inner:.3g} N m). Pad the window (a window_s inside the data), or check "
+                "the muscles and the moments there"
+            )
+        else:
+            notes.append(
+                f"{said}: the selected muscles cannot give that part of the moment. Add "
+                "muscles that cross it ('muscles'), check their parameters, or check the "
+                "moments there"
             )
     return notes
 
