@@ -617,6 +617,17 @@ def test_the_solves_notes_padding_and_marked_muscles_reach_the_report(report):
     (notes_page,) = pages.of_kind("notes")
     text = " ".join(t.get_text() for t in notes_page.figure.axes[0].texts)
     assert "compliant (F3): model file 'm.osim' gives activation time constants" in text
+    # the same note of two sets is said once, with both labels; many notes take more pages
+    twice = LoadedResults(label="again", tables=dict(primary.tables), summary=noted.summary)
+    assert any(n.startswith("compliant (F3), again: model file 'm.osim'") for n in
+               make_report(noted, [twice]).of_kind("notes")[0].figure.axes[0].texts[0]
+               .get_text().replace("• ", "\n").split("\n"))
+    many = LoadedResults(label=primary.label, tables=dict(primary.tables), summary={
+        **primary.summary, "input_notes": [f"note {k} " + "x" * 200 for k in range(70)]})
+    notes_pages = make_report(many).of_kind("notes")
+    assert len(notes_pages) > 1 and notes_pages[-1].title.endswith(f"of {len(notes_pages)})")
+    said = " ".join(t.get_text() for p in notes_pages for t in p.figure.axes[0].texts)
+    assert all(f"note {k} " in said for k in range(70))  # none lost
     assert "reserve torque of 'hip' reaches 12 N m" in text
     summary = pages.of_kind("summary")[0].figure.axes[0]
     assert any("2 notes on the inputs" in t.get_text() for t in summary.texts)
@@ -636,8 +647,12 @@ def test_a_peers_objective_is_said_not_to_be_comparable(report, shared_dir):
     moco = load_reference(shared_dir / "reference" / MOCO, label="MocoInverse")
     assert moco.summary.get("objective") is not None  # from its summary .json
     notes = make_report(primary, [moco]).notes
-    assert any("MocoInverse is a MocoInverse solution of its own problem" in n
-               and "not comparable with compliant (F3)'s" in n for n in notes)
+    assert any("MocoInverse is MocoInverse's solution of its own problem" in n
+               and "compliant (F3) muscle_redundancy's: their objectives are not comparable"
+               in n for n in notes)
+    # a peer as the primary set: our own results are not called a peer's
+    reverse = make_report(moco, [primary]).notes
+    assert any("compliant (F3) is muscle_redundancy's solution" in n for n in reverse)
 
 
 def test_the_fiber_pages_draw_the_bounds_used_and_the_passive_curves_dip(report):

@@ -271,8 +271,10 @@ def _x_label(percent: bool) -> str:
 
 
 #: Okabe and Ito's colour-blind-safe palette (blue, vermillion, bluish green, reddish purple,
-#: orange, sky blue, yellow, black): matplotlib's default orange and green are a poor pair
-PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000")
+#: orange, sky blue, black; their yellow is too pale on white), then grey and brown: matplotlib's
+#: default orange and green are a poor pair
+PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000",
+           "#999999", "#8B4513")
 
 
 def _color(i: int) -> str:
@@ -450,7 +452,7 @@ def _summary_page(results: Sequence[LoadedResults], title: str, notes: Sequence[
             0.0,
             0.0,
             f"{len(notes)} note{'s' if len(notes) > 1 else ''} on the inputs, the solves or the "
-            "comparison: see the next page",
+            "comparison: see the notes page",
             transform=ax.transAxes,
             va="bottom",
             fontsize=9,
@@ -469,7 +471,8 @@ def _window(results: LoadedResults) -> str:
 
 
 def _padding(results: LoadedResults) -> str | None:
-    """'5 / 0 (the data end there)': the samples the window was padded by at each end."""
+    """'5 / 0 (data end)': the samples the window was padded by at its start / end, and
+    whether the data ended before the padding asked for."""
     added = results.summary.get("padding_added_samples")
     if not (isinstance(added, list | tuple) and len(added) == 2):
         return None
@@ -478,27 +481,50 @@ def _padding(results: LoadedResults) -> str | None:
     return f"{added[0]} / {added[1]}" + (" (data end)" if short else "")
 
 
-def _notes_page(notes: Sequence[str], title: str):
-    fig = _new_figure(title)
-    ax = fig.add_subplot(111)
-    ax.axis("off")
-    wrapped = [textwrap.fill(f"• {n}", 170, subsequent_indent="   ") for n in notes]
-    lines = sum(w.count("\n") + 1 for w in wrapped)
-    size = 9 if lines <= 40 else max(5.5, 9 * 40 / lines)
-    ax.text(0.0, 1.0, "\n".join(wrapped), transform=ax.transAxes, va="top",
-            fontsize=size, color="#5a3200", linespacing=1.4)
-    return fig
+#: who solved a set, by its kind (for the notes)
+KIND_NAMES = {"results": "muscle_redundancy", "moco": "MocoInverse",
+              "static_optimization": "OpenSim Static Optimization"}
+
+#: wrapped lines of notes per notes page (at 9 pt on an A4 landscape page)
+NOTE_LINES_PER_PAGE = 44
+
+
+def _notes_pages(notes: Sequence[str], trial: str) -> list[tuple[object, str]]:
+    """The notes, wrapped, on as many pages as they need (a note is never split)."""
+    pages: list[list[str]] = [[]]
+    used = 0
+    for note in notes:
+        wrapped = textwrap.fill(f"• {note}", 165, subsequent_indent="   ")
+        lines = wrapped.count("\n") + 1
+        if pages[-1] and used + lines > NOTE_LINES_PER_PAGE:
+            pages.append([])
+            used = 0
+        pages[-1].append(wrapped)
+        used += lines
+    figures = []
+    for p, chunk in enumerate(pages, start=1):
+        title = page_title("notes", trial, p, len(pages))
+        fig = _new_figure(title)
+        ax = fig.add_subplot(111)
+        ax.axis("off")
+        ax.text(0.0, 1.0, "\n".join(chunk), transform=ax.transAxes, va="top", fontsize=9,
+                color="#5a3200", linespacing=1.4)
+        figures.append((fig, title))
+    return figures
 
 
 def solve_notes(results: Sequence[LoadedResults]) -> list[str]:
     """The notes each solve's summary.json keeps (``input_notes``, ``solution_notes``), each
-    prefixed with its set's label."""
-    found = []
+    prefixed with the labels of the sets that have it (the same input note of one trial
+    solved three ways is said once)."""
+    labels: dict[str, list[str]] = {}
     for result in results:
         for key in ("input_notes", "solution_notes"):
             for note in result.summary.get(key) or []:
-                found.append(f"{result.label}: {note}")
-    return found
+                labels.setdefault(note, [])
+                if result.label not in labels[note]:
+                    labels[note].append(result.label)
+    return [f"{', '.join(names)}: {note}" for note, names in labels.items()]
 
 
 def _muscle_grid_pages(
@@ -561,7 +587,10 @@ def _muscle_grid_pages(
 
 
 def _corner_text(ax, text: str) -> None:
-    """A panel's figure of merit in its upper right corner, over a faint white box."""
+    """A panel's figure of merit in its upper right corner, over a faint white box, with the
+    y range raised so that the box covers no data."""
+    low, high = ax.get_ylim()
+    ax.set_ylim(low, high + 0.2 * (high - low))
     ax.text(0.99, 0.97, text, transform=ax.transAxes, ha="right", va="top", fontsize=7,
             color="0.3", zorder=6,
             bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "alpha": 0.7,
@@ -850,12 +879,13 @@ def make_report(
         mismatch = _input_mismatch(primary, other)
         if mismatch is not None:
             notes.append(mismatch)
-        if other.kind != primary.kind and other.summary.get("objective") is not None:
-            peer = "a MocoInverse" if other.kind == "moco" else "an OpenSim"
+        if (other.kind != primary.kind and other.summary.get("objective") is not None
+                and primary.summary.get("objective") is not None):
             notes.append(
-                f"{other.label} is {peer} solution of its own problem (its inputs, muscle "
-                f"curves, cost and tolerances): its objective is not comparable with "
-                f"{primary.label}'s"
+                f"{other.label} is {KIND_NAMES.get(other.kind, 'another tool')}'s solution "
+                f"of its own problem (its inputs, muscle curves, cost and tolerances), "
+                f"{primary.label} {KIND_NAMES.get(primary.kind, 'another tool')}'s: their "
+                "objectives are not comparable"
             )
     for result in all_results:
         notes.extend(
@@ -868,9 +898,8 @@ def make_report(
         title = page_title("summary", trial)
         shown_notes = [*notes, *solve_notes(all_results)]
         drawn.append(("summary", _summary_page(all_results, title, shown_notes), title))
-        if shown_notes:
-            title = page_title("notes", trial)
-            drawn.append(("notes", _notes_page(shown_notes, title), title))
+        for fig, title in _notes_pages(shown_notes, trial) if shown_notes else ():
+            drawn.append(("notes", fig, title))
         for fig, title in _muscle_grid_pages(
             "activations",
             primary,
