@@ -296,10 +296,15 @@ def main(argv=None) -> int:
                         need = 20 if variant == "rigid" else 50
                         rule = (" (both at Moco's tolerance 1e-3)" if split_label(t)[1]
                                 else "")
-                        targets.append(target_line(
+                        failed = s.get("cold_process_s") is None  # no run of ours converged
+                        line = target_line(
                             f"3D {'rigid' if variant == 'rigid' else 'all compliant'} {t}: "
-                            f"Moco solve() / our cold end-to-end{rule}", s["ratio_solve_vs_cold"],
-                            ">=", need, "x"))
+                            f"Moco solve() / our cold end-to-end{rule}"
+                            + (" (no run of ours converged)" if failed else ""),
+                            s["ratio_solve_vs_cold"], ">=", need, "x")
+                        if failed:
+                            line["met"] = False  # a solve that failed meets no target
+                        targets.append(line)
                         targets.append(target_line(f"3D {variant} {t}: our peak memory",
                                                    s["peak_memory_mb"], "<=", 500, " MB"))
                 for kind in runs:
