@@ -453,15 +453,22 @@ def _fake_results(folder: Path, config: TrialConfig, converged=True, marker=True
         )
 
 
+def _fake_manifest(folder: Path, base_extra: str = "", trials: str = "") -> Path:
+    """m.toml over placeholder input files: a base with one coordinate, trial 'a', then
+    ``trials`` (more TOML)."""
+    for name in ("model.osim", "a_IK.mot", "a_ID.mot"):
+        (folder / name).write_text(name)
+    manifest = folder / "m.toml"
+    manifest.write_text(
+        "[base]\nmodel = 'model.osim'\ncoordinates = ['knee_angle_r']\n" + base_extra
+        + "[[trials]]\nname = 'a'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n" + trials
+    )
+    return manifest
+
+
 @pytest.fixture()
 def fake_trial(tmp_path):
-    for name in ("model.osim", "a_IK.mot", "a_ID.mot"):
-        (tmp_path / name).write_text(name)
-    manifest = tmp_path / "m.toml"
-    manifest.write_text(
-        "[base]\nmodel = 'model.osim'\ncoordinates = ['knee_angle_r']\n"
-        "[[trials]]\nname = 'a'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n"
-    )
+    manifest = _fake_manifest(tmp_path)
     return manifest, load_manifest(manifest).trials[0]
 
 
@@ -785,17 +792,13 @@ def test_an_empty_settings_table_in_a_trial_keeps_the_bases(tmp_path):
     """A trial's [trials.settings] with everything commented out kept nothing of
     [base.settings] for a while (an empty table cleared its section); an empty overrides table
     still clears the base's overrides."""
-    for name in ("model.osim", "a_IK.mot", "a_ID.mot"):
-        (tmp_path / name).write_text(name)
-    manifest = tmp_path / "m.toml"
-    manifest.write_text(
-        "[base]\nmodel = 'model.osim'\ncoordinates = ['knee_angle_r']\n"
+    manifest = _fake_manifest(
+        tmp_path,
         "[base.settings]\nformulation = 'rigid'\nmesh_intervals = 40\n"
-        "[base.overrides.soleus_r]\ntendon_stiffness = 20\n"
-        "[[trials]]\nname = 'a'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n"
+        "[base.overrides.soleus_r]\ntendon_stiffness = 20\n",
         "[trials.settings]\n# formulation = 'F3'\n"
         "[[trials]]\nname = 'b'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n"
-        "overrides = {}\n"
+        "overrides = {}\n",
     )
     a, b = load_manifest(manifest).trials
     assert (a.config.settings.formulation.value, a.config.settings.mesh_intervals) == ("rigid", 40)
