@@ -406,3 +406,22 @@ def test_write_refuses_bad_data(tmp_path):
 def test_table_shape_checked():
     with pytest.raises(StorageError, match="shape"):
         StorageTable(None, "x", ("a",), np.zeros(3), np.zeros((3, 2)))
+
+
+def test_a_blank_cell_is_named(tmp_path):
+    """A spreadsheet's empty cell in a tab-separated row: the message said the row was short
+    ('the file may be truncated'), not which cell was empty."""
+    lines = GOOD_V1.splitlines()
+    row = next(k for k, line in enumerate(lines) if line.startswith("0.01"))
+    fields = lines[row].split("\t")
+    fields[1] = ""
+    lines[row] = "\t".join(fields)
+    path = _write(tmp_path, "\n".join(lines) + "\n", "blank.sto")
+    with pytest.raises(StorageError) as info:
+        read_storage(path)
+    message = str(info.value)
+    assert "blank.sto" in message and "blank in column(s) 'knee_angle_r'" in message
+    spaces = _write(tmp_path, GOOD_V1.replace("0.01\t1.6\t-2.1", "0.01 1.6"), "short.sto")
+    with pytest.raises(StorageError) as info:  # a short row without tabs: nothing to name
+        read_storage(spaces)
+    assert "blank in column" not in str(info.value) and "truncated" in str(info.value)

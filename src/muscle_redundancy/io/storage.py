@@ -238,6 +238,18 @@ def _is_key_value(line: str) -> bool:
     return bool(sep) and bool(key.strip()) and " " not in key.strip()
 
 
+def _blank_cells(line: str, labels: list[str]) -> str:
+    """', blank in column(s) 'a', 'b'' where a tab-separated row with one field per label has
+    empty fields (a spreadsheet's empty cell), else ''."""
+    fields = line.rstrip("\r\n").split("\t")
+    while len(fields) > len(labels) and not fields[-1].strip():
+        fields.pop()  # trailing tabs
+    if len(fields) != len(labels):
+        return ""
+    blank = [repr(labels[j]) for j, field in enumerate(fields) if not field.strip()]
+    return f", blank in column(s) {', '.join(blank)}" if blank else ""
+
+
 def read_storage(
     path: str | os.PathLike,
     *,
@@ -342,6 +354,7 @@ def read_storage(
             raise StorageError(
                 f"{where}, line {i + 1}: {len(tokens)} values but {n_cols} labels (with time); "
                 f"the row has {'too few' if few else 'too many'} values"
+                f"{_blank_cells(lines[i], labels_all) if few else ''}"
                 f"{' (the file may be truncated)' if few else ''}. Fix or remove that row, or "
                 "re-export the file."
             )
