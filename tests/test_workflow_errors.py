@@ -1335,3 +1335,15 @@ def test_moments_offset_from_the_motion_by_part_of_a_sample_are_noted(tmp_path, 
                   in_degrees=table.in_degrees, overwrite=True)
     trial = load_trial(config(tmp_path, g2392, moments=f"'{whole}'"))
     assert not any("offset from the motion" in n for n in trial.metadata["notes"])
+
+
+def test_swapped_motion_and_moments_files_are_said_to_look_swapped(tmp_path, g2392):
+    swapped = config(tmp_path, g2392, motion=f"'{g2392 / 'Walking_ID.sto'}'",
+                     moments=f"'{g2392 / 'Walking_IK.mot'}'")
+    with pytest.raises(TrialInputError, match="columns of an inverse-dynamics file: check "
+                       "'motion' and 'moments'"):
+        load_trial(swapped)
+    ik_as_id = config(tmp_path, g2392, moments=f"'{g2392 / 'Walking_IK.mot'}'")
+    with pytest.raises(TrialInputError, match="it looks like a motion file; check 'motion' and "
+                       "'moments'"):
+        load_trial(ik_as_id)

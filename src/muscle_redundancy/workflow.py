@@ -118,17 +118,28 @@ def _read_table(path: Path, what: str, field: str, nan_checked_columns=None):
         raise TrialInputError(f"{what}: {error}") from None
 
 
+def _has_column(table, label: str) -> bool:
+    try:
+        return table.has_column(label)
+    except DuplicateColumnError:
+        return True
+
+
 def _moment_columns(table, coordinates, path) -> np.ndarray:
     available = [label for label in table.labels if label.endswith(("_moment", "_force"))]
     columns = []
     for c in coordinates:
         label = f"{c}_moment"
         if label not in table.labels:
+            swapped = (" It has the coordinates' own columns and no moments: it looks like a "
+                       "motion file; check 'motion' and 'moments' in the configuration."
+                       if not available and all(_has_column(table, k) for k in coordinates)
+                       else "")
             raise TrialInputError(
                 f"inverse-dynamics file {str(path)!r} has no column {label!r} for coordinate "
                 f"{c!r}{_close(label, table.labels)}. Its moment columns are: "
                 f"{', '.join(available) or ', '.join(table.labels)}. Check the coordinate name "
-                "or run inverse dynamics for it."
+                f"or run inverse dynamics for it.{swapped}"
             )
         try:
             columns.append(table.column(label))
@@ -445,10 +456,13 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     except DuplicateColumnError as error:
         raise TrialInputError(f"motion (inverse kinematics): {error}") from None
     if absent:
+        swapped = (" They are the columns of an inverse-dynamics file: check 'motion' and "
+                   "'moments' in the configuration."
+                   if all(f"{c}_moment" in motion.labels for c in absent) else "")
         raise TrialInputError(
             f"motion file {str(config.motion)!r} has no column for coordinate(s) "
             + ", ".join(f"{c!r}{_close(c, motion.short_labels)}" for c in absent)
-            + f". Its columns are: {', '.join(motion.labels)}."
+            + f". Its columns are: {', '.join(motion.labels)}.{swapped}"
         )
     notes: list[str] = []  # said as they come (``_note``), kept in the trial's metadata
     check_motion_units(config, model, motion, notes)
