@@ -1347,3 +1347,20 @@ def test_swapped_motion_and_moments_files_are_said_to_look_swapped(tmp_path, g23
     with pytest.raises(TrialInputError, match="it looks like a motion file; check 'motion' and "
                        "'moments'"):
         load_trial(ik_as_id)
+
+
+def test_a_muscle_the_model_disables_is_noted_under_automatic_selection(tmp_path, g2392):
+    text = (g2392 / "subject1.osim").read_text()
+    for name in ("soleus_r", "soleus_l"):
+        start = text.index(f'<Thelen2003Muscle name="{name}">')
+        end = text.index("</Thelen2003Muscle>", start)
+        block = text[start:end].replace("<isDisabled>false</isDisabled>",
+                                        "<isDisabled>true</isDisabled>", 1)
+        text = text[:start] + block + text[end:]
+    model = tmp_path / "no_soleus.osim"
+    model.write_text(text)
+    with pytest.warns(UserWarning, match="disables soleus_r \\(appliesForce false"):
+        trial = load_trial(config(tmp_path, g2392, model=f"'{model}'"))
+    said = [n for n in trial.metadata["notes"] if "disables" in n]
+    assert len(said) == 1 and "soleus_l" not in said[0]  # the right leg's coordinates
+    assert "soleus_r" not in trial.muscle_names

@@ -520,3 +520,23 @@ def note_time_offset(motion, moments, config: TrialConfig, notes: list[str]) -> 
             f"{step * 1e3:.3g} ms samples: are they of the same trial? The moments are "
             "interpolated onto the motion's times",
         )
+
+
+def note_disabled_muscles(config: TrialConfig, model, notes: list[str]) -> None:
+    """With the muscles selected automatically, the model's disabled muscles (appliesForce
+    false, isDisabled true) are left out without a word: a soleus disabled in the model left
+    its ankle to the reserve (19.6 N m). Noted, naming those of the chosen coordinates' side
+    (all of them when the coordinates are of both sides or of none)."""
+    if config.muscles is not None or not model.disabled_muscles:
+        return
+    sides = {c[-2:] for c in config.coordinates if c.endswith(("_r", "_l"))}
+    other = {"_r": "_l", "_l": "_r"}
+    shown = [m for m in model.disabled_muscles
+             if len(sides) != 1 or not m.endswith(other[next(iter(sides))])]
+    if shown:
+        keep_note(
+            notes,
+            f"model file {str(config.model)!r} disables {_some(shown)} (appliesForce false or "
+            "isDisabled true): left out of the muscles selected for the chosen coordinates; "
+            "enable them in the model to use them",
+        )

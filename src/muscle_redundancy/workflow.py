@@ -44,6 +44,7 @@ from .input_checks import (
     model_parameter_notes,
     moments_beyond_any_reach,
     note_coordinates_not_in_the_motion,
+    note_disabled_muscles,
     note_time_offset,
     tendon_stiffness_from_model,
 )
@@ -467,6 +468,7 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
     notes: list[str] = []  # said as they come (``_note``), kept in the trial's metadata
     check_motion_units(config, model, motion, notes)
     check_posed_coordinates(config, model, motion, notes)
+    note_disabled_muscles(config, model, notes)
     check_time_gaps(motion, "motion", config.motion, config.window_s, notes, config.settings)
     # the OpenSim muscle analysis (if any) runs while the other inputs are read and filtered
     # NaN only matters in the moments used (an unused coordinate's column may hold NaN)
