@@ -366,8 +366,8 @@ def test_the_padding_added_is_recorded_and_short_padding_is_noted(example):
     samples span less time (1 kHz data, 5 samples: 5 ms), with the samples that would do."""
     from dataclasses import replace
 
-    from muscle_redundancy.cli import edge_notes
     from muscle_redundancy.transcription.nlp import build_nlp
+    from muscle_redundancy.workflow import edge_notes
 
     settings = Settings(transcription="trapezoidal", mesh_intervals=40)
     assert build_nlp(example.trial, settings).padding_added_samples == (5, 5)

@@ -1364,3 +1364,16 @@ def test_a_muscle_the_model_disables_is_noted_under_automatic_selection(tmp_path
     said = [n for n in trial.metadata["notes"] if "disables" in n]
     assert len(said) == 1 and "soleus_l" not in said[0]  # the right leg's coordinates
     assert "soleus_r" not in trial.muscle_names
+
+
+def test_the_edge_notes_are_kept_in_the_summary(tmp_path, g2392):
+    """The note that the window could not be padded was printed by `mrs solve` only: not in
+    summary.json, mrs inspect, the report or a batch."""
+    path = small_toml(tmp_path, g2392, window_s="[0.516, 1.2]")
+    out = tmp_path / "edge"
+    result = runner.invoke(app, ["solve", str(path), "--output", str(out)])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "summary.json").read_text())
+    kept = [n for n in summary["solution_notes"] if "could not be padded" in n]
+    assert len(kept) == 1 and "at its start" in kept[0]
+    assert flat(result).count("could not be padded") == 1  # said once

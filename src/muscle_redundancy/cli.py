@@ -158,80 +158,6 @@ def show_note(message, *args, **kwargs) -> None:
     console.print(f"[yellow]note:[/yellow] {escape(str(message))}", soft_wrap=True)
 
 
-#: how far the free initial / final state shapes the results (activation dynamics; the
-#: default of Settings.padding_min_s)
-EDGE_EFFECT_S = 0.05
-#: padding shorter than this is noted: the default padding (5 samples, at least 50 ms) loses
-#: up to one sample where a window edge falls between samples (40-50 ms at 100 Hz), so only a
-#: padding cut short by the data's end or a lowered padding_min_s comes below it
-SHORT_PADDING_S = 0.03
-
-
-def _edge_reserve(reserves, window, sides) -> str:
-    """'; the largest reserve torque, X N m, lies there (Y N m away from it)' or ''."""
-    if reserves is None or getattr(reserves, "empty", True):
-        return ""
-    import numpy as np
-
-    time = reserves.index.to_numpy()
-    values = np.abs(reserves.to_numpy()).max(axis=1)
-    near = np.zeros(len(time), dtype=bool)
-    if "start" in sides:
-        near |= time < window[0] + EDGE_EFFECT_S
-    if "end" in sides:
-        near |= time > window[1] - EDGE_EFFECT_S
-    if not near.any() or near.all() or values[near].max() <= values[~near].max():
-        return ""
-    return (f"; the largest reserve torque, {values[near].max():.3g} N m, lies there "
-            f"({values[~near].max():.3g} N m away from it)")
-
-
-def edge_notes(info: dict, padding_samples: int, reserves=None) -> list[str]:
-    """Notes for the ends of the window padded by less than :data:`SHORT_PADDING_S`, where the
-    free initial / final state shapes the results: the data end there, or the padding's samples
-    span little time (high sampling rates; the note says how many samples pad
-    :data:`EDGE_EFFECT_S`). ``padding_samples``: the samples asked for at each end
-    (``Settings.padding_samples_for``); none asked for, no note. ``reserves`` (the solution's
-    reserve torques, N m): where the largest lies within :data:`EDGE_EFFECT_S` of an end that
-    could not be padded, the note gives the largest away from it (gait2392's data end at its
-    window: 3.0 N m at the last row, 0.78 N m elsewhere)."""
-    padded, window = info.get("padded_window_s"), info.get("window_s")
-    added = info.get("padding_added_samples")
-    if not (padded and window) or padding_samples <= 0:
-        return []
-    notes, unreachable, short = [], [], []
-    for index, side, padding_s in (
-        (0, "start", window[0] - padded[0]),
-        (1, "end", padded[1] - window[1]),
-    ):
-        if padding_s >= SHORT_PADDING_S - 1e-9:
-            continue
-        samples = added[index] if added else None
-        if padding_s < 1e-9 or (samples is not None and samples < padding_samples):
-            unreachable.append(side)
-        else:
-            short.append((side, padding_s, samples or padding_samples))
-    if unreachable:
-        notes.append(
-            f"the window could not be padded (fully) at its {' and '.join(unreachable)} (the "
-            f"data end there), so results within about {EDGE_EFFECT_S * 1000:.0f} ms of it are "
-            "affected by the free initial/final state" + _edge_reserve(reserves, window,
-                                                                       unreachable)
-        )
-    if short:
-        _, padding_s, samples = min(short, key=lambda item: item[1])
-        needed = math.ceil(samples * EDGE_EFFECT_S / padding_s - 1e-9)
-        sides = " and ".join(side for side, _, _ in short)
-        notes.append(
-            f"the window is padded by only {padding_s * 1000:.3g} ms at its {sides} "
-            f"(padding_samples = {padding_samples} at these data's sampling), so results within "
-            f"about {EDGE_EFFECT_S * 1000:.0f} ms of it are affected by the free initial/final "
-            f"state; settings.padding_samples = {needed} (or padding_min_s = {EDGE_EFFECT_S:g}) "
-            f"pads {EDGE_EFFECT_S * 1000:.0f} ms"
-        )
-    return notes
-
-
 def ignored_option_notes(config, given: list[str], static_optimization: bool) -> list[str]:
     """Notes for options given on the command line that the solve will not use: ``given`` are
     the option names (``--radau-degree``) the user passed."""
@@ -442,9 +368,7 @@ def solve_command(
     except OSError as error:  # the system refused a file operation (a special or full disk)
         raise _fail(f"{error}; the results were not written") from None
     folder = solution.info.get("output_folder")
-    asked = solution.info.get("padding_asked_samples", cfg.settings.padding_samples)
-    for note in [*edge_notes(solution.info, asked, solution.reserve_torques_Nm),
-                 *solution.info.get("solution_notes", [])]:
+    for note in solution.info.get("solution_notes", []):  # the edges' notes among them
         show_note(note)
     if not solution.converged:
         console.print(

@@ -29,6 +29,7 @@ end.
 from __future__ import annotations
 
 import difflib
+import math
 import os
 import warnings
 from pathlib import Path
@@ -706,13 +707,85 @@ def cancelled_passive_force_notes(solution, settings, found=None) -> list[str]:
     ]
 
 
+#: how far the free initial / final state shapes the results (activation dynamics; the
+#: default of Settings.padding_min_s)
+EDGE_EFFECT_S = 0.05
+#: padding shorter than this is noted: the default padding (5 samples, at least 50 ms) loses
+#: up to one sample where a window edge falls between samples (40-50 ms at 100 Hz), so only a
+#: padding cut short by the data's end or a lowered padding_min_s comes below it
+SHORT_PADDING_S = 0.03
+
+
+def _edge_reserve(reserves, window, sides) -> str:
+    """'; the largest reserve torque, X N m, lies there (Y N m away from it)' or ''."""
+    if reserves is None or getattr(reserves, "empty", True):
+        return ""
+    import numpy as np
+
+    time = reserves.index.to_numpy()
+    values = np.abs(reserves.to_numpy()).max(axis=1)
+    near = np.zeros(len(time), dtype=bool)
+    if "start" in sides:
+        near |= time < window[0] + EDGE_EFFECT_S
+    if "end" in sides:
+        near |= time > window[1] - EDGE_EFFECT_S
+    if not near.any() or near.all() or values[near].max() <= values[~near].max():
+        return ""
+    return (f"; the largest reserve torque, {values[near].max():.3g} N m, lies there "
+            f"({values[~near].max():.3g} N m away from it)")
+
+
+def edge_notes(info: dict, padding_samples: int, reserves=None) -> list[str]:
+    """Notes for the ends of the window padded by less than :data:`SHORT_PADDING_S`, where the
+    free initial / final state shapes the results: the data end there, or the padding's samples
+    span little time (high sampling rates; the note says how many samples pad
+    :data:`EDGE_EFFECT_S`). ``padding_samples``: the samples asked for at each end
+    (``Settings.padding_samples_for``); none asked for, no note. ``reserves`` (the solution's
+    reserve torques, N m): where the largest lies within :data:`EDGE_EFFECT_S` of an end that
+    could not be padded, the note gives the largest away from it (gait2392's data end at its
+    window: 3.0 N m at the last row, 0.78 N m elsewhere)."""
+    padded, window = info.get("padded_window_s"), info.get("window_s")
+    added = info.get("padding_added_samples")
+    if not (padded and window) or padding_samples <= 0:
+        return []
+    notes, unreachable, short = [], [], []
+    for index, side, padding_s in (
+        (0, "start", window[0] - padded[0]),
+        (1, "end", padded[1] - window[1]),
+    ):
+        if padding_s >= SHORT_PADDING_S - 1e-9:
+            continue
+        samples = added[index] if added else None
+        if padding_s < 1e-9 or (samples is not None and samples < padding_samples):
+            unreachable.append(side)
+        else:
+            short.append((side, padding_s, samples or padding_samples))
+    if unreachable:
+        notes.append(
+            f"the window could not be padded (fully) at its {' and '.join(unreachable)} (the "
+            f"data end there), so results within about {EDGE_EFFECT_S * 1000:.0f} ms of it are "
+            "affected by the free initial/final state" + _edge_reserve(reserves, window,
+                                                                       unreachable)
+        )
+    if short:
+        _, padding_s, samples = min(short, key=lambda item: item[1])
+        needed = math.ceil(samples * EDGE_EFFECT_S / padding_s - 1e-9)
+        sides = " and ".join(side for side, _, _ in short)
+        notes.append(
+            f"the window is padded by only {padding_s * 1000:.3g} ms at its {sides} "
+            f"(padding_samples = {padding_samples} at these data's sampling), so results within "
+            f"about {EDGE_EFFECT_S * 1000:.0f} ms of it are affected by the free initial/final "
+            f"state; settings.padding_samples = {needed} (or padding_min_s = {EDGE_EFFECT_S:g}) "
+            f"pads {EDGE_EFFECT_S * 1000:.0f} ms"
+        )
+    return notes
+
+
 #: a reserve torque is noted when it reaches this share of its coordinate's largest moment ...
 RESERVE_SHARE_NOTED = 0.1
-#: ... and at least this many N m, farther than EDGE_S from an end padded by less than
-#: UNPADDED_S (where the free initial / final state shapes the results: the CLI's edge note)
+#: ... and at least this many N m (near an end padded by less than SHORT_PADDING_S, within
+#: EDGE_EFFECT_S of it, the note says so)
 RESERVE_NOTED_NM = 1.0
-EDGE_S = 0.05
-UNPADDED_S = 0.03
 
 
 def large_reserve_notes(solution) -> list[str]:
@@ -720,8 +793,9 @@ def large_reserve_notes(solution) -> list[str]:
     the window (at least RESERVE_SHARE_NOTED of the largest inverse-dynamics moment and
     RESERVE_NOTED_NM): the selected muscles cannot give that moment (a hip flexion crossed only
     by a weak muscle carried 55 N m in its reserve, and the solve said only "converged"). Where
-    the largest lies within EDGE_S of an end padded by less than UNPADDED_S, the note says so
-    and gives the largest away from it (the free initial / final state shapes the edge). None
+    the largest lies within EDGE_EFFECT_S of an end padded by less than SHORT_PADDING_S, the
+    note says so and gives the largest away from it (the free initial / final state shapes the
+    edge). None
     for a solve that did not converge (a last iterate's reserves say nothing of the muscles)."""
     reserves, moments = solution.reserve_torques_Nm, solution.moments_id_Nm
     if reserves.empty or moments.empty or not getattr(solution, "converged", True):
@@ -731,10 +805,10 @@ def large_reserve_notes(solution) -> list[str]:
     info = getattr(solution, "info", None) or {}
     window, padded = info.get("window_s"), info.get("padded_window_s")
     if window and padded:
-        if window[0] - padded[0] < UNPADDED_S:
-            away &= time >= window[0] + EDGE_S
-        if padded[1] - window[1] < UNPADDED_S:
-            away &= time <= window[1] - EDGE_S
+        if window[0] - padded[0] < SHORT_PADDING_S:
+            away &= time >= window[0] + EDGE_EFFECT_S
+        if padded[1] - window[1] < SHORT_PADDING_S:
+            away &= time <= window[1] - EDGE_EFFECT_S
     notes = []
     for name in reserves.columns:
         values = reserves[name].to_numpy()
@@ -749,10 +823,10 @@ def large_reserve_notes(solution) -> list[str]:
         if not away[i]:
             inner = float(np.abs(values[away]).max()) if away.any() else 0.0
             notes.append(
-                f"{said}, within {EDGE_S * 1e3:.0f} ms of an end of the window the data leave "
-                "unpadded, where the free initial / final state shapes the results (away from "
-                f"it, {inner:.3g} N m). Pad the window (a window_s inside the data), or check "
-                "the muscles and the moments there"
+                f"{said}, within {EDGE_EFFECT_S * 1e3:.0f} ms of an end of the window the data "
+                "leave unpadded, where the free initial / final state shapes the results (away "
+                f"from it, {inner:.3g} N m). Pad the window (a window_s inside the data), or "
+                "check the muscles and the moments there"
             )
         else:
             notes.append(
@@ -888,6 +962,9 @@ def solve_config(
     solution.info.update(
         {
             "solution_notes": [
+                *edge_notes(solution.info, solution.info.get(
+                    "padding_asked_samples", config.settings.padding_samples),
+                    solution.reserve_torques_Nm),
                 *large_reserve_notes(solution),
                 *cancelled_passive_force_notes(solution, config.settings, cancelling),
             ],
