@@ -399,10 +399,10 @@ def test_the_padding_added_is_recorded_and_short_padding_is_noted(example):
     assert "at its start and end" not in edge_notes(  # 30 ms of the 50 asked for: enough
         dict(data_end, padded_window_s=[0.5, 1.53], padding_added_samples=[0, 3]), 5)[0]
     (note,) = edge_notes(data_end, 5)
-    assert "could not be padded (fully) at its start and end (the data end there)" in note
+    assert "could not be padded (fully) at its start and end (the data end there: " in note
     both = dict(at_100_hz, padded_window_s=[0.5, 1.505], padding_added_samples=[0, 5])
     first, second = edge_notes(both, 5)
-    assert "at its start (the data end there)" in first and "5 ms at its end" in second
+    assert "at its start (the data end there: " in first and "5 ms at its end" in second
     assert edge_notes(at_1_khz, 0) == []  # no padding asked for, none noted
     assert edge_notes({"window_s": window, "padded_window_s": [0.495, 1.505]}, 5)  # older info
     # the largest reserve at an end the data leave unpadded: the one away from it is given too
@@ -413,7 +413,7 @@ def test_the_padding_added_is_recorded_and_short_padding_is_noted(example):
                             index=pd.Index(times, name="time"))
     end_only = dict(at_100_hz, padded_window_s=[0.45, 1.5], padding_added_samples=[5, 0])
     (note,) = edge_notes(end_only, 5, reserves)
-    assert "the largest reserve torque, 3 N m, lies there (0.7 N m away from it)" in note
+    assert "the largest reserve torque, 3 N m, lies there (away from it, 0.7 N m)" in note
     quiet = reserves.assign(hip=[0.2] * 11)  # the largest is away from the end: nothing added
     assert "largest reserve" not in edge_notes(end_only, 5, quiet)[0]
 

@@ -717,7 +717,7 @@ SHORT_PADDING_S = 0.03
 
 
 def _edge_reserve(reserves, window, sides) -> str:
-    """'; the largest reserve torque, X N m, lies there (Y N m away from it)' or ''."""
+    """'; the largest reserve torque, X N m, lies there (away from it, Y N m)' or ''."""
     if reserves is None or getattr(reserves, "empty", True):
         return ""
     import numpy as np
@@ -732,7 +732,7 @@ def _edge_reserve(reserves, window, sides) -> str:
     if not near.any() or near.all() or values[near].max() <= values[~near].max():
         return ""
     return (f"; the largest reserve torque, {values[near].max():.3g} N m, lies there "
-            f"({values[~near].max():.3g} N m away from it)")
+            f"(away from it, {values[~near].max():.3g} N m)")
 
 
 def edge_notes(info: dict, padding_samples: int, reserves=None) -> list[str]:
@@ -763,7 +763,9 @@ def edge_notes(info: dict, padding_samples: int, reserves=None) -> list[str]:
     if unreachable:
         notes.append(
             f"the window could not be padded (fully) at its {' and '.join(unreachable)} (the "
-            f"data end there), so results within about {EDGE_EFFECT_S * 1000:.0f} ms of it are "
+            "data end there: the motion, the moments or the muscle geometry, e.g. a "
+            "MuscleAnalysis folder), so results within about "
+            f"{EDGE_EFFECT_S * 1000:.0f} ms of it are "
             "affected by the free initial/final state" + _edge_reserve(reserves, window,
                                                                        unreachable)
         )
