@@ -1377,3 +1377,16 @@ def test_the_edge_notes_are_kept_in_the_summary(tmp_path, g2392):
     kept = [n for n in summary["solution_notes"] if "could not be padded" in n]
     assert len(kept) == 1 and "at its start" in kept[0]
     assert flat(result).count("could not be padded") == 1  # said once
+
+
+def test_the_results_folder_is_said_absolute_and_a_static_optimizations_time_in_full(
+        tmp_path, g2392, monkeypatch):
+    """`results written to results/f4` (relative, from --output) beside an absolute path from
+    the configuration's `output`; and a static optimization's line read 'IPOPT 0.0 s'."""
+    path = small_toml(tmp_path, g2392)
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(app, ["solve", str(path), "--static-optimization", "--output", "so"])
+    assert result.exit_code == 0, result.output
+    text = flat(result)
+    assert f"results written to {tmp_path / 'so'}" in text
+    assert "IPOPT 0.0 s" not in text and " solve " in text

@@ -368,6 +368,8 @@ def solve_command(
     except OSError as error:  # the system refused a file operation (a special or full disk)
         raise _fail(f"{error}; the results were not written") from None
     folder = solution.info.get("output_folder")
+    if folder is not None:  # absolute, whether it came from --output or the configuration
+        folder = Path(folder).resolve()
     for note in solution.info.get("solution_notes", []):  # the edges' notes among them
         show_note(note)
     if not solution.converged:
@@ -388,7 +390,9 @@ def solve_command(
     console.print(
         f"[green]converged[/green] ({escape(s.status)}) in {s.iterations} iterations: "
         f"{len(s.activations.columns)} muscles, {len(s.reserve_torques_Nm.columns)} coordinates, "
-        f"objective {s.objective:.6g}, IPOPT {s.wall_time_s:.1f} s, build {s.build_time_s:.1f} s"
+        f"objective {s.objective:.6g}, "
+        + (f"solve {s.wall_time_s:.2g} s" if s.formulation == "static-optimization"
+           else f"IPOPT {s.wall_time_s:.1f} s, build {s.build_time_s:.1f} s")
     )
     console.print(
         f"largest reserve torque {s.max_reserve_torque_Nm:.3f} N m, largest moment "
