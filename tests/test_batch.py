@@ -132,6 +132,10 @@ def test_five_strides_and_a_broken_trial_then_resume(strides, tmp_path, capsys):
         assert done, why
         # the batch writes each solved trial's report (issue: figures and reports)
         assert (root / f"stride_{n}" / "report.pdf").stat().st_size > 0
+        # the row's note has the solve's notes on its results too
+        said = json.loads((root / f"stride_{n}" / "summary.json").read_text())
+        for note in said.get("solution_notes", []):
+            assert note[:500] in (row["note"] or ""), (note, row["note"])
     assert rows["broken"]["status"] == "input error"
     assert "missing_ID.mot" in rows["broken"]["error"]
     assert not (root / "broken").exists()

@@ -710,6 +710,8 @@ def run_trial(payload: dict) -> dict:
                 except Exception as error:  # a figure problem must not fail the trial
                     notes.append(f"report not written: {type(error).__name__}: {error}")
         notes += list(dict.fromkeys(str(w.message) for w in caught))
+        # and what the solve said of its results (edges, reserves, passive-force activations)
+        notes += [n for n in solution.info.get("solution_notes", []) if n not in notes]
         effective = config.with_changes({"output": str(final)})
         (result / CONFIG_FILE).write_text(effective.to_json() + "\n", encoding="utf-8")
         wall = time.perf_counter() - started
@@ -744,7 +746,7 @@ def run_trial(payload: dict) -> dict:
             max_reserve_Nm=float(solution.max_reserve_torque_Nm),
             wall_time_s=wall,
             worker=worker,
-            note="; ".join(notes)[:2000] or None,
+            note="; ".join(notes)[:4000] or None,
             error=None
             if solution.converged
             else f"IPOPT: {solution.status} after {solution.iterations} iterations",
