@@ -716,19 +716,22 @@ EDGE_EFFECT_S = 0.05
 SHORT_PADDING_S = 0.03
 
 
-def _edge_reserve(reserves, window, sides) -> str:
-    """'; the largest reserve torque, X N m, lies there (away from it, Y N m)' or ''."""
-    if reserves is None or getattr(reserves, "empty", True):
-        return ""
-    import numpy as np
-
-    time = reserves.index.to_numpy()
-    values = np.abs(reserves.to_numpy()).max(axis=1)
+def _near_edges(time: np.ndarray, window, sides) -> np.ndarray:
+    """Which times lie within EDGE_EFFECT_S of the window's ``sides`` ('start', 'end')."""
     near = np.zeros(len(time), dtype=bool)
     if "start" in sides:
         near |= time < window[0] + EDGE_EFFECT_S
     if "end" in sides:
         near |= time > window[1] - EDGE_EFFECT_S
+    return near
+
+
+def _edge_reserve(reserves, window, sides) -> str:
+    """'; the largest reserve torque, X N m, lies there (away from it, Y N m)' or ''."""
+    if reserves is None or getattr(reserves, "empty", True):
+        return ""
+    values = np.abs(reserves.to_numpy()).max(axis=1)
+    near = _near_edges(reserves.index.to_numpy(), window, sides)
     if not near.any() or near.all() or values[near].max() <= values[~near].max():
         return ""
     return (f"; the largest reserve torque, {values[near].max():.3g} N m, lies there "
@@ -797,8 +800,8 @@ def large_reserve_notes(solution) -> list[str]:
     by a weak muscle carried 55 N m in its reserve, and the solve said only "converged"). Where
     the largest lies within EDGE_EFFECT_S of an end padded by less than SHORT_PADDING_S, the
     note says so and gives the largest away from it (the free initial / final state shapes the
-    edge). None
-    for a solve that did not converge (a last iterate's reserves say nothing of the muscles)."""
+    edge). None for a solve that did not converge (a last iterate's reserves say nothing of the
+    muscles)."""
     reserves, moments = solution.reserve_torques_Nm, solution.moments_id_Nm
     if reserves.empty or moments.empty or not getattr(solution, "converged", True):
         return []
@@ -807,10 +810,10 @@ def large_reserve_notes(solution) -> list[str]:
     info = getattr(solution, "info", None) or {}
     window, padded = info.get("window_s"), info.get("padded_window_s")
     if window and padded:
-        if window[0] - padded[0] < SHORT_PADDING_S:
-            away &= time >= window[0] + EDGE_EFFECT_S
-        if padded[1] - window[1] < SHORT_PADDING_S:
-            away &= time <= window[1] - EDGE_EFFECT_S
+        sides = [side for side, padding_s in (("start", window[0] - padded[0]),
+                                              ("end", padded[1] - window[1]))
+                 if padding_s < SHORT_PADDING_S]
+        away = ~_near_edges(time, window, sides)
     notes = []
     for name in reserves.columns:
         values = reserves[name].to_numpy()
