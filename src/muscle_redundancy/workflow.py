@@ -496,8 +496,6 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
             source=f"moments file {str(config.moments)!r}",
             setting=config.filter.cutoff_setting("moments"),
         )
-        import scipy.interpolate  # noqa: F401  (resampling below; loads while OpenSim runs)
-
         if meanwhile is not None:
             meanwhile()
 

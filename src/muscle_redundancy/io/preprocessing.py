@@ -21,6 +21,7 @@ from dataclasses import fields
 import numpy as np
 
 from muscle_redundancy.io.butterworth import edge_extension_samples, zero_phase_lowpass
+from muscle_redundancy.problem.cubic_spline import CubicSpline
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 from muscle_redundancy.problem.muscles import Muscle
 
@@ -88,18 +89,16 @@ def lowpass(
         grid = np.linspace(
             time[0], time[-1], int(round((time[-1] - time[0]) / np.median(np.diff(time)))) + 1
         )
-        from scipy.interpolate import CubicSpline  # imported when used (0.4 s)
-
         filtered = lowpass(
             grid,
-            CubicSpline(time, data, axis=0)(grid),
+            CubicSpline(time, data)(grid),
             cutoff_hz,
             order,
             what=what,
             source=source,
             setting=setting,
         )
-        return CubicSpline(grid, filtered, axis=0)(time)
+        return CubicSpline(grid, filtered)(time)
     fs = 1.0 / float(np.median(np.diff(time)))
     nyquist = fs / 2
     switch_off = (
@@ -147,9 +146,7 @@ def resample(
             f"cannot resample the {what} onto {new[0]:g} to {new[-1]:g} s: its data cover only "
             f"{time[0]:g} to {time[-1]:g} s"
         )
-    from scipy.interpolate import CubicSpline  # imported when used (0.4 s)
-
-    return CubicSpline(time, np.asarray(values, dtype=float), axis=0)(
+    return CubicSpline(time, np.asarray(values, dtype=float))(
         np.clip(new, time[0], time[-1])
     )
 

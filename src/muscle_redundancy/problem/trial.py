@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .cubic_spline import CubicSpline
 from .muscle_geometry import MuscleGeometry
 from .muscles import Muscle
 
@@ -201,19 +202,16 @@ class TrialSplines:
 
     def __init__(self, trial: Trial) -> None:
         time = trial.time_s
-        from scipy.interpolate import CubicSpline  # imported when used (0.4 s)
-
-        self._lengths = CubicSpline(time, trial.geometry.lengths_m, axis=0)
-        self._velocities = self._lengths.derivative()
-        self._moment_arms = CubicSpline(time, trial.geometry.moment_arms_m, axis=0)
-        self._moments = CubicSpline(time, np.asarray(trial.moments_Nm, dtype=float), axis=0)
+        self._lengths = CubicSpline(time, trial.geometry.lengths_m)
+        self._moment_arms = CubicSpline(time, trial.geometry.moment_arms_m)
+        self._moments = CubicSpline(time, np.asarray(trial.moments_Nm, dtype=float))
 
     def evaluate(self, time_s) -> TrialInputs:
         t = np.asarray(time_s, dtype=float)
         return TrialInputs(
             time_s=t,
             lengths_m=self._lengths(t),
-            velocities_m_per_s=self._velocities(t),
+            velocities_m_per_s=self._lengths(t, 1),
             moment_arms_m=self._moment_arms(t),
             moments_Nm=self._moments(t),
         )
