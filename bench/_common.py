@@ -98,7 +98,26 @@ MATCHED_MUSCLE_MODEL = dict(curve_set="opensim", ignore_passive_fiber_force=True
                             reserve_weight=1.0, reserve_control_limit=1000.0)
 
 # --------------------------------------------------------------------------- measuring
+def byte_compile_package() -> str:
+    """Byte-compile our package's modules (``__pycache__`` beside them), as ``pip install``
+    does, so that the timed commands do not compile them from source on every start: a
+    process started with PYTHONDONTWRITEBYTECODE (this sandbox sets it) never writes them, and
+    compiling them took 0.07-0.13 s of importing the package. Returns what was done, for the
+    results."""
+    import compileall
+    import importlib.util
+
+    spec = importlib.util.find_spec("muscle_redundancy")
+    if spec is None or not spec.submodule_search_locations:
+        return "package not found"
+    folder = list(spec.submodule_search_locations)[0]
+    ok = compileall.compile_dir(folder, quiet=1)
+    return f"{folder} byte-compiled beforehand" + ("" if ok else " (some modules failed)")
+
+
 def machine_info() -> dict:
+    """The machine, the code and the load at the start of a benchmark (and our package
+    byte-compiled: :func:`byte_compile_package`)."""
     try:
         load = os.getloadavg()
     except OSError:
@@ -111,6 +130,7 @@ def machine_info() -> dict:
         "cpu_model": cpu_model(),
         "python": sys.version.split()[0],
         "loadavg_at_start": load,
+        "package_bytecode": byte_compile_package(),
     }
 
 
@@ -118,6 +138,13 @@ def machine_line(info: dict) -> str:
     """The start of a results file's machine sentence, from ``machine_info()``."""
     return (f"Machine: {info['cpus']} CPUs ({info.get('cpu_model', 'unknown')}), load average "
             f"at start {info['loadavg_at_start']}")
+
+
+def bytecode_sentence(info: dict) -> str:
+    """Whether our timed commands started from byte-compiled modules (``machine_info()``)."""
+    if "byte-compiled" in str(info.get("package_bytecode", "")):
+        return "Our package's modules were byte-compiled beforehand, as pip install does. "
+    return "Our package's modules were NOT byte-compiled beforehand (each command compiled them). "
 
 
 def cpu_model() -> str:

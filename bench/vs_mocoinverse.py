@@ -62,6 +62,7 @@ from _common import (  # noqa: E402
     MATCHED_MUSCLE_MODEL,
     PEER_WORKER,
     REFERENCE,
+    bytecode_sentence,
     fmt,
     machine_info,
     machine_line,
@@ -323,7 +324,8 @@ def main(argv=None) -> int:
           "muscle analysis (2D: OpenSim in a subprocess (cold) or from the cache (warm); 3D: "
           "the function-based paths evaluated in-process, cold and warm alike), filtering, "
           "static-optimization guess, NLP build, IPOPT, writing the results folder); "
-          "solve-only = NLP build + guess + IPOPT. Only converged runs are timed (Moco's: "
+          + bytecode_sentence(info) +
+          "Solve-only = NLP build + guess + IPOPT. Only converged runs are timed (Moco's: "
           "`success`); runs that did not converge are counted in the sections below. Our "
           "timed runs reuse the per-machine cache of compiled derivative kernels "
           "(`MRS_COMPILED_DIR`, built once per formulation and curve set); `first_use_s` is "

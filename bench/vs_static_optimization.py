@@ -49,6 +49,7 @@ from _common import (  # noqa: E402
     OURS_WORKER,
     PEER_WORKER,
     REFERENCE,
+    bytecode_sentence,
     machine_info,
     machine_line,
     md_table,
@@ -168,7 +169,9 @@ def main(argv=None) -> int:
           "(other work may have shared the machine). Runs alternate OpenSim / ours. Only "
           "converged runs of ours are timed. The target compares processes end to end "
           "(OpenSim's tool.run() includes its own analysis set-up; ours, from the user's files "
-          "to written results); the SO call alone is shown beside. 2D: OpenSim solves every "
+          "to written results); the SO call alone is shown beside. "
+          + bytecode_sentence(info) +
+          "2D: OpenSim solves every "
           "frame of the RRA kinematics (1 kHz), our command every sample of the 60 Hz IK in "
           "the window, so the 2D process ratios compare different frame counts; the SO call "
           "is timed at OpenSim's frames.", ""]
