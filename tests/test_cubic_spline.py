@@ -29,7 +29,8 @@ def test_agrees_with_scipy_inside_and_outside_the_knots(n, uneven):
         expected = theirs(t, derivative)
         got = ours(t, derivative)
         assert got.shape == (501, 3, 2)
-        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-11 * max(1.0, np.abs(expected).max()))
+        scale = max(1.0, np.abs(expected).max())
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-11 * scale)
 
 
 def test_reproduces_a_cubic_and_its_derivatives_exactly():
