@@ -14,8 +14,9 @@ precomputed MuscleAnalysis folder), as in De Groote et al. (2016).
   TRAPEZOIDAL transcription (100 intervals), because Radau is slower here. Measured on 2 cores
   (2026-12-15, default uF weight): F3/SO 34 IPOPT iterations, 1.9 s; F3/arbitrary 27, 1.7 s;
   F4/SO 36, 2.4 s; F4/arbitrary 35, 2.0 s (2026-12-18, with F3's floor on the barrier
-  decrease: F3/SO 30, F3/arbitrary 25). One Radau solve (degree 3; F3 from static
-  optimization, 26 iterations; 37 with IPOPT's default sigma_min, 57 with IPOPT's default
+  decrease: F3/SO 30, F3/arbitrary 25; with F3's affine corrector from the hot start too:
+  F3/SO 25). One Radau solve (degree 3; F3 from static optimization, 20 iterations; 26
+  without the corrector, 37 with IPOPT's default sigma_min too, 57 with IPOPT's default
   barrier globalization too, 8.8 s then) checks that the transcriptions agree.
 * The package's default weight 1e-3 on uF^2 against the paper's cost (weight 0), F3 from the
   arbitrary guess: the excitations differ by 6e-4 RMS and the cost by 0.05 %, while our
@@ -170,20 +171,29 @@ def test_radau_agrees_with_trapezoidal(trial):
 def test_radau_hot_start_keeps_the_adaptive_barrier_and_the_optimum(trial):
     """F3's default barrier globalization (never-monotone-mode) against IPOPT's default
     (obj-constr-filter), Radau from the static-optimization guess, both with IPOPT's default
-    sigma_min (1e-6; F3's own floor is the next test's). Measured (2026-12-17): 37
-    against 57 iterations, objectives 1.5428577 / 1.5428611. With IPOPT's default the barrier
+    sigma_min (1e-6; F3's own floor is the next test's) and no corrector (the test after).
+    Measured (2026-12-17): 37 against 57 iterations, objectives 1.5428577 / 1.5428611. With
+    IPOPT's default the barrier
     parameter falls to 1e-8.5 by iteration 20 while the dual infeasibility is still 0.35, the
     line search takes short steps, the monotone mode restarts from mu = 1e-2.7 at iteration 22
     and the solve starts over (bench/README.md, eighth session)."""
     default = solved(
-        trial, "F3", "static-optimization", "radau", solver={"barrier_min_centering": 1e-6}
+        trial,
+        "F3",
+        "static-optimization",
+        "radau",
+        solver={"barrier_min_centering": 1e-6, "corrector": "none"},
     )
     ipopt_default = solved(
         trial,
         "F3",
         "static-optimization",
         "radau",
-        solver={"barrier_globalization": "obj-constr-filter", "barrier_min_centering": 1e-6},
+        solver={
+            "barrier_globalization": "obj-constr-filter",
+            "barrier_min_centering": 1e-6,
+            "corrector": "none",
+        },
     )
     assert default.converged and ipopt_default.converged, (default.status, ipopt_default.status)
     assert default.settings["solver"]["barrier_globalization"] == "auto"
@@ -197,14 +207,18 @@ def test_radau_hot_start_keeps_the_adaptive_barrier_and_the_optimum(trial):
 
 def test_radau_hot_start_with_a_floor_on_the_barrier_decrease(trial):
     """F3's default floor on IPOPT's centering parameter (``barrier_min_centering`` auto:
-    sigma_min 1e-4) against IPOPT's default 1e-6, Radau from the static-optimization guess.
-    Measured (2026-12-18): 26 against 37 iterations, objectives 1.5428611 / 1.5428577
-    (bench/README.md, ninth session): with 1e-6 the quality function may take the barrier
-    parameter down by six orders of magnitude in one step while the iterate is far from the
-    optimum, and the line search then creeps."""
-    default = solved(trial, "F3", "static-optimization", "radau")
+    sigma_min 1e-4) against IPOPT's default 1e-6, Radau from the static-optimization guess,
+    both without the corrector (the next test's). Measured (2026-12-18): 26 against 37
+    iterations, objectives 1.5428611 / 1.5428577 (bench/README.md, ninth session): with 1e-6
+    the quality function may take the barrier parameter down by six orders of magnitude in one
+    step while the iterate is far from the optimum, and the line search then creeps."""
+    default = solved(trial, "F3", "static-optimization", "radau", solver={"corrector": "none"})
     ipopt_default = solved(
-        trial, "F3", "static-optimization", "radau", solver={"barrier_min_centering": 1e-6}
+        trial,
+        "F3",
+        "static-optimization",
+        "radau",
+        solver={"barrier_min_centering": 1e-6, "corrector": "none"},
     )
     assert default.converged and ipopt_default.converged, (default.status, ipopt_default.status)
     assert default.settings["solver"]["barrier_min_centering"] == "auto"
@@ -215,6 +229,23 @@ def test_radau_hot_start_with_a_floor_on_the_barrier_decrease(trial):
     difference = default.excitations.to_numpy() - ipopt_default.excitations.to_numpy()
     assert float(np.sqrt(np.mean(difference**2))) < 3e-3
 
+
+def test_radau_hot_start_with_the_affine_corrector(trial):
+    """F3's default corrector from the static-optimization guess (``corrector`` auto: IPOPT's
+    corrector_type affine, a second-order correction of each step towards zero
+    complementarity) against none, Radau. Measured (2026-12-18, sixteenth session): 20 against
+    26 iterations, objectives 1.5428610 / 1.5428611, excitations 1.2e-5 RMS apart (largest
+    2.4e-4): the same optimum, within IPOPT's tolerance, in fewer steps."""
+    default = solved(trial, "F3", "static-optimization", "radau")
+    without = solved(trial, "F3", "static-optimization", "radau", solver={"corrector": "none"})
+    assert default.converged and without.converged, (default.status, without.status)
+    assert default.settings["solver"]["corrector"] == "auto"
+    assert default.info["corrector"] == "affine" and without.info["corrector"] == "none"
+    assert default.iterations < without.iterations
+    assert abs(default.objective - without.objective) / without.objective < 1e-4
+    difference = default.excitations.to_numpy() - without.excitations.to_numpy()
+    assert float(np.sqrt(np.mean(difference**2))) < 1e-3
+    assert float(np.abs(difference).max()) < 1e-2
 
 @pytest.mark.parametrize("formulation", ["F3", "F4"])
 def test_default_uF_weight_regularizes_without_moving_the_answer(trial, formulation):

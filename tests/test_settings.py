@@ -355,6 +355,43 @@ def test_barrier_min_centering_auto_follows_the_formulation(formulation, expecte
     assert "sigma_min" not in ipopt_options(monotone)["ipopt"]
 
 
+@pytest.mark.parametrize(
+    "formulation,guess,expected",
+    [
+        ("F3", "static-optimization", "affine"),
+        ("F3", "arbitrary", "none"),
+        ("rigid", "static-optimization", "affine"),
+        ("rigid", "arbitrary", "affine"),
+        ("F1", "static-optimization", "none"),
+        ("F2", "static-optimization", "none"),
+        ("F4", "static-optimization", "none"),
+        ("F4", "arbitrary", "none"),
+    ],
+)
+def test_corrector_auto_follows_the_formulation_and_the_guess(formulation, guess, expected):
+    from muscle_redundancy.solving.solve import ipopt_options
+
+    options = ipopt_options(Settings(formulation=formulation, initial_guess=guess))["ipopt"]
+    # IPOPT's own default is none: the option is only set for a corrector
+    assert options.get("corrector_type", "none") == expected
+    chosen = Settings(formulation=formulation, initial_guess=guess,
+                      solver={"corrector": "primal-dual"})
+    assert ipopt_options(chosen)["ipopt"]["corrector_type"] == "primal-dual"
+    off = Settings(formulation=formulation, initial_guess=guess, solver={"corrector": "none"})
+    assert "corrector_type" not in ipopt_options(off)["ipopt"]
+    user = Settings(formulation=formulation, solver={"options": {"corrector_type": "affine"}})
+    assert ipopt_options(user)["ipopt"]["corrector_type"] == "affine"
+    # the monotone barrier skips correctors (IPOPT's skip_corr_in_monotone_mode)
+    monotone = Settings(formulation=formulation, initial_guess=guess,
+                        solver={"barrier_strategy": "monotone"})
+    assert "corrector_type" not in ipopt_options(monotone)["ipopt"]
+
+
+def test_unknown_corrector_is_refused_with_the_choices():
+    with pytest.raises(ValueError, match="primal-dual"):
+        Settings(solver={"corrector": "mehrotra"})
+
+
 def test_barrier_min_centering_from_a_configuration_string():
     """A number written as text (``"1e-6"`` in a JSON configuration) is read as the number."""
     assert Settings(solver={"barrier_min_centering": "1e-6"}).solver.barrier_min_centering == 1e-6

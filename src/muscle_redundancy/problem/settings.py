@@ -79,6 +79,18 @@ class SolverSettings(BaseModel):
         "bench/README.md, ninth session); IPOPT's default 1e-6 for F1, F2, F4 and rigid "
         "tendons, where 1e-4 gained nothing consistent",
     )
+    corrector: Literal["auto", "none", "affine", "primal-dual"] = Field(
+        "auto",
+        description="IPOPT's corrector_type (with the adaptive barrier): a second-order "
+        "correction of each step, towards zero complementarity (affine) or the current barrier "
+        "parameter (primal-dual), tried in the line search for one more back-solve. auto: "
+        "affine for rigid tendons and for F3 from the static-optimization guess, where it took "
+        "a third to a half fewer iterations (the 3D walking legs 23-29 -> 13-15, gait2392 Radau "
+        "100 intervals 26 -> 20 and 400 54 -> 43, rigid 21 -> 14) and the excitations stayed "
+        "within 4e-3 (RMS 3e-4) of those without; none otherwise (F1, F2, F4, and F3 from the "
+        "arbitrary guess: mixed, e.g. F2 Radau 56 -> 114, F3 Radau arbitrary 25 -> 31; "
+        "bench/README.md, sixteenth session)",
+    )
     print_level: int = Field(0, ge=0, le=12)
     linear_algebra_threads: int = Field(
         1,

@@ -45,6 +45,8 @@ def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
     if s.barrier_strategy == "adaptive":
         ipopt["adaptive_mu_globalization"] = barrier_globalization(settings)
         ipopt["sigma_min"] = barrier_min_centering(settings)
+        if corrector(settings) != "none":
+            ipopt["corrector_type"] = corrector(settings)
     if log_path is not None:
         ipopt["output_file"] = log_path
         ipopt["file_print_level"] = 5
@@ -66,6 +68,21 @@ def barrier_min_centering(settings: Settings) -> float:
     resolved by the formulation: 1e-4 for F3, IPOPT's default 1e-6 otherwise)."""
     # IPOPT's default for the others: 1e-4 made F1 and F2 slower and F4 no faster
     return float(_for_f3(settings, settings.solver.barrier_min_centering, 1e-4, 1e-6))
+
+
+def corrector(settings: Settings) -> str:
+    """IPOPT's ``corrector_type`` for these settings (``solver.corrector``, ``auto`` resolved:
+    affine for rigid tendons and for F3 from the static-optimization guess, none otherwise)."""
+    chosen = settings.solver.corrector
+    if chosen != "auto":
+        return chosen
+    formulation = Formulation(settings.formulation)
+    if formulation is Formulation.RIGID_TENDON or (
+        formulation is Formulation.TENDON_FORCE_IMPLICIT
+        and settings.initial_guess == "static-optimization"
+    ):
+        return "affine"
+    return "none"
 
 
 def _for_f3(settings: Settings, chosen, for_f3, otherwise):
@@ -183,6 +200,8 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         solution.info["barrier_globalization"] = options["ipopt"]["adaptive_mu_globalization"]
     if "sigma_min" in options["ipopt"]:
         solution.info["barrier_min_centering"] = float(options["ipopt"]["sigma_min"])
+    if settings.solver.barrier_strategy == "adaptive":
+        solution.info["corrector"] = options["ipopt"].get("corrector_type", "none")
     if prepared.static_optimization is not None:
         so = prepared.static_optimization
         solution.info["static_optimization_time_s"] = so.wall_time_s
