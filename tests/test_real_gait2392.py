@@ -247,6 +247,7 @@ def test_radau_hot_start_with_the_affine_corrector(trial):
     assert float(np.sqrt(np.mean(difference**2))) < 1e-3
     assert float(np.abs(difference).max()) < 1e-2
 
+
 @pytest.mark.parametrize("formulation", ["F3", "F4"])
 def test_default_uF_weight_regularizes_without_moving_the_answer(trial, formulation):
     """The default weight 1e-3 on uF^2 (F3) or uv^2 (F4) against the paper's cost (0), from the

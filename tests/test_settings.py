@@ -387,6 +387,18 @@ def test_corrector_auto_follows_the_formulation_and_the_guess(formulation, guess
     assert "corrector_type" not in ipopt_options(monotone)["ipopt"]
 
 
+def test_corrector_auto_follows_the_guess_actually_used():
+    """A static optimization that did not converge leaves the solve at the arbitrary guess
+    (``hot_start=False``): F3 then gets no corrector, rigid tendons keep theirs."""
+    from muscle_redundancy.solving.solve import ipopt_options
+
+    f3 = Settings(formulation="F3")
+    assert ipopt_options(f3, hot_start=True)["ipopt"]["corrector_type"] == "affine"
+    assert "corrector_type" not in ipopt_options(f3, hot_start=False)["ipopt"]
+    rigid = Settings(formulation="rigid")
+    assert ipopt_options(rigid, hot_start=False)["ipopt"]["corrector_type"] == "affine"
+
+
 def test_unknown_corrector_is_refused_with_the_choices():
     with pytest.raises(ValueError, match="primal-dual"):
         Settings(solver={"corrector": "mehrotra"})

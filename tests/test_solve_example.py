@@ -528,6 +528,8 @@ def test_moments_out_of_reach_are_located_and_advised_on(example):
     solution = prepared.solve(raise_on_failure=False)
     assert not solution.converged
     assert name in solution.info["initial_guess_static_optimization_failed"]
+    # F3 then starts from the arbitrary guess: corrector auto leaves IPOPT's corrector off
+    assert solution.info["corrector"] == "none"
     advice = non_convergence_advice(solution)
     assert advice.startswith("The rigid-tendon static optimization of the initial guess had "
                              "failed: the inverse-dynamics moments are beyond")

@@ -28,6 +28,7 @@ from muscle_redundancy.io.preprocessing import (
 from muscle_redundancy.io.storage import StorageError, read_storage, write_storage
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 from muscle_redundancy.problem.muscles import Muscle
+from muscle_redundancy.problem.settings import Settings
 from muscle_redundancy.workflow import TrialInputError, load_trial, solve_config
 
 COORDS = ["hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_angle_r", "ankle_angle_r"]
@@ -588,6 +589,21 @@ def test_set_values_none_and_ipopts_own_none():
     assert _parse_value("none", "settings.solver.options.nlp_scaling_method") == "none"
     assert _parse_value('"none"', "name") == "none"
     assert _parse_value("1e-4", "settings.solver.tolerance") == 1e-4
+
+
+def test_set_corrector_none_is_the_choice_not_the_unset_state():
+    """--set settings.solver.corrector=none: the word is one of the field's choices ('none'),
+    though --set reads none as the unset state elsewhere."""
+    from muscle_redundancy.cli import _parse_value
+    from muscle_redundancy.io.config import TrialConfig
+
+    value = _parse_value("none", "settings.solver.corrector")
+    config = TrialConfig.from_dict(
+        {"name": "t", "model": "m.osim", "motion": "ik.mot", "moments": "id.sto",
+         "coordinates": ["knee_angle_r"]}
+    ).with_changes({"settings.solver.corrector": value})
+    assert config.settings.solver.corrector == "none"
+    assert Settings(solver={"corrector": None}).solver.corrector == "none"
 
 
 def test_cli_set_none_unsets_a_field(tmp_path, g2392):

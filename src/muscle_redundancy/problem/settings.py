@@ -81,16 +81,26 @@ class SolverSettings(BaseModel):
     )
     corrector: Literal["auto", "none", "affine", "primal-dual"] = Field(
         "auto",
-        description="IPOPT's corrector_type (with the adaptive barrier): a second-order "
-        "correction of each step, towards zero complementarity (affine) or the current barrier "
+        description="IPOPT's corrector_type (with the adaptive barrier): a Mehrotra-type "
+        "corrector step, aimed at zero complementarity (affine) or at the current barrier "
         "parameter (primal-dual), tried in the line search for one more back-solve. auto: "
-        "affine for rigid tendons and for F3 from the static-optimization guess, where it took "
-        "a third to a half fewer iterations (the 3D walking legs 23-29 -> 13-15, gait2392 Radau "
-        "100 intervals 26 -> 20 and 400 54 -> 43, rigid 21 -> 14) and the excitations stayed "
-        "within 4e-3 (RMS 3e-4) of those without; none otherwise (F1, F2, F4, and F3 from the "
-        "arbitrary guess: mixed, e.g. F2 Radau 56 -> 114, F3 Radau arbitrary 25 -> 31; "
-        "bench/README.md, sixteenth session)",
+        "affine for rigid tendons, and for F3 when it starts from a converged "
+        "static-optimization guess; none otherwise (F1, F2, F4, and F3 from the arbitrary "
+        "guess, where it was mixed: F2 Radau 56 -> 114 iterations, F3 Radau arbitrary 25 -> "
+        "31). On the walking cases it took 20-50 % fewer iterations (the 3D legs 23-29 -> "
+        "13-15, gait2392 F3 Radau 26 -> 20 and 54 -> 43 at 400 intervals, rigid 21 -> 14), "
+        "excitations within 4e-3 (RMS <= 2.6e-4) of those without; on the built-in example "
+        "it can end at another local optimum at some meshes (40-60 intervals: objectives "
+        "0.2-0.8 % apart either way, excitations up to 0.03; 100 intervals within 5e-4). "
+        "bench/README.md, sixteenth session",
     )
+
+    @field_validator("corrector", mode="before")
+    @classmethod
+    def _none_is_a_choice(cls, value):
+        # 'none' is one of the choices, not the unset state (--set ...corrector=none gives None)
+        return "none" if value is None else value
+
     print_level: int = Field(0, ge=0, le=12)
     linear_algebra_threads: int = Field(
         1,

@@ -27,7 +27,11 @@ from .initial_guess import arbitrary_guess, static_optimization_guess
 from .solution import Solution
 
 
-def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
+def ipopt_options(
+    settings: Settings, log_path: str | None = None, hot_start: bool | None = None
+) -> dict:
+    """The nlpsol options of IPOPT for these settings; ``hot_start``: whether the solve starts
+    from a converged static-optimization guess (None: as ``settings.initial_guess`` says)."""
     s = settings.solver
     ipopt = {
         "tol": s.tolerance,
@@ -45,8 +49,9 @@ def ipopt_options(settings: Settings, log_path: str | None = None) -> dict:
     if s.barrier_strategy == "adaptive":
         ipopt["adaptive_mu_globalization"] = barrier_globalization(settings)
         ipopt["sigma_min"] = barrier_min_centering(settings)
-        if corrector(settings) != "none":
-            ipopt["corrector_type"] = corrector(settings)
+        chosen_corrector = corrector(settings, hot_start)
+        if chosen_corrector != "none":
+            ipopt["corrector_type"] = chosen_corrector
     if log_path is not None:
         ipopt["output_file"] = log_path
         ipopt["file_print_level"] = 5
@@ -70,16 +75,20 @@ def barrier_min_centering(settings: Settings) -> float:
     return float(_for_f3(settings, settings.solver.barrier_min_centering, 1e-4, 1e-6))
 
 
-def corrector(settings: Settings) -> str:
+def corrector(settings: Settings, hot_start: bool | None = None) -> str:
     """IPOPT's ``corrector_type`` for these settings (``solver.corrector``, ``auto`` resolved:
-    affine for rigid tendons and for F3 from the static-optimization guess, none otherwise)."""
+    affine for rigid tendons and for F3 from a static-optimization guess, none otherwise).
+    ``hot_start``: whether the guess is a converged static optimization (None: as
+    ``settings.initial_guess`` says; False after a failed one fell back to the arbitrary
+    guess)."""
     chosen = settings.solver.corrector
     if chosen != "auto":
         return chosen
+    if hot_start is None:
+        hot_start = settings.initial_guess == "static-optimization"
     formulation = Formulation(settings.formulation)
     if formulation is Formulation.RIGID_TENDON or (
-        formulation is Formulation.TENDON_FORCE_IMPLICIT
-        and settings.initial_guess == "static-optimization"
+        formulation is Formulation.TENDON_FORCE_IMPLICIT and hot_start
     ):
         return "affine"
     return "none"
@@ -163,7 +172,8 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     build_started = _time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         log_path = os.path.join(tmp, "ipopt.log")
-        options = ipopt_options(settings, log_path)
+        so = prepared.static_optimization
+        options = ipopt_options(settings, log_path, hot_start=so is not None and so.converged)
         options.update(derivative_options(problem, settings.solver.hessian == "exact"))
         set_linear_algebra_threads(settings.solver.linear_algebra_threads)
         if settings.solver.reuse_freed_memory:
@@ -200,7 +210,7 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         solution.info["barrier_globalization"] = options["ipopt"]["adaptive_mu_globalization"]
     if "sigma_min" in options["ipopt"]:
         solution.info["barrier_min_centering"] = float(options["ipopt"]["sigma_min"])
-    if settings.solver.barrier_strategy == "adaptive":
+    if options["ipopt"].get("mu_strategy") == "adaptive":
         solution.info["corrector"] = options["ipopt"].get("corrector_type", "none")
     if prepared.static_optimization is not None:
         so = prepared.static_optimization
