@@ -542,6 +542,20 @@ def test_results_from_before_the_minimum_padding_are_solved_again(fake_trial, tm
     assert check_results(folder, exact) == (True, "complete results found")
 
 
+def test_results_from_before_the_corrector_setting_are_solved_again(fake_trial, tmp_path):
+    """A config.json written before settings.solver.corrector existed was solved without
+    IPOPT's corrector: it is not taken for the results of the new default (auto)."""
+    _, trial = fake_trial
+    folder = tmp_path / "old"
+    _fake_results(folder, trial.config)
+    written = json.loads((folder / "config.json").read_text())
+    del written["settings"]["solver"]["corrector"]
+    (folder / "config.json").write_text(json.dumps(written))
+    assert check_results(folder, trial.config) == (False, "configuration changed (settings)")
+    without = trial.config.with_changes({"settings.solver.corrector": "none"})
+    assert check_results(folder, without) == (True, "complete results found")
+
+
 def test_half_written_folders_do_not_look_finished(fake_trial, tmp_path):
     _, trial = fake_trial
     # Killed after solve_config's rename but before the batch marker (never happens with the

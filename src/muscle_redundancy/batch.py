@@ -608,6 +608,9 @@ def check_results(folder: str | os.PathLike, config: TrialConfig) -> tuple[bool,
     if "padding_min_s" not in (written.get("settings") or {}):
         # solved before the setting existed: padded by exactly padding_samples
         found = found.with_changes({"settings.padding_min_s": 0.0})
+    if "corrector" not in ((written.get("settings") or {}).get("solver") or {}):
+        # solved before the setting existed: without IPOPT's corrector
+        found = found.with_changes({"settings.solver.corrector": "none"})
     if _comparable(found) != _comparable(config):
         a, b = _comparable(found), _comparable(config)
         changed = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
