@@ -55,7 +55,9 @@ def test_interpolates_and_its_derivatives_match_finite_differences():
         spline(t, 1), (spline(t + step) - spline(t - step)) / (2 * step), rtol=1e-6, atol=1e-6
     )
     np.testing.assert_allclose(
-        spline(t, 2), (spline(t + step, 1) - spline(t - step, 1)) / (2 * step), rtol=1e-5,
+        spline(t, 2),
+        (spline(t + step, 1) - spline(t - step, 1)) / (2 * step),
+        rtol=1e-5,
         atol=1e-5,
     )
 
@@ -81,6 +83,14 @@ def test_keeps_the_shape_of_scalar_and_two_dimensional_times():
 def test_refuses_bad_knots_and_values(x, values, message):
     with pytest.raises(ValueError, match=message):
         CubicSpline(x, values)
+
+
+def test_does_not_follow_later_changes_of_the_callers_array():
+    values = np.array([0.0, 1.0, 0.0, 1.0])
+    spline = CubicSpline([0.0, 1.0, 2.0, 3.0], values)
+    before = spline(np.linspace(0, 3, 7))
+    values[:] = 100.0
+    np.testing.assert_array_equal(spline(np.linspace(0, 3, 7)), before)
 
 
 def test_refuses_a_third_derivative():

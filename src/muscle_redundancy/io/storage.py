@@ -400,7 +400,7 @@ def read_storage(
             f"{where}, line {row_lines[k]}: the time stamp is {time_s[k]}; fix or remove that "
             "row."
         )
-    # NaN and infinite values alike (an inf reached SciPy's spline as a traceback)
+    # NaN and infinite values alike (an inf once reached the splines as a traceback)
     nan_cols = np.flatnonzero((~np.isfinite(values)).any(axis=0))
     if nan_checked_columns is not None:
         checked = {short_label(str(label)) for label in nan_checked_columns}

@@ -6,7 +6,7 @@ the second-to-last knots), extrapolated with the end pieces as SciPy does; two k
 straight line and three the parabola through them. It is written here because importing
 ``scipy.interpolate`` took about 0.45 s of every command (it loads ``scipy.special`` and
 ``scipy.optimize``), a tenth of a 3D walk solved end to end; the tests compare the two to
-1e-12 relative.
+1e-11 of the values' scale.
 
 On the interval [x_i, x_i+1] of length h_i, with the secant slope m_i = (y_i+1 - y_i) / h_i
 and the knot slopes s_i, the piece is the cubic Hermite polynomial
@@ -50,7 +50,7 @@ class CubicSpline:
         if np.any(h <= 0):
             raise ValueError("a cubic spline's knots must be strictly increasing")
         self._tail = values.shape[1:]
-        y = values.reshape(x.size, -1)
+        y = values.reshape(x.size, -1).copy()  # not a view of the caller's array
         secant = np.diff(y, axis=0) / h[:, None]
         slopes = _knot_slopes(h, secant)
         self._x = x
@@ -83,11 +83,13 @@ def _knot_slopes(h: np.ndarray, secant: np.ndarray) -> np.ndarray:
         return np.vstack([secant, secant])
     if n == 3:  # the parabola: its slope is linear, the secant at each interval's middle
         curvature = (secant[1] - secant[0]) / (0.5 * (h[0] + h[1]))
-        return np.vstack([
-            secant[0] - 0.5 * h[0] * curvature,
-            secant[0] + 0.5 * h[0] * curvature,
-            secant[1] + 0.5 * h[1] * curvature,
-        ])
+        return np.vstack(
+            [
+                secant[0] - 0.5 * h[0] * curvature,
+                secant[0] + 0.5 * h[0] * curvature,
+                secant[1] + 0.5 * h[1] * curvature,
+            ]
+        )
     sub, diag, sup = np.zeros(n), np.zeros(n), np.zeros(n)
     rhs = np.empty((n, secant.shape[1]))
     sub[1:-1], diag[1:-1], sup[1:-1] = h[1:], 2.0 * (h[:-1] + h[1:]), h[:-1]
