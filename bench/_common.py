@@ -102,17 +102,16 @@ def byte_compile_package() -> str:
     """Byte-compile our package's modules (``__pycache__`` beside them), as ``pip install``
     does, so that the timed commands do not compile them from source on every start: a
     process started with PYTHONDONTWRITEBYTECODE (this sandbox sets it) never writes them, and
-    compiling them took 0.07-0.13 s of importing the package. Returns what was done, for the
-    results."""
+    compiling them took 0.07-0.13 s of importing the package. Returns {"folder", "compiled"}
+    (False if any module failed), for the results."""
     import compileall
     import importlib.util
 
     spec = importlib.util.find_spec("muscle_redundancy")
     if spec is None or not spec.submodule_search_locations:
-        return "package not found"
+        return {"folder": None, "compiled": False}
     folder = list(spec.submodule_search_locations)[0]
-    ok = compileall.compile_dir(folder, quiet=1)
-    return f"{folder} byte-compiled beforehand" + ("" if ok else " (some modules failed)")
+    return {"folder": folder, "compiled": bool(compileall.compile_dir(folder, quiet=1))}
 
 
 def machine_info() -> dict:
@@ -142,7 +141,7 @@ def machine_line(info: dict) -> str:
 
 def bytecode_sentence(info: dict) -> str:
     """Whether our timed commands started from byte-compiled modules (``machine_info()``)."""
-    if "byte-compiled" in str(info.get("package_bytecode", "")):
+    if (info.get("package_bytecode") or {}).get("compiled"):
         return "Our package's modules were byte-compiled beforehand, as pip install does. "
     return "Our package's modules were NOT byte-compiled beforehand (each command compiled them). "
 

@@ -323,7 +323,7 @@ def main(argv=None) -> int:
           "Ours end to end = the whole process (Python start, imports, reading the files, "
           "muscle analysis (2D: OpenSim in a subprocess (cold) or from the cache (warm); 3D: "
           "the function-based paths evaluated in-process, cold and warm alike), filtering, "
-          "static-optimization guess, NLP build, IPOPT, writing the results folder); "
+          "static-optimization guess, NLP build, IPOPT, writing the results folder). "
           + bytecode_sentence(info) +
           "Solve-only = NLP build + guess + IPOPT. Only converged runs are timed (Moco's: "
           "`success`); runs that did not converge are counted in the sections below. Our "
