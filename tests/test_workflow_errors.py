@@ -204,6 +204,36 @@ def test_bad_time_stamps_surface_the_reader_message(tmp_path, g2392, kind):
     assert str(bad) in str(error.value) and "line" in str(error.value)
 
 
+def test_repeated_time_stamps_are_refused_with_the_setting_that_keeps_the_first(
+    tmp_path, g2392
+):
+    bad = modified_copy(g2392 / "Walking_IK.mot", tmp_path / "IK.mot", duplicate_row=10)
+    with pytest.raises(TrialInputError, match="repeats") as error:
+        load_trial(config(tmp_path, g2392, motion=f"'{bad}'"))
+    assert "repeated_time_stamps = 'keep-first'" in str(error.value)
+    assert "--set repeated_time_stamps=keep-first" in str(error.value)
+
+
+@pytest.mark.parametrize("field, source", [("motion", "Walking_IK.mot"),
+                                           ("moments", "Walking_ID.sto")])
+def test_keep_first_drops_repeated_rows_with_a_note(tmp_path, g2392, field, source):
+    """repeated_time_stamps = 'keep-first': the later row of each repeated time stamp is
+    dropped, the trial is the one of the file without it, and a note names the file and the
+    rows (kept in the trial's notes)."""
+    bad = modified_copy(g2392 / source, tmp_path / source, duplicate_row=10)
+    clean = load_trial(config(tmp_path, g2392))
+    with pytest.warns(UserWarning, match="dropped 1 row") as caught:
+        kept = load_trial(
+            config(tmp_path, g2392, **{field: f"'{bad}'", "repeated_time_stamps": "'keep-first'"})
+        )
+    notes = [str(w.message) for w in caught if "dropped 1 row" in str(w.message)]
+    assert str(bad) in notes[0] and "identical to the kept rows" in notes[0]
+    assert any("dropped 1 row" in note for note in kept.metadata["notes"])
+    np.testing.assert_array_equal(kept.time_s, clean.time_s)
+    np.testing.assert_array_equal(kept.moments_Nm, clean.moments_Nm)
+    np.testing.assert_array_equal(kept.geometry.lengths_m, clean.geometry.lengths_m)
+
+
 def test_nan_values_name_the_column(tmp_path, g2392):
     bad = modified_copy(
         g2392 / "Walking_ID.sto", tmp_path / "ID.sto", nan_at=(30, "ankle_angle_r_moment")

@@ -485,7 +485,8 @@ def inspect_command(
             message = str(warning.message)
             if "repeating the previous time stamp" in message:
                 message = message.rstrip(".") + (
-                    "; mrs solve refuses such a file: remove the repeated rows first"
+                    "; mrs solve refuses such a file unless the configuration says "
+                    "repeated_time_stamps = 'keep-first' (--set repeated_time_stamps=keep-first)"
                 )
             show_note(message)
         _inspect_table(table, all_rows)

@@ -107,17 +107,40 @@ def _read_model(path: Path):
         raise TrialInputError(str(error)) from None
 
 
-def _read_table(path: Path, what: str, field: str, nan_checked_columns=None):
-    from .io.storage import StorageError, read_storage
+def _read_table(
+    path: Path,
+    what: str,
+    field: str,
+    nan_checked_columns=None,
+    repeated_time_stamps: str = "error",
+    notes: list[str] | None = None,
+):
+    """The storage file of the configuration's ``field``; rows repeating a time stamp are an
+    error, or (``repeated_time_stamps`` 'keep-first') dropped with a note kept in ``notes``."""
+    from .io.storage import RepeatedTimeStampsError, StorageError, read_storage
 
     if not Path(path).is_file():
         raise _missing_file(path, what, field)
+    keep_first = repeated_time_stamps == "keep-first"
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return read_storage(path, nan_checked_columns=nan_checked_columns)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            table = read_storage(
+                path, nan_checked_columns=nan_checked_columns, drop_duplicate_times=keep_first
+            )
+    except RepeatedTimeStampsError as error:
+        raise TrialInputError(
+            f"{what}: {error} Or, to keep the first row of each repeated time stamp, set "
+            "repeated_time_stamps = 'keep-first' in the configuration (mrs solve: --set "
+            "repeated_time_stamps=keep-first)."
+        ) from None
     except StorageError as error:
         raise TrialInputError(f"{what}: {error}") from None
+    for warning in caught:  # the header's counts are the reader's business; drops are said
+        if keep_first and "repeating the previous time stamp" in str(warning.message):
+            keep_note(notes if notes is not None else [], str(warning.message).rstrip("."),
+                      stacklevel=4)
+    return table
 
 
 def _has_column(table, label: str) -> bool:
@@ -452,7 +475,9 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
                 + f". Its muscles are: {', '.join(model.muscle_names)}."
             )
 
-    motion = _read_table(config.motion, "motion (inverse kinematics)", "motion")
+    notes: list[str] = []  # said as they come (``_note``), kept in the trial's metadata
+    motion = _read_table(config.motion, "motion (inverse kinematics)", "motion",
+                         repeated_time_stamps=config.repeated_time_stamps, notes=notes)
     try:
         absent = [c for c in coords if not motion.has_column(c)]
     except DuplicateColumnError as error:
@@ -466,7 +491,6 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
             + ", ".join(f"{c!r}{_close(c, motion.short_labels)}" for c in absent)
             + f". Its columns are: {', '.join(motion.labels)}.{swapped}"
         )
-    notes: list[str] = []  # said as they come (``_note``), kept in the trial's metadata
     check_motion_units(config, model, motion, notes)
     check_posed_coordinates(config, model, motion, notes)
     note_disabled_muscles(config, model, notes)
@@ -478,6 +502,8 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
         "inverse-dynamics moments",
         "moments",
         nan_checked_columns=[f"{c}_moment" for c in coords],
+        repeated_time_stamps=config.repeated_time_stamps,
+        notes=notes,
     )
     check_time_gaps(id_table, "inverse-dynamics", config.moments, config.window_s, notes,
                     config.settings)

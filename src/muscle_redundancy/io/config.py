@@ -173,6 +173,14 @@ class TrialConfig(BaseModel):
         "(needed for files without one, such as the ultrasound example's IK files; against a "
         "file's own line, this wins, with a note)",
     )
+    repeated_time_stamps: Literal["error", "keep-first"] = Field(
+        "error",
+        description="rows of the motion or moments file whose time stamp repeats the previous "
+        "row's (RRA and some IK exports have them): error (the message names the first such "
+        "line), or keep-first: the later rows are dropped, with a note naming the file, how "
+        "many and whether their values differed (OpenSim's muscle analysis of the motion keeps "
+        "the first row of each time too)",
+    )
     coordinates: list[str] = Field(min_length=1, description="the coordinates (DOFs) to solve")
     muscles: list[str] | None = Field(
         None, description="muscles to use; None: every muscle spanning a chosen coordinate"

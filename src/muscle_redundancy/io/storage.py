@@ -53,6 +53,10 @@ class StorageError(ValueError):
     """A storage (.mot/.sto) file that cannot be read, or data that cannot be written."""
 
 
+class RepeatedTimeStampsError(StorageError):
+    """Rows whose time stamp repeats the previous row's, refused (``drop_duplicate_times``)."""
+
+
 class DuplicateColumnError(StorageError):
     """A column label asked for that a storage table has more than once."""
 
@@ -432,7 +436,7 @@ def read_storage(
     if dup.size:
         k = int(dup[0]) + 1
         if not drop_duplicate_times:
-            raise StorageError(
+            raise RepeatedTimeStampsError(
                 f"{where}, line {row_lines[k]} (row {k + 1}): time stamp {time_s[k]:.10g} s "
                 f"repeats the previous row's ({dup.size} repeated time stamp(s) in all). Remove "
                 "the repeated rows from (a copy of) the file, keeping the right one of each; "
