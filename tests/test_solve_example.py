@@ -543,3 +543,24 @@ def test_moments_out_of_reach_are_located_and_advised_on(example):
     assert "greatest tendon force (3 x FM0" in millimetres[0]
     assert moments_beyond_any_reach(_with_moments(trial, trial.moments_Nm * 1000),
                                     Settings(formulation="rigid")) == []
+
+
+def test_a_solve_the_auto_corrector_did_not_converge_is_solved_again_without_it(example):
+    """F3 trapezoidal, 30 intervals, hot start: 36 IPOPT iterations with the affine corrector,
+    26 without (2026-12-18). With at most 31, the corrector's solve stops at the limit and the
+    package solves again without it (solver.corrector auto); chosen by the user, no retry."""
+    settings = Settings(formulation="F3", transcription="trapezoidal", mesh_intervals=30,
+                        solver={"max_iterations": 31})
+    retried = solve(example.trial, settings, raise_on_failure=False)
+    assert retried.converged and retried.info["corrector"] == "none"
+    note = retried.info["corrector_retry"]
+    assert "Maximum_Iterations_Exceeded after 31 iterations" in note
+    assert f"Solve_Succeeded after {retried.iterations} iterations" in note
+    without = solve(example.trial, settings.with_changes(solver={"corrector": "none"}))
+    assert retried.iterations == without.iterations
+    np.testing.assert_allclose(retried.excitations.to_numpy(), without.excitations.to_numpy())
+    assert retried.wall_time_s > without.wall_time_s * 0.5  # both solves' time, not the last's
+    chosen = solve(example.trial, settings.with_changes(solver={"corrector": "affine"}),
+                   raise_on_failure=False)
+    assert not chosen.converged and "corrector_retry" not in chosen.info
+    assert chosen.status == "Maximum_Iterations_Exceeded"

@@ -996,6 +996,8 @@ def solve_config(
                     solution.reserve_torques_Nm),
                 *large_reserve_notes(solution),
                 *cancelled_passive_force_notes(solution, config.settings, cancelling),
+                *([solution.info["corrector_retry"]] if "corrector_retry" in solution.info
+                  else []),
             ],
             # muscle -> its largest activation at a slack tendon (the report marks peaks)
             "passive_force_cancelling_muscles": {

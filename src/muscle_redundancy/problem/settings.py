@@ -89,10 +89,14 @@ class SolverSettings(BaseModel):
         "guess, where it was mixed: F2 Radau 56 -> 114 iterations, F3 Radau arbitrary 25 -> "
         "31). On the walking cases it took 20-50 % fewer iterations (the 3D legs 23-29 -> "
         "13-15, gait2392 F3 Radau 26 -> 20 and 54 -> 43 at 400 intervals, rigid 21 -> 14), "
-        "excitations within 4e-3 (RMS <= 2.6e-4) of those without; on the built-in example "
-        "it can end at another local optimum at some meshes (40-60 intervals: objectives "
-        "0.2-0.8 % apart either way, excitations up to 0.03; 100 intervals within 5e-4). "
-        "bench/README.md, sixteenth session",
+        "excitations within 4e-3 (RMS <= 2.6e-4) of those without. Over 218 varied pairs "
+        "(meshes, windows of 0.4-0.8 s, curve sets, stiffer tendons, the paper's cost) the "
+        "median was 0.9 times the iterations, with a tail of up to 2.7 times on short windows "
+        "and unusual settings, and other local optima where the problem has several (short "
+        "windows; the built-in example at 40-60 intervals: objectives 0.2-0.8 % apart either "
+        "way). One solve cycled at its optimum until the iteration limit: when the corrector "
+        "auto chose does not converge, the problem is solved again without it "
+        "(info['corrector_retry'], a note). bench/README.md, sixteenth session",
     )
 
     @field_validator("corrector", mode="before")

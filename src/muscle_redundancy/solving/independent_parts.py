@@ -110,6 +110,11 @@ def merge_solutions(trial: Trial, parts: list[Solution], wall_time_s: float) -> 
     info.pop("initial_guess_static_optimization_failed", None)
     if hot_starts:
         info["initial_guess_static_optimization_failed"] = "; ".join(hot_starts)
+    retries = [f"{', '.join(p.reserve_torques_Nm.columns)}: {p.info['corrector_retry']}"
+               for p in parts if p.info.get("corrector_retry")]
+    info.pop("corrector_retry", None)
+    if retries:
+        info["corrector_retry"] = "; ".join(retries)
     info["nlp_variables"] = sum(p.info.get("nlp_variables", 0) for p in parts)
     info["nlp_constraints"] = sum(p.info.get("nlp_constraints", 0) for p in parts)
     log = "\n".join(

@@ -166,14 +166,51 @@ def solve(
     return prepare(trial, settings).solve(raise_on_failure=raise_on_failure)
 
 
+#: IPOPT stops that a solve without the corrector would meet again (the user's own limits)
+_NOT_RETRIED = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded", "User_Requested_Stop")
+
+
 def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solution:
+    """IPOPT on the prepared problem. When the corrector that ``solver.corrector`` auto chose
+    did not converge, the problem is solved again without it (a 0.4 s window of the 3D walk's
+    left leg, F3 trapezoidal, cycled at its optimum for 2000 iterations with it and converged
+    in 69 without: bench/README.md, sixteenth session); ``info['corrector_retry']`` says so,
+    and the times are those of both solves."""
+    settings = prepared.nlp.settings
+    so = prepared.static_optimization
+    options = ipopt_options(settings, hot_start=so is not None and so.converged)
+    solution = _solve_with(prepared, options)
+    auto_chose = (
+        settings.solver.corrector == "auto"
+        and "corrector_type" not in settings.solver.options
+        and "corrector_type" in options["ipopt"]
+    )
+    if auto_chose and not solution.converged and solution.status not in _NOT_RETRIED:
+        first = solution
+        options["ipopt"].pop("corrector_type")
+        solution = _solve_with(prepared, options)
+        solution.wall_time_s += first.wall_time_s
+        solution.cpu_time_s += first.cpu_time_s
+        solution.info["corrector_retry"] = (
+            f"IPOPT with its {first.info.get('corrector')} corrector (solver.corrector auto) "
+            f"stopped without converging ({first.status} after {first.iterations} iterations, "
+            f"{first.wall_time_s:.1f} s); solved again without it: {solution.status} after "
+            f"{solution.iterations} iterations"
+        )
+    if raise_on_failure:
+        solution.require_converged()
+    return solution
+
+
+def _solve_with(prepared: PreparedProblem, options: dict) -> Solution:
     problem = prepared.nlp
     settings = problem.settings
     build_started = _time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         log_path = os.path.join(tmp, "ipopt.log")
-        so = prepared.static_optimization
-        options = ipopt_options(settings, log_path, hot_start=so is not None and so.converged)
+        # the log for the solution (solver.options may still set these, as before)
+        ipopt = {"output_file": log_path, "file_print_level": 5, **options["ipopt"]}
+        options = {**options, "ipopt": ipopt}
         options.update(derivative_options(problem, settings.solver.hessian == "exact"))
         set_linear_algebra_threads(settings.solver.linear_algebra_threads)
         if settings.solver.reuse_freed_memory:
@@ -217,8 +254,6 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         solution.info["static_optimization_time_s"] = so.wall_time_s
         if not so.converged and so.unreachable:  # the advice after a failed solve starts there
             solution.info["initial_guess_static_optimization_failed"] = so.unreachable
-    if raise_on_failure:
-        solution.require_converged()
     return solution
 
 
