@@ -556,6 +556,9 @@ def test_a_solve_the_auto_corrector_did_not_converge_is_solved_again_without_it(
     note = retried.info["corrector_retry"]
     assert "Maximum_Iterations_Exceeded after 31 iterations" in note
     assert f"Solve_Succeeded after {retried.iterations} iterations" in note
+    # the log keeps both solves, the one that stopped first
+    first, _, second = retried.ipopt_log.partition("solved again without the corrector")
+    assert "Maximum Number of Iterations Exceeded" in first and "Optimal Solution" in second
     without = solve(example.trial, settings.with_changes(solver={"corrector": "none"}))
     assert retried.iterations == without.iterations
     np.testing.assert_allclose(retried.excitations.to_numpy(), without.excitations.to_numpy())

@@ -191,6 +191,10 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         solution = _solve_with(prepared, options)
         solution.wall_time_s += first.wall_time_s
         solution.cpu_time_s += first.cpu_time_s
+        solution.ipopt_log = (
+            f"{first.ipopt_log}\n===== solved again without the corrector =====\n"
+            f"{solution.ipopt_log}"
+        )
         solution.info["corrector_retry"] = (
             f"IPOPT with its {first.info.get('corrector')} corrector (solver.corrector auto) "
             f"stopped without converging ({first.status} after {first.iterations} iterations, "
