@@ -556,6 +556,33 @@ def test_results_from_before_the_corrector_setting_are_solved_again(fake_trial, 
     assert check_results(folder, without) == (True, "complete results found")
 
 
+def test_the_printed_summary_points_at_the_trials_notes(tmp_path):
+    """Notes on a solved trial's inputs or results live in batch_summary.csv's note column;
+    the printed summary says which trials have them (not the skipped ones' reasons)."""
+    from rich.console import Console
+
+    from muscle_redundancy.batch import BatchSummary
+
+    rows = [
+        {"trial": "a", "status": "converged", "note": "storage file 'a.mot': dropped 1 row(s)"},
+        {"trial": "b", "status": "converged", "note": None},
+        {"trial": "c", "status": "skipped", "note": "complete results found"},
+        {"trial": "d", "status": "not converged", "note": "a large reserve"},
+    ]
+    summary = BatchSummary(rows=rows, output_root=tmp_path, wall_time_s=1.0,
+                           csv_path=tmp_path / "batch_summary.csv",
+                           json_path=tmp_path / "batch_summary.json")
+    console = Console(record=True, width=200)
+    summary.print(console)
+    text = console.export_text()
+    assert "notes on the inputs or results of 2 solved trial(s), a, d" in text
+    assert "the 'note' column of batch_summary.csv" in text
+    rows[0]["note"] = rows[3]["note"] = None
+    console = Console(record=True, width=200)
+    summary.print(console)
+    assert "notes on" not in console.export_text()
+
+
 def test_half_written_folders_do_not_look_finished(fake_trial, tmp_path):
     _, trial = fake_trial
     # Killed after solve_config's rename but before the batch marker (never happens with the

@@ -920,6 +920,19 @@ class BatchSummary:
                     f"{escape(str(r['error']))}",
                     soft_wrap=True,
                 )
+        noted = [r["trial"] for r in self.rows
+                 if r["status"] in ("converged", "not converged") and r.get("note")]
+        if noted:  # said per trial in the files only: a line here, so they are not missed
+            where = (f"the 'note' column of {escape(self.csv_path.name)}" if self.csv_path
+                     else "each row's 'note'")
+            shown = ", ".join(noted[:8]) + (f" and {len(noted) - 8} more" if len(noted) > 8
+                                             else "")
+            console.print(
+                f"[yellow]notes[/yellow] on the inputs or results of {len(noted)} solved "
+                f"trial(s), {escape(shown)}: see {where}, or mrs inspect on a trial's "
+                "results folder",
+                soft_wrap=True,
+            )
         if self.csv_path:
             console.print(
                 f"summary written to {escape(str(self.csv_path))} and {escape(self.json_path.name)}"
