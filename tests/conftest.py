@@ -74,3 +74,19 @@ def rounded_moments(tmp_path):
         return rounded
 
     return make
+
+
+@pytest.fixture
+def modules_after():
+    """``modules_after(code, *modules)``: which of ``modules`` are imported after running
+    ``code`` in a fresh interpreter (the import-time tests: what the package loads for a task)."""
+    import subprocess
+    import sys
+
+    def run(code: str, *modules: str) -> dict[str, bool]:
+        probe = f"{code}\nimport sys\nprint(*[m in sys.modules for m in {list(modules)!r}])\n"
+        out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                             check=True)
+        return dict(zip(modules, (word == "True" for word in out.stdout.split()), strict=True))
+
+    return run

@@ -1,8 +1,6 @@
 """The zero-phase Butterworth low-pass (io.butterworth): the design's textbook landmarks, and
 agreement with scipy.signal's butter + sosfiltfilt, which it replaces to save the import."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -96,13 +94,11 @@ def test_bad_arguments_are_refused():
         zero_phase_lowpass(np.zeros(15), 4, 0.1)
 
 
-def test_filtering_does_not_import_scipy_signal():
+def test_filtering_does_not_import_scipy_signal(modules_after):
     code = (
-        "import sys, numpy as np\n"
+        "import numpy as np\n"
         "from muscle_redundancy.io.preprocessing import lowpass\n"
         "t = np.arange(200) / 100.0\n"
         "lowpass(t, np.sin(t), 6.0, 4)\n"
-        "print('scipy.signal' in sys.modules)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert modules_after(code, "scipy.signal") == {"scipy.signal": False}

@@ -2,8 +2,6 @@
 CubicSpline, which it replaces to save the import, its derivatives against finite differences,
 exactness on cubics, and its refusals."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -98,14 +96,12 @@ def test_refuses_a_third_derivative():
         CubicSpline([0.0, 1.0, 2.0, 3.0], [0.0, 1.0, 0.0, 1.0])(0.5, 3)
 
 
-def test_loading_and_resampling_do_not_import_scipy_interpolate():
+def test_loading_and_resampling_do_not_import_scipy_interpolate(modules_after):
     code = (
-        "import sys, numpy as np\n"
+        "import numpy as np\n"
         "from muscle_redundancy.io.preprocessing import resample\n"
         "from muscle_redundancy.problem.trial import TrialSplines\n"
         "t = np.sort(np.random.default_rng(0).uniform(0, 1, 50))\n"
         "resample(t, np.sin(t), np.linspace(t[0], t[-1], 20))\n"
-        "print('scipy.interpolate' in sys.modules)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert modules_after(code, "scipy.interpolate") == {"scipy.interpolate": False}

@@ -27,11 +27,10 @@ from .initial_guess import arbitrary_guess, static_optimization_guess
 from .solution import Solution
 
 
-def ipopt_options(
-    settings: Settings, log_path: str | None = None, hot_start: bool | None = None
-) -> dict:
-    """The nlpsol options of IPOPT for these settings; ``hot_start``: whether the solve starts
-    from a converged static-optimization guess (None: as ``settings.initial_guess`` says)."""
+def ipopt_options(settings: Settings, hot_start: bool | None = None) -> dict:
+    """The nlpsol options of IPOPT for these settings (the log file is added per solve);
+    ``hot_start``: whether the solve starts from a converged static-optimization guess (None:
+    as ``settings.initial_guess`` says)."""
     s = settings.solver
     ipopt = {
         "tol": s.tolerance,
@@ -52,10 +51,6 @@ def ipopt_options(
         chosen_corrector = corrector(settings, hot_start)
         if chosen_corrector != "none":
             ipopt["corrector_type"] = chosen_corrector
-    if log_path is not None:
-        ipopt["output_file"] = log_path
-        ipopt["file_print_level"] = 5
-        ipopt["print_level"] = s.print_level
     ipopt.update(s.options)
     return {"ipopt": ipopt, "print_time": False, "error_on_fail": False}
 
