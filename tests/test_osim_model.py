@@ -315,6 +315,67 @@ def test_a_forceset_in_a_file_of_its_own_is_read_from_beside_the_model(tmp_path)
     assert "no enabled muscles" not in message
 
 
+def _split_off(model_path, folder, tags):
+    """A copy of ``model_path`` in ``folder`` with the sets ``tags`` moved into files of their
+    own (``<JointSet file="JointSet.xml"/>``), as OpenSim can read them."""
+    import xml.etree.ElementTree as ET
+
+    tree = ET.parse(model_path)
+    model = tree.getroot().find("Model")
+    for tag in tags:
+        element = model.find(tag)
+        document = ET.Element("OpenSimDocument", {"Version": tree.getroot().get("Version")})
+        document.append(element)
+        ET.ElementTree(document).write(folder / f"{tag}.xml")
+        index = list(model).index(element) if element in list(model) else len(model)
+        model.remove(element)
+        model.insert(index, ET.Element(tag, {"file": f"{tag}.xml"}))
+    tree.write(folder / "split.osim")
+    return folder / "split.osim"
+
+
+@pytest.mark.parametrize(
+    "model_file", ["gait10dof18musc_walking/subject01.osim", "gait2392_walking/subject1.osim"]
+)
+def test_sets_kept_in_files_of_their_own(shared_dir, tmp_path, model_file):
+    """OpenSim reads a JointSet, BodySet, ConstraintSet or ForceSet from the file its
+    ``file`` attribute names; so do we, and the coordinates and constraints are the same as in
+    the model that has them inline (OpenSim 4: joints in the JointSet; OpenSim 3: in the
+    bodies)."""
+    original_path = shared_dir / "data" / model_file
+    original = read_osim_model(original_path)
+    import xml.etree.ElementTree as ET
+
+    model = ET.parse(original_path).getroot().find("Model")
+    tags = [t for t in ("BodySet", "JointSet", "ConstraintSet", "ForceSet") if model.find(t)
+            is not None]
+    assert "ForceSet" in tags and ("JointSet" in tags or "BodySet" in tags)
+    split = read_osim_model(_split_off(original_path, tmp_path, tags))
+    assert len(original.coordinates) > 5
+    assert split.coordinates == original.coordinates
+    assert split.other_constraints == original.other_constraints
+    assert split.muscles == original.muscles
+
+    joints = "JointSet" if "JointSet" in tags else "BodySet"
+    (tmp_path / f"{joints}.xml").unlink()
+    with pytest.raises(OsimModelError) as info:
+        read_osim_model(tmp_path / "split.osim")
+    message = str(info.value)
+    assert "split.osim" in message and f"'{joints}.xml'" in message
+    assert f"reads its {joints}" in message and "does not exist" in message
+
+
+def test_set_file_without_the_set(tmp_path):
+    text = _model_xml([_muscle_xml("Thelen2003Muscle", "soleus_r")]).replace(
+        "<JointSet><objects></objects></JointSet>", '<JointSet file="joints.xml"/>'
+    )
+    assert 'file="joints.xml"' in text
+    (tmp_path / "joints.xml").write_text('<OpenSimDocument Version="40000"><BodySet/>'
+                                         "</OpenSimDocument>")
+    with pytest.raises(OsimModelError, match=r"JointSet file .*joints\.xml.* holds no <JointSet>"):
+        read_osim_model(_write(tmp_path, text))
+
+
 def test_inspect_notes_clamped_and_locked_coordinates(tmp_path):
     from typer.testing import CliRunner
 

@@ -16,7 +16,7 @@ when absent; :attr:`OsimModel.defaulted_properties` lists where that happened. T
 contraction velocity in :class:`Muscle` is in m/s: ``max_contraction_velocity x lM0``.
 ``tendon_stiffness`` is left None (the solver chooses its default). A ForceSet kept in a file
 of its own (``<ForceSet file="forces.xml"/>``) is read from that file, relative to the model's
-folder, as OpenSim reads it.
+folder, as OpenSim reads it; so are a BodySet, JointSet or ConstraintSet kept that way.
 
 Coordinate motion types
 -----------------------
@@ -293,34 +293,71 @@ def _read_muscle(
     return muscle, tuple(defaulted)
 
 
+#: What each set holds, for the messages about a set kept in a file of its own.
+_SET_CONTENTS = {
+    "ForceSet": "the muscles",
+    "JointSet": "the joints and their coordinates",
+    "BodySet": "the bodies (and, in OpenSim 3 models, the joints and coordinates)",
+    "ConstraintSet": "the constraints",
+}
+
+
+def _model_element(root: ET.Element) -> ET.Element | None:
+    model = root.find("Model")
+    if model is None and root.tag == "Model":
+        model = root
+    return model
+
+
+def _included_set(element: ET.Element, path: Path) -> tuple[ET.Element | None, Path]:
+    """A model set as OpenSim reads it: the element itself, or, when it names a file of its
+    own (``<ForceSet file="forces.xml"/>``, relative to the model's folder), that file's set
+    (used as OpenSim does, even if the model has some objects inline); with the file that
+    holds it."""
+    included = (element.get("file") or "").strip()
+    if not included:
+        return element, path
+    tag = element.tag
+    holds = _SET_CONTENTS.get(tag, "its objects")
+    source = path.parent / included
+    if not source.is_file():
+        raise OsimModelError(
+            f"model file {str(path)!r} reads its {tag} ({holds}) from the file {included!r}, "
+            f"but {str(source)!r} does not exist; put that file beside the model, or inline "
+            f"its {tag} in the model."
+        )
+    inner = _parse(source, f"{tag} file")
+    found = inner if inner.tag == tag else next(inner.iter(tag), None)
+    if found is None:
+        raise OsimModelError(
+            f"{tag} file {str(source)!r}, named by model file {str(path)!r}, holds no <{tag}>; "
+            f"give the file OpenSim saved, or inline the {tag} in the model."
+        )
+    return found, source
+
+
+def _inline_included_sets(root: ET.Element, path: Path) -> None:
+    """Put the body, joint and constraint sets that the model keeps in files of their own
+    into the tree, where the coordinates and constraints are looked for."""
+    model = _model_element(root)
+    if model is None:
+        return
+    for index, child in enumerate(list(model)):
+        if child.tag in ("BodySet", "JointSet", "ConstraintSet") and child.get("file"):
+            found, _ = _included_set(child, path)
+            model.remove(child)
+            model.insert(index, found)
+
+
 def _force_set_objects(root: ET.Element, path: Path) -> tuple[list[ET.Element], Path]:
     """The ForceSet's objects and the file that holds them: the model file, or the file its
-    ``<ForceSet file="forces.xml"/>`` names (relative to the model's folder, as OpenSim reads
-    it; the file's objects are used, as OpenSim does, even if the model has some inline)."""
-    model = root.find("Model")
-    if model is None:
-        model = root if root.tag == "Model" else None
-    if model is None:
+    ``<ForceSet file="forces.xml"/>`` names (see :func:`_included_set`)."""
+    model = _model_element(root)
+    force_set = model.find("ForceSet") if model is not None else None
+    if force_set is None:
         return [], path
-    force_set = model.find("ForceSet")
-    included = (force_set.get("file") or "").strip() if force_set is not None else ""
-    if included:
-        source = path.parent / included
-        if not source.is_file():
-            raise OsimModelError(
-                f"model file {str(path)!r} reads its ForceSet (the muscles) from the file "
-                f"{included!r}, but {str(source)!r} does not exist; put that file beside the "
-                "model, or inline its ForceSet in the model."
-            )
-        inner = _parse(source, "ForceSet file")
-        force_set = inner if inner.tag == "ForceSet" else next(inner.iter("ForceSet"), None)
-        if force_set is None:
-            raise OsimModelError(
-                f"ForceSet file {str(source)!r}, named by model file {str(path)!r}, holds no "
-                "<ForceSet>; give the file OpenSim saved, or inline the ForceSet in the model."
-            )
-        path = source
-    objs = force_set.find("objects") if force_set is not None else None
+    force_set, path = _included_set(force_set, path)
+    objs = force_set.find("objects")
     return (list(objs) if objs is not None else []), path
 
 
@@ -464,6 +501,7 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
     others: dict[str, str] = {}
     unknown: dict[str, list[str]] = {}
     defaulted: dict[str, tuple[str, ...]] = {}
+    _inline_included_sets(root, path)
     forces, forces_file = _force_set_objects(root, path)
     document = "model file" if forces_file == path else "ForceSet file"
     for elem in forces:
