@@ -171,6 +171,22 @@ def test_unknown_coordinate(tmp_path, g2392):
     assert "subject1.osim" in str(error.value) and "hip_flexion_r" in str(error.value)
 
 
+def test_a_model_without_coordinates_says_so(tmp_path, g2392):
+    import xml.etree.ElementTree as ET
+
+    tree = ET.parse(g2392 / "subject1.osim")
+    bodies = tree.getroot().find("Model/BodySet/objects")
+    for body in list(bodies):
+        bodies.remove(body)
+    tree.write(tmp_path / "no_joints.osim")
+    cfg = config(tmp_path, g2392, model=f"'{tmp_path / 'no_joints.osim'}'")
+    with pytest.raises(TrialInputError) as error:
+        load_trial(cfg)
+    text = str(error.value)
+    assert "no_joints.osim" in text and "'hip_flexion_r'" in text
+    assert "No coordinate was found in its joints" in text and "Its coordinates are" not in text
+
+
 def test_missing_moment_column_lists_the_moment_columns(tmp_path, g2392):
     bad = modified_copy(g2392 / "Walking_ID.sto", tmp_path / "ID.sto", drop="knee_angle_r_moment")
     cfg = config(tmp_path, g2392, moments=f"'{bad}'")

@@ -455,7 +455,13 @@ def _load_trial(config: TrialConfig, meanwhile, opensim_worker) -> Trial:
         raise TrialInputError(
             f"model file {str(config.model)!r} has no coordinate(s) "
             + ", ".join(f"{c!r}{_close(c, model.coordinates)}" for c in unknown)
-            + f". Its coordinates are: {', '.join(model.coordinates)}."
+            + (
+                f". Its coordinates are: {', '.join(model.coordinates)}."
+                if model.coordinates
+                else ". No coordinate was found in its joints (JointSet, or the bodies' joints "
+                "in an OpenSim 3 model); check that the model file is complete, e.g. re-save "
+                "it from OpenSim."
+            )
         )
     if config.muscles is not None:
         disabled = [m for m in config.muscles if m in model.disabled_muscles]
