@@ -413,3 +413,27 @@ def test_barrier_min_centering_from_a_configuration_string():
 def test_barrier_min_centering_outside_0_1_is_refused_naming_the_field(value):
     with pytest.raises(ValueError, match="barrier_min_centering"):
         Settings(solver={"barrier_min_centering": value})
+
+
+@pytest.mark.parametrize(
+    "formulation,transcription,expected",
+    [
+        ("F3", "trapezoidal", 0),
+        ("F4", "trapezoidal", 0),
+        ("F1", "trapezoidal", 0),
+        ("rigid", "trapezoidal", None),
+        ("F3", "radau", None),
+        ("rigid", "radau", None),
+    ],
+)
+def test_mumps_permuting_scaling_follows_the_transcription(formulation, transcription, expected):
+    """Compliant tendons on a trapezoidal mesh: no maximum-weight matching before MUMPS's
+    ordering; IPOPT's default otherwise; the user's option and other linear solvers win."""
+    from muscle_redundancy.solving.solve import ipopt_options
+
+    settings = Settings(formulation=formulation, transcription=transcription)
+    assert ipopt_options(settings)["ipopt"].get("mumps_permuting_scaling") == expected
+    user = settings.with_changes(solver={"options": {"mumps_permuting_scaling": 7}})
+    assert ipopt_options(user)["ipopt"]["mumps_permuting_scaling"] == 7
+    ma27 = settings.with_changes(solver={"linear_solver": "ma27"})
+    assert "mumps_permuting_scaling" not in ipopt_options(ma27)["ipopt"]

@@ -45,6 +45,8 @@ def ipopt_options(settings: Settings, hot_start: bool | None = None) -> dict:
         # iteration counts move by rounding), 3-10 % less time for the compliant formulations
         "min_refinement_steps": 0,
     }
+    if s.linear_solver == "mumps":
+        ipopt.update(mumps_options(settings))
     if s.barrier_strategy == "adaptive":
         ipopt["adaptive_mu_globalization"] = barrier_globalization(settings)
         ipopt["sigma_min"] = barrier_min_centering(settings)
@@ -53,6 +55,23 @@ def ipopt_options(settings: Settings, hot_start: bool | None = None) -> dict:
             ipopt["corrector_type"] = chosen_corrector
     ipopt.update(s.options)
     return {"ipopt": ipopt, "print_time": False, "error_on_fail": False}
+
+
+def mumps_options(settings: Settings) -> dict:
+    """MUMPS options chosen by the problem (``solver.options`` still overrides them).
+
+    Trapezoidal collocation with compliant tendons: ``mumps_permuting_scaling`` 0, no
+    maximum-weight matching before MUMPS orders the KKT matrix (IPOPT's default, 7, lets
+    MUMPS choose one). The iterates are the same for F3 and F4, and the factorizations cheaper
+    on long meshes: gait2392, F3, hot start, 200 / 400 intervals 5.8 -> 4.7 s and 15.7 -> 11.6
+    s (the time per factorization then grows nearly linearly with the mesh), the 3D walking
+    legs (57 intervals) 5-10 % faster, 50-100 intervals and 86-172 muscles within 4 %
+    (bench/README.md, seventeenth session). Not for Radau (3-10 % slower at 50-200
+    intervals) nor rigid tendons (gait2392 18 % slower)."""
+    formulation = Formulation(settings.formulation)
+    if settings.transcription == "trapezoidal" and formulation is not Formulation.RIGID_TENDON:
+        return {"mumps_permuting_scaling": 0}
+    return {}
 
 
 def barrier_globalization(settings: Settings) -> str:
