@@ -148,3 +148,30 @@ def test_the_cache_key_follows_a_forceset_the_model_reads_from_a_file(tmp_path):
     assert key() == first
     forces.write_text("<ForceSet><objects><Thelen2003Muscle name='b'/></objects></ForceSet>")
     assert key() != first
+
+
+def test_the_cache_key_follows_nested_and_single_quoted_includes(tmp_path):
+    """A BodySet in a file (single-quoted attribute) whose joint reads its CoordinateSet from
+    another file: editing the inner file changes the key too."""
+    from muscle_redundancy.io.muscle_analysis import _cache_key, included_files
+
+    model = tmp_path / "split.osim"
+    model.write_text("<OpenSimDocument><Model><BodySet file='sets/bodies.xml'/></Model>"
+                     "</OpenSimDocument>\n")
+    (tmp_path / "sets").mkdir()
+    (tmp_path / "sets" / "bodies.xml").write_text(
+        '<BodySet><objects><Body name="tibia"><CustomJoint name="knee">'
+        '<CoordinateSet file="sets/knee.xml"/></CustomJoint></Body></objects></BodySet>'
+    )
+    inner = tmp_path / "sets" / "knee.xml"
+    motion = tmp_path / "motion.mot"
+    motion.write_text("m\nendheader\ntime\tq\n0\t0\n")
+
+    def key():
+        return _cache_key(model, motion, None, ["q"], None, None, 1)
+
+    inner.write_text('<CoordinateSet><objects><Coordinate name="q"/></objects></CoordinateSet>')
+    assert set(included_files(model)) == {"sets/bodies.xml", "sets/knee.xml"}
+    first = key()
+    inner.write_text('<CoordinateSet><objects><Coordinate name="q2"/></objects></CoordinateSet>')
+    assert key() != first

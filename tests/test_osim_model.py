@@ -335,13 +335,17 @@ def _split_off(model_path, folder, tags):
 
 
 @pytest.mark.parametrize(
-    "model_file", ["gait10dof18musc_walking/subject01.osim", "gait2392_walking/subject1.osim"]
+    "model_file,joints",
+    [
+        ("gait10dof18musc_walking/subject01.osim", "JointSet"),  # OpenSim 4: the JointSet
+        ("gait2392_walking/subject1.osim", "BodySet"),  # OpenSim 3: joints inside the bodies
+        ("rajagopal_walking_3d/subject_walk_scaled.osim", "JointSet"),  # with couplers
+    ],
 )
-def test_sets_kept_in_files_of_their_own(shared_dir, tmp_path, model_file):
+def test_sets_kept_in_files_of_their_own(shared_dir, tmp_path, model_file, joints):
     """OpenSim reads a JointSet, BodySet, ConstraintSet or ForceSet from the file its
-    ``file`` attribute names; so do we, and the coordinates and constraints are the same as in
-    the model that has them inline (OpenSim 4: joints in the JointSet; OpenSim 3: in the
-    bodies)."""
+    ``file`` attribute names; so do we, and the coordinates (with their coupler constraints)
+    and constraints are the same as in the model that has them inline."""
     original_path = shared_dir / "data" / model_file
     original = read_osim_model(original_path)
     import xml.etree.ElementTree as ET
@@ -349,20 +353,89 @@ def test_sets_kept_in_files_of_their_own(shared_dir, tmp_path, model_file):
     model = ET.parse(original_path).getroot().find("Model")
     tags = [t for t in ("BodySet", "JointSet", "ConstraintSet", "ForceSet") if model.find(t)
             is not None]
-    assert "ForceSet" in tags and ("JointSet" in tags or "BodySet" in tags)
+    assert "ForceSet" in tags and joints in tags
     split = read_osim_model(_split_off(original_path, tmp_path, tags))
     assert len(original.coordinates) > 5
     assert split.coordinates == original.coordinates
     assert split.other_constraints == original.other_constraints
     assert split.muscles == original.muscles
+    if "rajagopal" in model_file:  # the ConstraintSet's couplers reach the coordinates
+        assert "ConstraintSet" in tags
+        assert split.coordinates["knee_angle_r_beta"].has_coupler_constraint
 
-    joints = "JointSet" if "JointSet" in tags else "BodySet"
     (tmp_path / f"{joints}.xml").unlink()
     with pytest.raises(OsimModelError) as info:
         read_osim_model(tmp_path / "split.osim")
     message = str(info.value)
     assert "split.osim" in message and f"'{joints}.xml'" in message
     assert f"reads its {joints}" in message and "does not exist" in message
+    (tmp_path / f"{joints}.xml").mkdir()
+    with pytest.raises(OsimModelError, match="is a folder"):
+        read_osim_model(tmp_path / "split.osim")
+
+
+def test_nested_includes_are_read_relative_to_the_model(shared_dir, tmp_path):
+    """An OpenSim 3 joint's CoordinateSet in a file named inside the included BodySet file:
+    OpenSim reads both paths relative to the model's folder."""
+    import xml.etree.ElementTree as ET
+
+    original_path = shared_dir / "data/gait2392_walking/subject1.osim"
+    original = read_osim_model(original_path)
+    split_path = _split_off(original_path, tmp_path, ["BodySet"])
+    (tmp_path / "sets").mkdir()
+    (tmp_path / "BodySet.xml").rename(tmp_path / "sets" / "BodySet.xml")
+    split_path.write_text(split_path.read_text().replace('file="BodySet.xml"',
+                                                         'file="sets/BodySet.xml"'))
+    tree = ET.parse(tmp_path / "sets" / "BodySet.xml")
+    knee = next(j for j in tree.iter("CustomJoint") if j.get("name") == "knee_r")
+    coordinates = knee.find("CoordinateSet")
+    document = ET.Element("OpenSimDocument", {"Version": "30000"})
+    document.append(coordinates)
+    ET.ElementTree(document).write(tmp_path / "sets" / "knee_coordinates.xml")
+    index = list(knee).index(coordinates) if coordinates in list(knee) else len(knee)
+    knee.remove(coordinates)
+    knee.insert(index, ET.Element("CoordinateSet", {"file": "sets/knee_coordinates.xml"}))
+    tree.write(tmp_path / "sets" / "BodySet.xml")
+
+    split = read_osim_model(split_path)
+    assert split.coordinates == original.coordinates
+    assert split.coordinates["knee_angle_r"].joint == "knee_r"
+
+    (tmp_path / "sets" / "knee_coordinates.xml").unlink()
+    with pytest.raises(OsimModelError) as info:
+        read_osim_model(split_path)
+    message = str(info.value)
+    assert "included file" in message and "BodySet.xml" in message
+    assert "'sets/knee_coordinates.xml'" in message and "reads its CoordinateSet" in message
+
+
+def test_a_cycle_of_includes_is_refused(tmp_path):
+    text = _model_xml([_muscle_xml("Thelen2003Muscle", "soleus_r")]).replace(
+        "<JointSet><objects></objects></JointSet>", '<JointSet file="joints.xml"/>'
+    )
+    (tmp_path / "joints.xml").write_text(
+        '<OpenSimDocument Version="40000"><JointSet><objects>'
+        '<PinJoint name="knee" file="joints.xml"/></objects></JointSet></OpenSimDocument>'
+    )
+    with pytest.raises(OsimModelError, match="in a cycle"):  # a joint naming its own file
+        read_osim_model(_write(tmp_path, text))
+    (tmp_path / "joints.xml").write_text(
+        '<OpenSimDocument Version="40000"><JointSet file="joints.xml"/></OpenSimDocument>'
+    )
+    with pytest.raises(OsimModelError, match="in a cycle"):
+        read_osim_model(_write(tmp_path, text))
+
+
+def test_a_malformed_included_file_names_the_model_that_includes_it(tmp_path):
+    text = _model_xml([_muscle_xml("Thelen2003Muscle", "soleus_r")]).replace(
+        "<JointSet><objects></objects></JointSet>", '<JointSet file="joints.xml"/>'
+    )
+    (tmp_path / "joints.xml").write_text("<OpenSimDocument><JointSet>")
+    with pytest.raises(OsimModelError) as info:
+        read_osim_model(_write(tmp_path, text))
+    message = str(info.value)
+    assert "joints.xml" in message and "not well-formed XML" in message
+    assert "named by model file" in message and "model.osim" in message
 
 
 def test_set_file_without_the_set(tmp_path):

@@ -100,18 +100,27 @@ def _file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
-#: an object an .osim model reads from a file of its own (``<ForceSet file="forces.xml"/>``)
-_INCLUDED_FILE = re.compile(rb"<[A-Za-z_][\w.:-]*\s[^>]*?\bfile\s*=\s*\"([^\"]+)\"")
+#: an object an .osim model reads from a file of its own (``<ForceSet file="forces.xml"/>``,
+#: either quote)
+_INCLUDED_FILE = re.compile(rb"""<[A-Za-z_][\w.:-]*\s[^>]*?\bfile\s*=\s*(?:"([^"]+)"|'([^']+)')""")
 
 
 def included_files(model: Path) -> dict[str, Path]:
     """The files that ``model`` reads objects from (``file="..."`` attributes, relative to its
-    folder as OpenSim reads them) and that exist, by the name the model gives: their
-    contents are the model's too."""
-    with open(model, "rb") as f:
-        names = [os.fsdecode(m.group(1)) for m in _INCLUDED_FILE.finditer(f.read())]
-    found = {name: model.parent / name for name in names}
-    return {name: path for name, path in found.items() if path.is_file()}
+    folder as OpenSim reads them, those of the included files too) and that exist, by the
+    name the model or an included file gives: their contents are the model's too."""
+    found: dict[str, Path] = {}
+    pending = [model]
+    while pending:
+        with open(pending.pop(), "rb") as f:
+            text = f.read()
+        for match in _INCLUDED_FILE.finditer(text):
+            name = os.fsdecode(match.group(1) or match.group(2)).strip()
+            path = model.parent / name
+            if name and name not in found and path.is_file():
+                found[name] = path
+                pending.append(path)
+    return found
 
 
 def _cache_key(

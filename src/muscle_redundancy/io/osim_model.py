@@ -16,7 +16,8 @@ when absent; :attr:`OsimModel.defaulted_properties` lists where that happened. T
 contraction velocity in :class:`Muscle` is in m/s: ``max_contraction_velocity x lM0``.
 ``tendon_stiffness`` is left None (the solver chooses its default). A ForceSet kept in a file
 of its own (``<ForceSet file="forces.xml"/>``) is read from that file, relative to the model's
-folder, as OpenSim reads it; so are a BodySet, JointSet or ConstraintSet kept that way.
+folder, as OpenSim reads it; so is any other object kept that way (a JointSet, BodySet,
+ConstraintSet, an OpenSim 3 joint's CoordinateSet, ...), nested includes too.
 
 Coordinate motion types
 -----------------------
@@ -206,15 +207,17 @@ def _floats(text: str | None) -> list[float] | None:
         return None
 
 
-def _parse(path: Path, what: str = "model file") -> ET.Element:
+def _parse(path: Path, what: str = "model file", named_by: str | None = None) -> ET.Element:
+    """The XML root of ``path``; ``named_by``: the file that includes it, for the messages."""
+    by = f" (named by {named_by})" if named_by else ""
     if not path.is_file():
-        raise OsimModelError(f"{what} {str(path)!r} does not exist; check the path.")
+        raise OsimModelError(f"{what} {str(path)!r}{by} does not exist; check the path.")
     try:
         return ET.parse(path).getroot()
     except ET.ParseError as exc:
         line, column = exc.position
         raise OsimModelError(
-            f"{what} {str(path)!r} is not well-formed XML (line {line}, column {column}: "
+            f"{what} {str(path)!r}{by} is not well-formed XML (line {line}, column {column}: "
             f"{exc}); fix the file there, or re-save the model from OpenSim."
         ) from None
 
@@ -299,7 +302,10 @@ _SET_CONTENTS = {
     "JointSet": "the joints and their coordinates",
     "BodySet": "the bodies (and, in OpenSim 3 models, the joints and coordinates)",
     "ConstraintSet": "the constraints",
+    "CoordinateSet": "coordinates",
 }
+#: Includes nested deeper than this are taken for a cycle.
+_MAX_INCLUDE_DEPTH = 16
 
 
 def _model_element(root: ET.Element) -> ET.Element | None:
@@ -309,56 +315,74 @@ def _model_element(root: ET.Element) -> ET.Element | None:
     return model
 
 
-def _included_set(element: ET.Element, path: Path) -> tuple[ET.Element | None, Path]:
-    """A model set as OpenSim reads it: the element itself, or, when it names a file of its
-    own (``<ForceSet file="forces.xml"/>``, relative to the model's folder), that file's set
-    (used as OpenSim does, even if the model has some objects inline); with the file that
-    holds it."""
+def _included(element: ET.Element, model_path: Path, named_in: Path) -> tuple[ET.Element, Path]:
+    """The object that ``element`` (``<JointSet file="JointSet.xml"/>``, in the file
+    ``named_in``) reads from its file, as OpenSim reads it: the path relative to the model's
+    folder, and the file's object used even if ``element`` has some content inline; with the
+    file that holds it."""
     included = (element.get("file") or "").strip()
-    if not included:
-        return element, path
     tag = element.tag
-    holds = _SET_CONTENTS.get(tag, "its objects")
-    source = path.parent / included
+    holds = _SET_CONTENTS.get(tag, "its contents")
+    source = model_path.parent / included
+    where = f"{'model' if named_in == model_path else 'included'} file {str(named_in)!r}"
     if not source.is_file():
+        problem = "is a folder" if source.is_dir() else "does not exist"
+        slash = (" (write the path with '/', which works on every system)"
+                 if "\\" in included and "/" not in included else "")
         raise OsimModelError(
-            f"model file {str(path)!r} reads its {tag} ({holds}) from the file {included!r}, "
-            f"but {str(source)!r} does not exist; put that file beside the model, or inline "
-            f"its {tag} in the model."
+            f"{where} reads its {tag} ({holds}) from the file {included!r}, but "
+            f"{str(source)!r} {problem}{slash}; put that file at {str(source)!r} (paths are "
+            f"relative to the model's folder), or inline the {tag} in the model."
         )
-    inner = _parse(source, f"{tag} file")
+    inner = _parse(source, f"{tag} file", named_by=where)
     found = inner if inner.tag == tag else next(inner.iter(tag), None)
     if found is None:
         raise OsimModelError(
-            f"{tag} file {str(source)!r}, named by model file {str(path)!r}, holds no <{tag}>; "
-            f"give the file OpenSim saved, or inline the {tag} in the model."
+            f"{tag} file {str(source)!r}, named by {where}, holds no <{tag}>; give the file "
+            f"OpenSim saved, or inline the {tag} in the model."
         )
     return found, source
 
 
-def _inline_included_sets(root: ET.Element, path: Path) -> None:
-    """Put the body, joint and constraint sets that the model keeps in files of their own
-    into the tree, where the coordinates and constraints are looked for."""
-    model = _model_element(root)
-    if model is None:
-        return
-    for index, child in enumerate(list(model)):
-        if child.tag in ("BodySet", "JointSet", "ConstraintSet") and child.get("file"):
-            found, _ = _included_set(child, path)
-            model.remove(child)
-            model.insert(index, found)
+def _inline_includes(
+    parent: ET.Element, model_path: Path, named_in: Path, chain: tuple[Path, ...] = ()
+) -> dict[int, Path]:
+    """Replace, in the tree under ``parent``, every object kept in a file of its own by that
+    file's object (nested includes too, as OpenSim reads them); returns the file that holds
+    each replaced object (by ``id`` of its element)."""
+    sources: dict[int, Path] = {}
+    for index, child in enumerate(list(parent)):
+        if not (child.get("file") or "").strip():
+            sources.update(_inline_includes(child, model_path, named_in, chain))
+            continue
+        found, source, found_chain = child, named_in, chain
+        while (found.get("file") or "").strip():  # an included object may name a file again
+            found, source = _included(found, model_path, source)
+            if source in found_chain or len(found_chain) >= _MAX_INCLUDE_DEPTH:
+                raise OsimModelError(
+                    f"model file {str(model_path)!r}: its included files include each other "
+                    f"in a cycle ({' -> '.join(str(c) for c in (*found_chain, source))}); "
+                    f"inline the {child.tag} in the model."
+                )
+            found_chain = (*found_chain, source)
+        parent.remove(child)
+        parent.insert(index, found)
+        sources[id(found)] = source
+        sources.update(_inline_includes(found, model_path, source, found_chain))
+    return sources
 
 
-def _force_set_objects(root: ET.Element, path: Path) -> tuple[list[ET.Element], Path]:
+def _force_set_objects(
+    root: ET.Element, path: Path, sources: dict[int, Path]
+) -> tuple[list[ET.Element], Path]:
     """The ForceSet's objects and the file that holds them: the model file, or the file its
-    ``<ForceSet file="forces.xml"/>`` names (see :func:`_included_set`)."""
+    ``<ForceSet file="forces.xml"/>`` names (``sources``: see :func:`_inline_includes`)."""
     model = _model_element(root)
     force_set = model.find("ForceSet") if model is not None else None
     if force_set is None:
         return [], path
-    force_set, path = _included_set(force_set, path)
     objs = force_set.find("objects")
-    return (list(objs) if objs is not None else []), path
+    return (list(objs) if objs is not None else []), sources.get(id(force_set), path)
 
 
 def _is_muscle(elem: ET.Element) -> bool:
@@ -501,8 +525,9 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
     others: dict[str, str] = {}
     unknown: dict[str, list[str]] = {}
     defaulted: dict[str, tuple[str, ...]] = {}
-    _inline_included_sets(root, path)
-    forces, forces_file = _force_set_objects(root, path)
+    model = _model_element(root)
+    sources = _inline_includes(model, path, path) if model is not None else {}
+    forces, forces_file = _force_set_objects(root, path, sources)
     document = "model file" if forces_file == path else "ForceSet file"
     for elem in forces:
         name = elem.get("name") or "<unnamed>"
