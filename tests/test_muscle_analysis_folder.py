@@ -175,3 +175,24 @@ def test_the_cache_key_follows_nested_and_single_quoted_includes(tmp_path):
     first = key()
     inner.write_text('<CoordinateSet><objects><Coordinate name="q2"/></objects></CoordinateSet>')
     assert key() != first
+
+
+def test_an_opensim3_model_with_includes_gets_a_hint_when_opensim_fails(tmp_path):
+    """OpenSim 4.6 does not load an OpenSim 3 model whose sets sit in files of their own; the
+    failure of the muscle analysis then says why and what to do (no OpenSim needed here)."""
+    from muscle_redundancy.io.muscle_analysis import _opensim3_includes_hint
+
+    (tmp_path / "forces.xml").write_text("<ForceSet><objects/></ForceSet>")
+    old = tmp_path / "old.osim"
+    old.write_text('<OpenSimDocument Version="30000"><Model><ForceSet file="forces.xml"/>'
+                   "</Model></OpenSimDocument>")
+    hint = _opensim3_includes_hint(old)
+    assert "OpenSim 3's format (Version 30000)" in hint and "forces.xml" in hint
+    assert "muscle_analysis" in hint
+    new = tmp_path / "new.osim"
+    new.write_text(old.read_text().replace("30000", "40000"))
+    assert _opensim3_includes_hint(new) == ""
+    inline = tmp_path / "inline.osim"
+    inline.write_text('<OpenSimDocument Version="30000"><Model><ForceSet><objects/></ForceSet>'
+                      "</Model></OpenSimDocument>")
+    assert _opensim3_includes_hint(inline) == ""

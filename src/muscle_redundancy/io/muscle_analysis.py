@@ -123,6 +123,30 @@ def included_files(model: Path) -> dict[str, Path]:
     return found
 
 
+_DOCUMENT_VERSION = re.compile(rb"<OpenSimDocument[^>]*\bVersion\s*=\s*[\"'](\d+)")
+
+
+def _opensim3_includes_hint(model: Path) -> str:
+    """Why OpenSim may have failed on an OpenSim 3 model that reads objects from other files,
+    and what to do; empty for other models."""
+    try:
+        with open(model, "rb") as f:
+            version = _DOCUMENT_VERSION.search(f.read(4096))
+        included = included_files(model)
+    except OSError:
+        return ""
+    number = int(version.group(1)) if version is not None else None
+    if number is None or number >= 40000 or not included:
+        return ""
+    return (
+        f"\nThe model is in OpenSim 3's format (Version {number}) and reads objects "
+        f"from other files ({', '.join(included)}): OpenSim 4's update of such a model does not "
+        "carry them over (a gait2392 model whose BodySet, ForceSet or a joint's CoordinateSet "
+        "is in a file of its own fails to load in OpenSim 4.6). Put those objects back into "
+        "the model file, or give a precomputed muscle analysis (muscle_analysis = \"folder\")."
+    )
+
+
 def _cache_key(
     model: Path,
     motion: Path,
@@ -340,7 +364,8 @@ def _finish_workers(
             )
         raise MuscleAnalysisError(
             f"muscle analysis of {motion} with model {model} failed "
-            f"(worker exit status {proc.returncode}):\n{stderr or stdout.strip()}",
+            f"(worker exit status {proc.returncode}):\n{stderr or stdout.strip()}"
+            f"{_opensim3_includes_hint(model)}",
             input_error=(proc.returncode == WORKER_INPUT_ERROR_STATUS
                          and stderr.startswith("muscle analysis failed:")),
         )
