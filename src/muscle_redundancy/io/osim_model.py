@@ -17,7 +17,10 @@ contraction velocity in :class:`Muscle` is in m/s: ``max_contraction_velocity x 
 ``tendon_stiffness`` is left None (the solver chooses its default). A ForceSet kept in a file
 of its own (``<ForceSet file="forces.xml"/>``) is read from that file, relative to the model's
 folder, as OpenSim reads it; so is any other object kept that way (a JointSet, BodySet,
-ConstraintSet, an OpenSim 3 joint's CoordinateSet, ...), nested includes too.
+ConstraintSet, an OpenSim 3 joint's CoordinateSet, ...), nested includes too, every path
+relative to the model's folder. OpenSim 4.6 itself loads an OpenSim 4 model's sets kept that
+way, but not an OpenSim 3 model's (its update to the 4.0 format drops them; checked on
+gait2392): such a model needs a precomputed muscle analysis.
 
 Coordinate motion types
 -----------------------
@@ -317,9 +320,9 @@ def _model_element(root: ET.Element) -> ET.Element | None:
 
 def _included(element: ET.Element, model_path: Path, named_in: Path) -> tuple[ET.Element, Path]:
     """The object that ``element`` (``<JointSet file="JointSet.xml"/>``, in the file
-    ``named_in``) reads from its file, as OpenSim reads it: the path relative to the model's
-    folder, and the file's object used even if ``element`` has some content inline; with the
-    file that holds it."""
+    ``named_in``) reads from its file, as OpenSim reads a model's sets: the path relative to
+    the model's folder, and the file's object used even if ``element`` has some content
+    inline; with the file that holds it."""
     included = (element.get("file") or "").strip()
     tag = element.tag
     holds = _SET_CONTENTS.get(tag, "its contents")
@@ -348,8 +351,8 @@ def _inline_includes(
     parent: ET.Element, model_path: Path, named_in: Path, chain: tuple[Path, ...] = ()
 ) -> dict[int, Path]:
     """Replace, in the tree under ``parent``, every object kept in a file of its own by that
-    file's object (nested includes too, as OpenSim reads them); returns the file that holds
-    each replaced object (by ``id`` of its element)."""
+    file's object (nested includes too, their paths also relative to the model's folder);
+    returns the file that holds each replaced object (by ``id`` of its element)."""
     sources: dict[int, Path] = {}
     for index, child in enumerate(list(parent)):
         if not (child.get("file") or "").strip():
