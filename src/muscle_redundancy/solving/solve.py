@@ -66,7 +66,7 @@ def mumps_options(settings: Settings) -> dict:
     on long meshes: gait2392, F3, hot start, 200 / 400 intervals 5.8 -> 4.7 s and 15.7 -> 11.6
     s (the time per factorization then grows nearly linearly with the mesh), the 3D walking
     legs (57 intervals) 5-10 % faster, 50-100 intervals and 86-172 muscles within 4 %
-    (bench/README.md, seventeenth session). Not for Radau (3-10 % slower at 50-200
+    (bench/README.md, seventeenth session). Not for Radau (3-11 % slower at 50-200
     intervals) nor rigid tendons (gait2392 18 % slower)."""
     formulation = Formulation(settings.formulation)
     if settings.transcription == "trapezoidal" and formulation is not Formulation.RIGID_TENDON:
