@@ -437,3 +437,22 @@ def test_mumps_permuting_scaling_follows_the_transcription(formulation, transcri
     assert ipopt_options(user)["ipopt"]["mumps_permuting_scaling"] == 7
     ma27 = settings.with_changes(solver={"linear_solver": "ma27"})
     assert "mumps_permuting_scaling" not in ipopt_options(ma27)["ipopt"]
+
+
+@pytest.mark.parametrize("formulation", ["F3", "F4", "F1", "F2", "rigid"])
+def test_barrier_floor_follows_the_formulation_and_the_tolerance(formulation):
+    """F3: IPOPT's mu_min a thousandth of the tolerance (never below IPOPT's 1e-11); IPOPT's
+    default for the others; the user's option wins; the monotone barrier keeps IPOPT's."""
+    from muscle_redundancy.solving.solve import ipopt_options
+
+    options = ipopt_options(Settings(formulation=formulation))["ipopt"]
+    if formulation == "F3":
+        assert options["mu_min"] == pytest.approx(1e-9)
+    else:
+        assert "mu_min" not in options
+    tight = ipopt_options(Settings(formulation=formulation, solver={"tolerance": 1e-10}))
+    assert tight["ipopt"].get("mu_min") == (1e-11 if formulation == "F3" else None)
+    user = Settings(formulation=formulation, solver={"options": {"mu_min": 1e-7}})
+    assert ipopt_options(user)["ipopt"]["mu_min"] == 1e-7
+    monotone = Settings(formulation=formulation, solver={"barrier_strategy": "monotone"})
+    assert "mu_min" not in ipopt_options(monotone)["ipopt"]

@@ -50,6 +50,9 @@ def ipopt_options(settings: Settings, hot_start: bool | None = None) -> dict:
     if s.barrier_strategy == "adaptive":
         ipopt["adaptive_mu_globalization"] = barrier_globalization(settings)
         ipopt["sigma_min"] = barrier_min_centering(settings)
+        floor = barrier_floor(settings)
+        if floor is not None:
+            ipopt["mu_min"] = floor
         chosen_corrector = corrector(settings, hot_start)
         if chosen_corrector != "none":
             ipopt["corrector_type"] = chosen_corrector
@@ -87,6 +90,31 @@ def barrier_min_centering(settings: Settings) -> float:
     resolved by the formulation: 1e-4 for F3, IPOPT's default 1e-6 otherwise)."""
     # IPOPT's default for the others: 1e-4 made F1 and F2 slower and F4 no faster
     return float(_for_f3(settings, settings.solver.barrier_min_centering, 1e-4, 1e-6))
+
+
+#: IPOPT's own ``mu_min``
+_IPOPT_MU_MIN = 1e-11
+
+
+def barrier_floor(settings: Settings) -> float | None:
+    """IPOPT's ``mu_min`` for these settings: for F3, a thousandth of the tolerance (1e-9 at
+    the default 1e-6, never below IPOPT's 1e-11); None (IPOPT's default) otherwise.
+
+    F3's solves used to end with iterations at a barrier parameter of 1e-10 to 1e-11, five
+    orders below the tolerance, where its KKT systems are ill-conditioned and the steps
+    regularized: the constraint violation bounced between 1e-6 and 1e-3 for up to ten
+    iterations after the objective had settled (gait2392, 400 intervals). IPOPT's monotone
+    strategy never goes below tol / 11 either. Measured on 20 F3 cases (bench/README.md,
+    seventeenth session): never more iterations; gait2392 at 400 intervals 40 -> 34
+    (trapezoidal) and 43 -> 42 (Radau), the paper's cost from the arbitrary guess 63 -> 51 and
+    58 -> 52; the 3D legs and gait10dof unchanged; objectives within 1.6e-5 relative,
+    excitations within 1.4e-3 (RMS at most 1e-4) but for one sample of the 400-interval
+    trapezoidal case (1.1e-2). Not for F1, F2, F4 and rigid tendons, where it was mixed
+    (gait2392 F4 trapezoidal 36 -> 46 iterations, F1 from the arbitrary guess 105 -> 130).
+    ``solver.options`` with ``mu_min`` overrides it."""
+    if Formulation(settings.formulation) is not Formulation.TENDON_FORCE_IMPLICIT:
+        return None
+    return max(_IPOPT_MU_MIN, settings.solver.tolerance * 1e-3)
 
 
 def corrector(settings: Settings, hot_start: bool | None = None) -> str:
