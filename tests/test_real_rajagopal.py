@@ -206,14 +206,12 @@ def test_agrees_with_mocoinverse(trial, shared_dir, formulation):
     assert np.abs(peak).max() < 0.15
 
 
-def test_a_short_window_the_corrector_cycled_on_converges_with_the_barrier_floor(trial):
-    """The left leg, F3 trapezoidal with the package defaults on 0.6-1.0 s. With IPOPT's own
-    barrier floor (mu_min 1e-11) and its affine corrector the iterates cycled at the optimum
-    (period 3, constraint violation 6e-4 to 2e-3) until the iteration limit, and auto solved
-    again without the corrector (61-69 iterations; bench/README.md, sixteenth session). With
-    F3's floor of a thousandth of the tolerance (seventeenth session) the corrector's solve
-    converges by itself (83 iterations, a lower objective), so no retry is needed (the retry
-    keeps its own test in test_solve_example.py)."""
+def test_a_short_window_the_corrector_cycles_on_is_solved_without_it(trial):
+    """The left leg, F3 trapezoidal with the package defaults on 0.6-1.0 s: with IPOPT's affine
+    corrector the iterates cycle at the optimum (period 3, constraint violation 6e-4 to 2e-3)
+    until the iteration limit; without it IPOPT converges in 69 iterations (2026-12-18,
+    bench/README.md, sixteenth session). solver.corrector auto solves again without it (here
+    with a limit of 300 instead of 2000, for time)."""
     import dataclasses
 
     left = next(p for p in trial.independent_parts() if "knee_angle_l" in p.coordinate_names)
@@ -224,5 +222,5 @@ def test_a_short_window_the_corrector_cycled_on_converges_with_the_barrier_floor
         raise_on_failure=False,
     )
     assert solution.converged, solution.status
-    assert solution.info["corrector"] == "affine"
-    assert "corrector_retry" not in solution.info
+    assert solution.info["corrector"] == "none"
+    assert "Maximum_Iterations_Exceeded after 300 iterations" in solution.info["corrector_retry"]

@@ -440,19 +440,30 @@ def test_mumps_permuting_scaling_follows_the_transcription(formulation, transcri
 
 
 @pytest.mark.parametrize("formulation", ["F3", "F4", "F1", "F2", "rigid"])
-def test_barrier_floor_follows_the_formulation_and_the_tolerance(formulation):
-    """F3: IPOPT's mu_min a thousandth of the tolerance (never below IPOPT's 1e-11); IPOPT's
-    default for the others; the user's option wins; the monotone barrier keeps IPOPT's."""
+def test_barrier_floor_follows_the_formulation_the_corrector_and_the_tolerance(formulation):
+    """F3 without a corrector: IPOPT's mu_min a thousandth of the tolerance (never below
+    IPOPT's 1e-11); with a corrector, and for the other formulations, IPOPT's default; the
+    user's option wins; the monotone barrier keeps IPOPT's."""
     from muscle_redundancy.solving.solve import ipopt_options
 
-    options = ipopt_options(Settings(formulation=formulation))["ipopt"]
+    arbitrary = ipopt_options(Settings(formulation=formulation, initial_guess="arbitrary"))
+    off = ipopt_options(Settings(formulation=formulation, solver={"corrector": "none"}))
+    hot = ipopt_options(Settings(formulation=formulation))  # F3 and rigid: affine
+    failed_hot_start = ipopt_options(Settings(formulation=formulation), hot_start=False)
     if formulation == "F3":
-        assert options["mu_min"] == pytest.approx(1e-9)
+        for options in (arbitrary, off, failed_hot_start):
+            assert options["ipopt"]["mu_min"] == pytest.approx(1e-9)
+        assert hot["ipopt"]["corrector_type"] == "affine" and "mu_min" not in hot["ipopt"]
     else:
-        assert "mu_min" not in options
-    tight = ipopt_options(Settings(formulation=formulation, solver={"tolerance": 1e-10}))
-    assert tight["ipopt"].get("mu_min") == (1e-11 if formulation == "F3" else None)
-    user = Settings(formulation=formulation, solver={"options": {"mu_min": 1e-7}})
+        for options in (arbitrary, off, hot, failed_hot_start):
+            assert "mu_min" not in options["ipopt"]
+    tight = Settings(formulation=formulation, initial_guess="arbitrary",
+                     solver={"tolerance": 1e-10})
+    assert ipopt_options(tight)["ipopt"].get("mu_min") == (
+        1e-11 if formulation == "F3" else None)
+    user = Settings(formulation=formulation, initial_guess="arbitrary",
+                    solver={"options": {"mu_min": 1e-7}})
     assert ipopt_options(user)["ipopt"]["mu_min"] == 1e-7
-    monotone = Settings(formulation=formulation, solver={"barrier_strategy": "monotone"})
+    monotone = Settings(formulation=formulation, initial_guess="arbitrary",
+                        solver={"barrier_strategy": "monotone"})
     assert "mu_min" not in ipopt_options(monotone)["ipopt"]

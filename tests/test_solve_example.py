@@ -546,16 +546,15 @@ def test_moments_out_of_reach_are_located_and_advised_on(example):
 
 
 def test_a_solve_the_auto_corrector_did_not_converge_is_solved_again_without_it(example):
-    """F3 trapezoidal, 40 intervals, hot start: 47 IPOPT iterations with the affine corrector,
-    28 without (2026-12-18, with F3's barrier floor). With at most 40, the corrector's solve
-    stops at the limit and the package solves again without it (solver.corrector auto);
-    chosen by the user, no retry."""
-    settings = Settings(formulation="F3", transcription="trapezoidal", mesh_intervals=40,
-                        solver={"max_iterations": 40})
+    """F3 trapezoidal, 30 intervals, hot start: 36 IPOPT iterations with the affine corrector,
+    26 without (2026-12-18). With at most 31, the corrector's solve stops at the limit and the
+    package solves again without it (solver.corrector auto); chosen by the user, no retry."""
+    settings = Settings(formulation="F3", transcription="trapezoidal", mesh_intervals=30,
+                        solver={"max_iterations": 31})
     retried = solve(example.trial, settings, raise_on_failure=False)
     assert retried.converged and retried.info["corrector"] == "none"
     note = retried.info["corrector_retry"]
-    assert "Maximum_Iterations_Exceeded after 40 iterations" in note
+    assert "Maximum_Iterations_Exceeded after 31 iterations" in note
     assert f"Solve_Succeeded after {retried.iterations} iterations" in note
     # the log keeps both solves, the one that stopped first
     first, _, second = retried.ipopt_log.partition("solved again without the corrector")

@@ -50,12 +50,12 @@ def ipopt_options(settings: Settings, hot_start: bool | None = None) -> dict:
     if s.barrier_strategy == "adaptive":
         ipopt["adaptive_mu_globalization"] = barrier_globalization(settings)
         ipopt["sigma_min"] = barrier_min_centering(settings)
-        floor = barrier_floor(settings)
-        if floor is not None:
-            ipopt["mu_min"] = floor
         chosen_corrector = corrector(settings, hot_start)
         if chosen_corrector != "none":
             ipopt["corrector_type"] = chosen_corrector
+        floor = barrier_floor(settings, chosen_corrector)
+        if floor is not None:
+            ipopt["mu_min"] = floor
     ipopt.update(s.options)
     return {"ipopt": ipopt, "print_time": False, "error_on_fail": False}
 
@@ -96,23 +96,27 @@ def barrier_min_centering(settings: Settings) -> float:
 _IPOPT_MU_MIN = 1e-11
 
 
-def barrier_floor(settings: Settings) -> float | None:
-    """IPOPT's ``mu_min`` for these settings: for F3, a thousandth of the tolerance (1e-9 at
-    the default 1e-6, never below IPOPT's 1e-11); None (IPOPT's default) otherwise.
+def barrier_floor(settings: Settings, chosen_corrector: str = "none") -> float | None:
+    """IPOPT's ``mu_min`` for these settings: for F3 without a corrector step (auto leaves it
+    off from the arbitrary guess), a thousandth of the tolerance (1e-9 at the default 1e-6,
+    never below IPOPT's 1e-11); None (IPOPT's default) otherwise.
 
     F3's solves used to end with iterations at a barrier parameter of 1e-10 to 1e-11, five
     orders below the tolerance, where its KKT systems are ill-conditioned and the steps
     regularized: the constraint violation bounced between 1e-6 and 1e-3 for up to ten
-    iterations after the objective had settled (gait2392, 400 intervals). IPOPT's monotone
-    strategy never goes below tol / 11 either. Measured on 20 F3 cases (bench/README.md,
-    seventeenth session): never more iterations; gait2392 at 400 intervals 40 -> 34
-    (trapezoidal) and 43 -> 42 (Radau), the paper's cost from the arbitrary guess 63 -> 51 and
-    58 -> 52; the 3D legs and gait10dof unchanged; objectives within 1.6e-5 relative,
-    excitations within 1.4e-3 (RMS at most 1e-4) but for one sample of the 400-interval
-    trapezoidal case (1.1e-2). Not for F1, F2, F4 and rigid tendons, where it was mixed
-    (gait2392 F4 trapezoidal 36 -> 46 iterations, F1 from the arbitrary guess 105 -> 130).
-    ``solver.options`` with ``mu_min`` overrides it."""
+    iterations after the objective had settled. IPOPT's monotone strategy never goes below
+    tol / 11 either. Measured (bench/README.md, seventeenth session): the paper's cost from
+    the arbitrary guess 63 -> 51 iterations (trapezoidal) and 58 -> 52 (Radau); gait2392 and
+    gait10dof with the default cost from the arbitrary guess unchanged; objectives within
+    1.6e-5 relative. With IPOPT's affine corrector the floor was two-sided: gait2392 at 400
+    intervals 40 -> 34 iterations, but with the activations' lower bound at 0 (the paper's
+    cost, hot start) the iterates stalled at the floor with the constraint violation at
+    1.5e-6 until the iteration limit; so not with a corrector. Not for F1, F2, F4 and rigid
+    tendons either, where it was mixed (gait2392 F4 trapezoidal 36 -> 46 iterations, F1 from
+    the arbitrary guess 105 -> 130). ``solver.options`` with ``mu_min`` overrides it."""
     if Formulation(settings.formulation) is not Formulation.TENDON_FORCE_IMPLICIT:
+        return None
+    if chosen_corrector != "none":
         return None
     return max(_IPOPT_MU_MIN, settings.solver.tolerance * 1e-3)
 
@@ -229,7 +233,11 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     )
     if auto_chose and not solution.converged and solution.status not in _NOT_RETRIED:
         first = solution
-        options["ipopt"].pop("corrector_type")
+        # as the user's own corrector none would solve it (F3 then gets its barrier floor)
+        without = settings.model_copy(
+            update={"solver": settings.solver.model_copy(update={"corrector": "none"})}
+        )
+        options = ipopt_options(without, hot_start=so is not None and so.converged)
         solution = _solve_with(prepared, options)
         solution.wall_time_s += first.wall_time_s
         solution.cpu_time_s += first.cpu_time_s
