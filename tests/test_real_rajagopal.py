@@ -209,9 +209,10 @@ def test_agrees_with_mocoinverse(trial, shared_dir, formulation):
 def test_a_short_window_the_corrector_cycles_on_is_solved_without_it(trial):
     """The left leg, F3 trapezoidal with the package defaults on 0.6-1.0 s: with IPOPT's affine
     corrector the iterates cycle at the optimum (period 3, constraint violation 6e-4 to 2e-3)
-    until the iteration limit; without it IPOPT converges in 69 iterations (2026-12-18,
-    bench/README.md, sixteenth session). solver.corrector auto solves again without it (here
-    with a limit of 300 instead of 2000, for time)."""
+    until the iteration limit; without it IPOPT converged in 69 iterations (2026-12-18,
+    bench/README.md, sixteenth session; 56 with F3's barrier floor, seventeenth).
+    solver.corrector auto solves again without it (here with a limit of 300 instead of 2000,
+    for time)."""
     import dataclasses
 
     left = next(p for p in trial.independent_parts() if "knee_angle_l" in p.coordinate_names)

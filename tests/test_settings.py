@@ -437,6 +437,8 @@ def test_mumps_permuting_scaling_follows_the_transcription(formulation, transcri
     assert ipopt_options(user)["ipopt"]["mumps_permuting_scaling"] == 7
     ma27 = settings.with_changes(solver={"linear_solver": "ma27"})
     assert "mumps_permuting_scaling" not in ipopt_options(ma27)["ipopt"]
+    ma27_option = settings.with_changes(solver={"options": {"linear_solver": "ma27"}})
+    assert "mumps_permuting_scaling" not in ipopt_options(ma27_option)["ipopt"]
 
 
 @pytest.mark.parametrize("formulation", ["F3", "F4", "F1", "F2", "rigid"])
@@ -467,3 +469,15 @@ def test_barrier_floor_follows_the_formulation_the_corrector_and_the_tolerance(f
     monotone = Settings(formulation=formulation, initial_guess="arbitrary",
                         solver={"barrier_strategy": "monotone"})
     assert "mu_min" not in ipopt_options(monotone)["ipopt"]
+    # a corrector set through solver.options counts as one, and none as none
+    user_affine = Settings(formulation=formulation, initial_guess="arbitrary",
+                           solver={"options": {"corrector_type": "affine"}})
+    assert "mu_min" not in ipopt_options(user_affine)["ipopt"]
+    user_none = Settings(formulation=formulation, solver={"options": {"corrector_type": "none"}})
+    assert ipopt_options(user_none)["ipopt"].get("mu_min") == (
+        pytest.approx(1e-9) if formulation == "F3" else None)
+    # below IPOPT's own default floor, min(1e-11, tol / 2), it is not lowered further
+    tiny = Settings(formulation=formulation, initial_guess="arbitrary",
+                    solver={"tolerance": 1e-12})
+    assert ipopt_options(tiny)["ipopt"].get("mu_min") == (
+        pytest.approx(5e-13) if formulation == "F3" else None)

@@ -45,7 +45,7 @@ def ipopt_options(settings: Settings, hot_start: bool | None = None) -> dict:
         # iteration counts move by rounding), 3-10 % less time for the compliant formulations
         "min_refinement_steps": 0,
     }
-    if s.linear_solver == "mumps":
+    if s.options.get("linear_solver", s.linear_solver) == "mumps":
         ipopt.update(mumps_options(settings))
     if s.barrier_strategy == "adaptive":
         ipopt["adaptive_mu_globalization"] = barrier_globalization(settings)
@@ -53,7 +53,8 @@ def ipopt_options(settings: Settings, hot_start: bool | None = None) -> dict:
         chosen_corrector = corrector(settings, hot_start)
         if chosen_corrector != "none":
             ipopt["corrector_type"] = chosen_corrector
-        floor = barrier_floor(settings, chosen_corrector)
+        # the corrector the solve will use: solver.options may set it too
+        floor = barrier_floor(settings, str(s.options.get("corrector_type", chosen_corrector)))
         if floor is not None:
             ipopt["mu_min"] = floor
     ipopt.update(s.options)
@@ -65,9 +66,11 @@ def mumps_options(settings: Settings) -> dict:
 
     Trapezoidal collocation with compliant tendons: ``mumps_permuting_scaling`` 0, no
     maximum-weight matching before MUMPS orders the KKT matrix (IPOPT's default, 7, lets
-    MUMPS choose one). The iterates are the same for F3 and F4, and the factorizations cheaper
-    on long meshes: gait2392, F3, hot start, 200 / 400 intervals 5.8 -> 4.7 s and 15.7 -> 11.6
-    s (the time per factorization then grows nearly linearly with the mesh), the 3D walking
+    MUMPS choose one). With the package's default cost the iterations and objectives are the
+    same for F3 and F4 (the paper's cost, F3 from the arbitrary guess: 63 -> 57 iterations),
+    and the factorizations cheaper on long meshes: gait2392, F3, hot start, 200 / 400
+    intervals 5.5 -> 4.5 s and 14.7 -> 11.1 s of IPOPT (the time per factorization then grows
+    nearly linearly with the mesh), the 3D walking
     legs (57 intervals) 5-10 % faster, 50-100 intervals and 86-172 muscles within 4 %
     (bench/README.md, seventeenth session). Not for Radau (3-11 % slower at 50-200
     intervals) nor rigid tendons (gait2392 18 % slower)."""
@@ -98,15 +101,16 @@ _IPOPT_MU_MIN = 1e-11
 
 def barrier_floor(settings: Settings, chosen_corrector: str = "none") -> float | None:
     """IPOPT's ``mu_min`` for these settings: for F3 without a corrector step (auto leaves it
-    off from the arbitrary guess), a thousandth of the tolerance (1e-9 at the default 1e-6,
-    never below IPOPT's 1e-11); None (IPOPT's default) otherwise.
+    off from the arbitrary guess; ``chosen_corrector``: the one the solve uses), a thousandth
+    of the tolerance (1e-9 at the default 1e-6, never below IPOPT's own default, min(1e-11,
+    tol / 2)); None (IPOPT's default) otherwise.
 
     F3's solves used to end with iterations at a barrier parameter of 1e-10 to 1e-11, five
     orders below the tolerance, where its KKT systems are ill-conditioned and the steps
     regularized: the constraint violation bounced between 1e-6 and 1e-3 for up to ten
     iterations after the objective had settled. IPOPT's monotone strategy never goes below
     tol / 11 either. Measured (bench/README.md, seventeenth session): the paper's cost from
-    the arbitrary guess 63 -> 51 iterations (trapezoidal) and 58 -> 52 (Radau); gait2392 and
+    the arbitrary guess 57 -> 51 iterations (trapezoidal) and 58 -> 52 (Radau); gait2392 and
     gait10dof with the default cost from the arbitrary guess unchanged; objectives within
     1.6e-5 relative. With IPOPT's affine corrector the floor was two-sided: gait2392 at 400
     intervals 40 -> 34 iterations, but with the activations' lower bound at 0 (the paper's
@@ -118,7 +122,9 @@ def barrier_floor(settings: Settings, chosen_corrector: str = "none") -> float |
         return None
     if chosen_corrector != "none":
         return None
-    return max(_IPOPT_MU_MIN, settings.solver.tolerance * 1e-3)
+    tolerance = settings.solver.tolerance
+    # IPOPT's own default is min(1e-11, tol / 2): never below it
+    return max(min(_IPOPT_MU_MIN, 0.5 * tolerance), tolerance * 1e-3)
 
 
 def corrector(settings: Settings, hot_start: bool | None = None) -> str:
@@ -218,9 +224,10 @@ _NOT_RETRIED = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded", "User_R
 
 def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solution:
     """IPOPT on the prepared problem. When the corrector that ``solver.corrector`` auto chose
-    did not converge, the problem is solved again without it (a 0.4 s window of the 3D walk's
-    left leg, F3 trapezoidal, cycled at its optimum for 2000 iterations with it and converged
-    in 69 without: bench/README.md, sixteenth session); ``info['corrector_retry']`` says so,
+    did not converge, the problem is solved again as with ``solver.corrector`` none (a 0.4 s
+    window of the 3D walk's left leg, F3 trapezoidal, cycled at its optimum for 2000
+    iterations with it and converged in 69 without, 56 with F3's barrier floor:
+    bench/README.md, sixteenth and seventeenth sessions); ``info['corrector_retry']`` says so,
     and the times are those of both solves."""
     settings = prepared.nlp.settings
     so = prepared.static_optimization
@@ -303,6 +310,8 @@ def _solve_with(prepared: PreparedProblem, options: dict) -> Solution:
         solution.info["barrier_min_centering"] = float(options["ipopt"]["sigma_min"])
     if options["ipopt"].get("mu_strategy") == "adaptive":
         solution.info["corrector"] = options["ipopt"].get("corrector_type", "none")
+        if "mu_min" in options["ipopt"]:
+            solution.info["barrier_floor"] = float(options["ipopt"]["mu_min"])
     if prepared.static_optimization is not None:
         so = prepared.static_optimization
         solution.info["static_optimization_time_s"] = so.wall_time_s
