@@ -409,10 +409,17 @@ def test_nested_includes_are_read_relative_to_the_model(shared_dir, tmp_path):
     assert "'sets/knee_coordinates.xml'" in message and "reads its CoordinateSet" in message
 
 
-def test_a_cycle_of_includes_is_refused(tmp_path):
+def _model_with_joint_set_file():
+    """A one-muscle model whose JointSet is read from joints.xml beside it."""
     text = _model_xml([_muscle_xml("Thelen2003Muscle", "soleus_r")]).replace(
         "<JointSet><objects></objects></JointSet>", '<JointSet file="joints.xml"/>'
     )
+    assert 'file="joints.xml"' in text
+    return text
+
+
+def test_a_cycle_of_includes_is_refused(tmp_path):
+    text = _model_with_joint_set_file()
     (tmp_path / "joints.xml").write_text(
         '<OpenSimDocument Version="40000"><JointSet><objects>'
         '<PinJoint name="knee" file="joints.xml"/></objects></JointSet></OpenSimDocument>'
@@ -427,9 +434,7 @@ def test_a_cycle_of_includes_is_refused(tmp_path):
 
 
 def test_a_malformed_included_file_names_the_model_that_includes_it(tmp_path):
-    text = _model_xml([_muscle_xml("Thelen2003Muscle", "soleus_r")]).replace(
-        "<JointSet><objects></objects></JointSet>", '<JointSet file="joints.xml"/>'
-    )
+    text = _model_with_joint_set_file()
     (tmp_path / "joints.xml").write_text("<OpenSimDocument><JointSet>")
     with pytest.raises(OsimModelError) as info:
         read_osim_model(_write(tmp_path, text))
@@ -439,10 +444,7 @@ def test_a_malformed_included_file_names_the_model_that_includes_it(tmp_path):
 
 
 def test_set_file_without_the_set(tmp_path):
-    text = _model_xml([_muscle_xml("Thelen2003Muscle", "soleus_r")]).replace(
-        "<JointSet><objects></objects></JointSet>", '<JointSet file="joints.xml"/>'
-    )
-    assert 'file="joints.xml"' in text
+    text = _model_with_joint_set_file()
     (tmp_path / "joints.xml").write_text('<OpenSimDocument Version="40000"><BodySet/>'
                                          "</OpenSimDocument>")
     with pytest.raises(OsimModelError, match=r"JointSet file .*joints\.xml.* holds no <JointSet>"):
