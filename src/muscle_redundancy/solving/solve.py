@@ -70,10 +70,9 @@ def mumps_options(settings: Settings) -> dict:
     same for F3 and F4 (the paper's cost, F3 from the arbitrary guess: 63 -> 57 iterations),
     and the factorizations cheaper on long meshes: gait2392, F3, hot start, 200 / 400
     intervals 5.5 -> 4.5 s and 14.7 -> 11.1 s of IPOPT (the time per factorization then grows
-    nearly linearly with the mesh), the 3D walking
-    legs (57 intervals) 5-10 % faster, 50-100 intervals and 86-172 muscles within 4 %
-    (bench/README.md, seventeenth session). Not for Radau (3-11 % slower at 50-200
-    intervals) nor rigid tendons (gait2392 18 % slower)."""
+    nearly linearly with the mesh), the 3D walking legs (57 intervals) 5-10 % faster, 50-100
+    intervals and 86-172 muscles within 4 % (bench/README.md, seventeenth session). Not for
+    Radau (3-11 % slower at 50-200 intervals) nor rigid tendons (gait2392 18 % slower)."""
     formulation = Formulation(settings.formulation)
     if settings.transcription == "trapezoidal" and formulation is not Formulation.RIGID_TENDON:
         return {"mumps_permuting_scaling": 0}
