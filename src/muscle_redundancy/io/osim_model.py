@@ -376,11 +376,10 @@ def _inline_includes(
 
 
 def _force_set_objects(
-    root: ET.Element, path: Path, sources: dict[int, Path]
+    model: ET.Element | None, path: Path, sources: dict[int, Path]
 ) -> tuple[list[ET.Element], Path]:
     """The ForceSet's objects and the file that holds them: the model file, or the file its
     ``<ForceSet file="forces.xml"/>`` names (``sources``: see :func:`_inline_includes`)."""
-    model = _model_element(root)
     force_set = model.find("ForceSet") if model is not None else None
     if force_set is None:
         return [], path
@@ -516,8 +515,8 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
         version = int(version_text) if version_text is not None else None
     except ValueError:
         version = None
-    model_elem = root.find("Model") if root.tag != "Model" else root
-    model_name = (model_elem.get("name") if model_elem is not None else None) or path.stem
+    model = _model_element(root)
+    model_name = (model.get("name") if model is not None else None) or path.stem
 
     muscles: list[Muscle] = []
     types: dict[str, str] = {}
@@ -528,9 +527,8 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
     others: dict[str, str] = {}
     unknown: dict[str, list[str]] = {}
     defaulted: dict[str, tuple[str, ...]] = {}
-    model = _model_element(root)
     sources = _inline_includes(model, path, path) if model is not None else {}
-    forces, forces_file = _force_set_objects(root, path, sources)
+    forces, forces_file = _force_set_objects(model, path, sources)
     document = "model file" if forces_file == path else "ForceSet file"
     for elem in forces:
         name = elem.get("name") or "<unnamed>"

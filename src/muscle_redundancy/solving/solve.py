@@ -230,7 +230,8 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     and the times are those of both solves."""
     settings = prepared.nlp.settings
     so = prepared.static_optimization
-    options = ipopt_options(settings, hot_start=so is not None and so.converged)
+    hot_start = so is not None and so.converged
+    options = ipopt_options(settings, hot_start=hot_start)
     solution = _solve_with(prepared, options)
     auto_chose = (
         settings.solver.corrector == "auto"
@@ -243,7 +244,7 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         without = settings.model_copy(
             update={"solver": settings.solver.model_copy(update={"corrector": "none"})}
         )
-        options = ipopt_options(without, hot_start=so is not None and so.converged)
+        options = ipopt_options(without, hot_start=hot_start)
         solution = _solve_with(prepared, options)
         solution.wall_time_s += first.wall_time_s
         solution.cpu_time_s += first.cpu_time_s
