@@ -177,22 +177,53 @@ def test_the_cache_key_follows_nested_and_single_quoted_includes(tmp_path):
     assert key() != first
 
 
-def test_an_opensim3_model_with_includes_gets_a_hint_when_opensim_fails(tmp_path):
-    """OpenSim 4.6 does not load an OpenSim 3 model whose sets sit in files of their own; the
-    failure of the muscle analysis then says why and what to do (no OpenSim needed here)."""
-    from muscle_redundancy.io.muscle_analysis import _opensim3_includes_hint
+def test_an_opensim3_model_with_includes_is_handed_to_opensim_inlined(tmp_path):
+    """OpenSim 4.6 drops the objects an OpenSim 3 model reads from files of its own; the muscle
+    analysis hands OpenSim a copy in its scratch folder with them inlined (nested ones too),
+    leaving the user's files as they are. OpenSim 4 models and models without includes are
+    handed over as they are (no OpenSim needed here)."""
+    import xml.etree.ElementTree as ET
 
-    (tmp_path / "forces.xml").write_text("<ForceSet><objects/></ForceSet>")
+    from muscle_redundancy.io.muscle_analysis import _inlined_note, _model_for_opensim
+
+    (tmp_path / "forces.xml").write_text(
+        '<OpenSimDocument Version="30000"><ForceSet name="forces"><objects>'
+        '<Thelen2003Muscle name="soleus_r"><max_isometric_force>3000</max_isometric_force>'
+        "</Thelen2003Muscle></objects></ForceSet></OpenSimDocument>"
+    )
+    (tmp_path / "bodies.xml").write_text(
+        '<BodySet><objects><Body name="tibia_r"><Joint><PinJoint name="knee_r">'
+        '<CoordinateSet file="knee.xml"/></PinJoint></Joint></Body></objects></BodySet>'
+    )
+    (tmp_path / "knee.xml").write_text(
+        '<CoordinateSet><objects><Coordinate name="knee_angle_r"/></objects></CoordinateSet>'
+    )
     old = tmp_path / "old.osim"
-    old.write_text('<OpenSimDocument Version="30000"><Model><ForceSet file="forces.xml"/>'
-                   "</Model></OpenSimDocument>")
-    hint = _opensim3_includes_hint(old)
-    assert "OpenSim 3's format (Version 30000)" in hint and "forces.xml" in hint
-    assert "muscle_analysis" in hint
+    old.write_text('<OpenSimDocument Version="30000"><Model name="m"><BodySet file="bodies.xml"/>'
+                   '<ForceSet file="forces.xml"/></Model></OpenSimDocument>')
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+
+    copy = _model_for_opensim(old, scratch)
+    assert copy == scratch / "old.osim"
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
+    model = ET.parse(copy).getroot().find("Model")
+    assert ET.parse(copy).getroot().get("Version") == "30000"
+    assert not [e.tag for e in model.iter() if e.get("file")]  # nothing left to include
+    muscle = model.find("ForceSet/objects/Thelen2003Muscle")
+    assert muscle.get("name") == "soleus_r" and muscle.findtext("max_isometric_force") == "3000"
+    coordinate = model.find("BodySet/objects/Body/Joint/PinJoint/CoordinateSet/objects/Coordinate")
+    assert coordinate.get("name") == "knee_angle_r"
+    note = _inlined_note(old, copy)
+    assert "copy of this OpenSim 3 model" in note and "bodies.xml" in note and "knee.xml" in note
+    assert _inlined_note(old, old) == ""
+
     new = tmp_path / "new.osim"
     new.write_text(old.read_text().replace("30000", "40000"))
-    assert _opensim3_includes_hint(new) == ""
+    assert _model_for_opensim(new, scratch) == new
     inline = tmp_path / "inline.osim"
     inline.write_text('<OpenSimDocument Version="30000"><Model><ForceSet><objects/></ForceSet>'
                       "</Model></OpenSimDocument>")
-    assert _opensim3_includes_hint(inline) == ""
+    assert _model_for_opensim(inline, scratch) == inline
+    assert sorted(p.name for p in scratch.iterdir()) == ["old.osim"]

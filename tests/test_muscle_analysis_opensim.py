@@ -197,6 +197,31 @@ def test_gait2392_matches_precomputed_muscle_analysis(osim_python, data, cache):
         assert compare(geom, labels, table, c) < 1e-6, c  # measured <= 7e-8 m
 
 
+def test_opensim3_model_with_sets_in_files_of_their_own(osim_python, data, tmp_path):
+    """gait2392 (OpenSim 3's format) with its BodySet and ForceSet in files of their own, which
+    OpenSim 4.6 cannot load as they are: the analysis hands OpenSim the model inlined and gets
+    the geometry of the original model, also when a worker was prestarted on the user's model
+    (it fails to load that and is replaced); the user's files are left as they were."""
+    from test_osim_model import _split_off
+
+    folder = data / "gait2392_walking"
+    split = _split_off(folder / "subject1.osim", tmp_path, ["BodySet", "ForceSet"])
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    coords = ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+    muscles = ["semimem_r", "rect_fem_r", "med_gas_r", "soleus_r"]
+    args = (folder / "Walking_IK.mot", coords, muscles)
+    options = dict(time_window_s=(0.5, 0.7), use_cache=False, processes=1)
+    original = compute_muscle_geometry(folder / "subject1.osim", *args, **options)
+    prestarted = ma.PrestartedWorker(split)
+    pending = start_muscle_analysis(split, *args, prestarted=prestarted, **options)
+    assert not prestarted.waiting
+    inlined = pending.result()
+    assert original.lengths_m.shape == (13, 4)
+    np.testing.assert_array_equal(inlined.lengths_m, original.lengths_m)
+    np.testing.assert_array_equal(inlined.moment_arms_m, original.moment_arms_m)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
 RAJ_MUSCLES = ["recfem_r", "vasint_r", "vaslat_r", "vasmed_r", "bflh_r", "gasmed_r"]
 RAJ_COORDS = ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
 

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from muscle_redundancy.io.opensim_worker import WORKER_INPUT_ERROR_STATUS
+from muscle_redundancy.io.osim_model import opensim3_model_inlined
 from muscle_redundancy.io.temporary_files import create_temporary_file
 from muscle_redundancy.parallelism import available_cpus, in_daemonic_process
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
@@ -123,27 +124,27 @@ def included_files(model: Path) -> dict[str, Path]:
     return found
 
 
-_DOCUMENT_VERSION = re.compile(rb"<OpenSimDocument[^>]*\bVersion\s*=\s*[\"'](\d+)")
+def _model_for_opensim(model: Path, folder: Path) -> Path:
+    """The model file to hand OpenSim: ``model`` itself, or for an OpenSim 3 model that reads
+    objects from files of its own, a copy of it in ``folder`` with those objects inlined
+    (OpenSim 4's update of such a model drops them; see ``osim_model.opensim3_model_inlined``).
+    The user's files are left as they are."""
+    inlined = opensim3_model_inlined(model)
+    if inlined is None:
+        return model
+    copy = folder / model.name
+    copy.write_bytes(inlined)
+    return copy
 
 
-def _opensim3_includes_hint(model: Path) -> str:
-    """Why OpenSim may have failed on an OpenSim 3 model that reads objects from other files,
-    and what to do; empty for other models."""
-    try:
-        with open(model, "rb") as f:
-            version = _DOCUMENT_VERSION.search(f.read(4096))
-        included = included_files(model)
-    except OSError:
+def _inlined_note(model: Path, opensim_model: Path | None) -> str:
+    """What OpenSim read instead of ``model``, for a failure's message; empty if the model."""
+    if opensim_model is None or opensim_model == model:
         return ""
-    number = int(version.group(1)) if version is not None else None
-    if number is None or number >= 40000 or not included:
-        return ""
+    names = ", ".join(included_files(model))
     return (
-        f"\nThe model is in OpenSim 3's format (Version {number}) and reads objects "
-        f"from other files ({', '.join(included)}): OpenSim 4's update of such a model does not "
-        "carry them over (a gait2392 model whose BodySet, ForceSet or a joint's CoordinateSet "
-        "is in a file of its own fails to load in OpenSim 4.6). Put those objects back into "
-        "the model file, or give a precomputed muscle analysis (muscle_analysis = \"folder\")."
+        f"\n(OpenSim read a copy of this OpenSim 3 model with the objects it reads from other "
+        f"files ({names}) inlined, since OpenSim 4 drops those of an OpenSim 3 model.)"
     )
 
 
@@ -341,9 +342,14 @@ def _stop(running: list[tuple[subprocess.Popen, Path]]) -> None:
 
 
 def _finish_workers(
-    running: list[tuple[subprocess.Popen, Path]], output: Path, model: Path, motion: Path
+    running: list[tuple[subprocess.Popen, Path]],
+    output: Path,
+    model: Path,
+    motion: Path,
+    opensim_model: Path | None = None,
 ) -> None:
-    """Wait for the workers, raise with their stderr if one failed, join the chunks."""
+    """Wait for the workers, raise with their stderr if one failed, join the chunks
+    (``opensim_model``: the file OpenSim read, when not ``model``: see ``_model_for_opensim``)."""
     python = opensim_python()
     finished = [(proc, *proc.communicate()) for proc, _ in running]
     for proc, stdout, stderr in finished:
@@ -365,7 +371,7 @@ def _finish_workers(
         raise MuscleAnalysisError(
             f"muscle analysis of {motion} with model {model} failed "
             f"(worker exit status {proc.returncode}):\n{stderr or stdout.strip()}"
-            f"{_opensim3_includes_hint(model)}",
+            f"{_inlined_note(model, opensim_model)}",
             input_error=(proc.returncode == WORKER_INPUT_ERROR_STATUS
                          and stderr.startswith("muscle analysis failed:")),
         )
@@ -497,11 +503,12 @@ def start_muscle_analysis(
         tmp = Path(tempfile.mkdtemp(prefix="mrs-muscle-analysis-"))
         output = tmp / "result.npz"
         try:
+            opensim_model = _model_for_opensim(model, tmp)
             command = _worker_command(
-                model, motion, fbp, coords, mus, window, stride, motion_in_degrees
+                opensim_model, motion, fbp, coords, mus, window, stride, motion_in_degrees
             )
             running = _start_workers(
-                command, output, int(processes), prestarted, (model, fbp)
+                command, output, int(processes), prestarted, (opensim_model, fbp)
             )
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -513,6 +520,7 @@ def start_muscle_analysis(
             cache_file=cached,
             model=model,
             motion=motion,
+            opensim_model=opensim_model,
         )
     finally:
         if prestarted is not None:
@@ -546,12 +554,13 @@ class PendingMuscleAnalysis:
         cache_file: Path | None = None,
         model: Path | None = None,
         motion: Path | None = None,
+        opensim_model: Path | None = None,
     ) -> None:
         self._geometry = geometry
         self._error: BaseException | None = None
         self._running = running or []
         self._output, self._folder, self._cache_file = output, folder, cache_file
-        self._model, self._motion = model, motion
+        self._model, self._motion, self._opensim_model = model, motion, opensim_model
         # a pending analysis dropped without result() or cancel(): stop and clean up
         self._finalizer = weakref.finalize(self, _abandon, self._running, folder)
 
@@ -566,7 +575,9 @@ class PendingMuscleAnalysis:
         if self._error is not None:
             raise self._error
         try:
-            _finish_workers(self._running, self._output, self._model, self._motion)
+            _finish_workers(
+                self._running, self._output, self._model, self._motion, self._opensim_model
+            )
             geometry = _geometry_from_npz(self._output)
             if self._cache_file is not None:
                 _store(self._output, self._cache_file)

@@ -20,7 +20,8 @@ folder, as OpenSim reads it; so is any other object kept that way (a JointSet, B
 ConstraintSet, an OpenSim 3 joint's CoordinateSet, ...), nested includes too, every path
 relative to the model's folder. OpenSim 4.6 itself loads an OpenSim 4 model's sets kept that
 way, but not an OpenSim 3 model's (its update to the 4.0 format drops them; checked on
-gait2392): such a model needs a precomputed muscle analysis.
+gait2392): :func:`opensim3_model_inlined` gives such a model as one document, which the muscle
+analysis hands to OpenSim instead.
 
 Coordinate motion types
 -----------------------
@@ -373,6 +374,33 @@ def _inline_includes(
         sources[id(found)] = source
         sources.update(_inline_includes(found, model_path, source, found_chain))
     return sources
+
+
+#: the first version number of OpenSim 4's model format
+OPENSIM4_VERSION = 40000
+
+
+def opensim3_model_inlined(path: str | os.PathLike) -> bytes | None:
+    """The model file ``path`` as one XML document, every object it reads from a file of its
+    own (``<BodySet file="BodySet.xml"/>``, nested ones too) put in its place, when the model is
+    in OpenSim 3's format (``Version`` below 40000) and reads any; None otherwise.
+
+    OpenSim 4.6 updates an OpenSim 3 model to its own format as it loads it, and that update
+    drops the objects kept in files of their own (gait2392 with its BodySet, ForceSet or a
+    joint's CoordinateSet in a file fails to load), but it loads the same model inlined. An
+    OpenSim 4 model's includes OpenSim reads itself. Raises :class:`OsimModelError` as
+    :func:`read_osim_model` does for a missing or malformed included file.
+    """
+    path = Path(path)
+    root = _parse(path)
+    try:
+        version = int(root.get("Version") or OPENSIM4_VERSION)
+    except ValueError:
+        return None
+    model = _model_element(root)
+    if version >= OPENSIM4_VERSION or model is None or not _inline_includes(model, path, path):
+        return None
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
 def _force_set_objects(
