@@ -718,6 +718,24 @@ def test_apply_overrides_exact_and_fnmatch():
         apply_overrides(muscles, {"glut*": {"tendon_stiffness": 20}})
 
 
+def test_an_optimal_fiber_length_override_keeps_vmmax_in_optimal_lengths_per_second():
+    """vMmax is OpenSim's max_contraction_velocity (optimal lengths per second) x lM0: a new lM0
+    scales it, unless the override gives vMmax too (as it stood, a doubled lM0 halved the
+    normalized maximum velocity silently)."""
+    muscle = Muscle("soleus_r", 3000.0, 0.05, 0.25, max_contraction_velocity_m_per_s=0.6)
+    (longer,) = apply_overrides([muscle], {"soleus_r": {"optimal_fiber_length": 0.10}})
+    assert longer.optimal_fiber_length_m == 0.10
+    assert longer.max_contraction_velocity_m_per_s == pytest.approx(1.2, rel=1e-15)
+    changes = {"optimal_fiber_length": 0.10, "max_contraction_velocity_m_per_s": 0.7}
+    (both,) = apply_overrides([muscle], {"soleus_r": changes})
+    assert both.max_contraction_velocity_m_per_s == 0.7
+    assert muscle.with_changes(tendon_stiffness=20).max_contraction_velocity_m_per_s == 0.6
+    with pytest.raises(TrialInputError) as info:
+        apply_overrides([muscle], {"soleus_r": {"optimal_fiber_length": -1}})
+    assert "optimal_fiber_length_m must be a positive" in str(info.value)
+    assert "max_contraction_velocity" not in str(info.value)  # only what the user gave
+
+
 def test_no_warning_leak_for_clean_window(tmp_path, g2392):
     cfg = config(tmp_path, g2392)
     with warnings.catch_warnings():

@@ -68,5 +68,19 @@ class Muscle:
         return self.optimal_fiber_length_m * math.sin(self.pennation_angle_at_optimal_rad)
 
     def with_changes(self, **changes) -> Muscle:
-        """A copy with some parameters changed (e.g. ``tendon_stiffness=20``)."""
+        """A copy with some parameters changed (e.g. ``tendon_stiffness=20``). A new
+        ``optimal_fiber_length_m`` without a new ``max_contraction_velocity_m_per_s`` keeps
+        vMmax in optimal fiber lengths per second (OpenSim's ``max_contraction_velocity``), so
+        vMmax scales with lM0."""
+        if (
+            "optimal_fiber_length_m" in changes
+            and "max_contraction_velocity_m_per_s" not in changes
+            and isinstance(changes["optimal_fiber_length_m"], numbers.Real)
+            and math.isfinite(changes["optimal_fiber_length_m"])
+            and changes["optimal_fiber_length_m"] > 0  # else __post_init__ names the value
+        ):
+            per_optimal_length = self.max_contraction_velocity_m_per_s / self.optimal_fiber_length_m
+            changes["max_contraction_velocity_m_per_s"] = (
+                per_optimal_length * changes["optimal_fiber_length_m"]
+            )
         return replace(self, **changes)
