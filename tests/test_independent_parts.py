@@ -29,6 +29,24 @@ def test_parts_are_the_legs(trials):
     np.testing.assert_array_equal(parts[1].moments_Nm, np.asarray(two.moments_Nm)[:, 3:])
 
 
+def test_a_small_arm_across_the_parts_joins_them(trials):
+    """A muscle with any arm about the other leg's coordinates links the legs: split, that arm
+    would be dropped from the other leg's moment equation (a 9e-5 m arm at 1000 N is 0.09 N m,
+    of the order of the reserves)."""
+    from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
+    from muscle_redundancy.problem.trial import Trial
+
+    _, two = trials
+    g = two.geometry
+    arms = np.array(g.moment_arms_m)
+    muscle = two.muscle_names.index(next(n for n in two.muscle_names if n.endswith("_r")))
+    arms[:, muscle, two.coordinate_names.index("hip_flexion_l")] = 9e-5
+    geometry = MuscleGeometry(g.time_s, g.muscle_names, g.coordinate_names, g.lengths_m, arms)
+    linked = Trial(two.muscles, geometry, two.moments_Nm, two.window_s, two.name, two.metadata)
+    assert linked.independent_parts() == [linked]
+    assert len(linked.independent_parts(threshold_m=1e-4)) == 2  # what an explicit one ignores
+
+
 @pytest.mark.parametrize("workers", [1, 2, "auto"])
 def test_split_solution_equals_the_whole(trials, workers):
     _, two = trials

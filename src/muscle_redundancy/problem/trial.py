@@ -146,13 +146,16 @@ class Trial:
             self.metadata,
         )
 
-    def independent_parts(self, threshold_m: float = 1e-4) -> list[Trial]:
+    def independent_parts(self, threshold_m: float = 0.0) -> list[Trial]:
         """The trial split into parts that share no muscle and no coordinate.
 
         Muscles and coordinates are linked where the moment arm exceeds ``threshold_m`` at some
-        sample; each connected group is an independent optimal control problem (the cost is a
-        sum over muscles and coordinates, and each constraint involves one group), e.g. the
-        left and right legs. Returns ``[self]`` when everything is connected, or when some
+        sample (default: any arm that is not zero, so that the parts' problems together are
+        exactly the whole one: the part of a muscle keeps only its arms about its own part's
+        coordinates); each connected group is an independent optimal control problem (the cost
+        is a sum over muscles and coordinates, and each constraint involves one group), e.g.
+        the left and right legs, whose muscles OpenSim gives arms of exactly zero about the
+        other leg's coordinates. Returns ``[self]`` when everything is connected, or when some
         muscle spans no coordinate or some coordinate no muscle (nothing to gain there).
         """
         arms = np.abs(self.geometry.moment_arms_m).max(axis=0) > threshold_m  # (M, K)
