@@ -154,10 +154,11 @@ class ActiveForceLength:
 class PassiveForceLength:
     """Passive fiber force-length curve (supplement eq. S3, Thelen 2003 form with an offset):
 
-    fpas(l~M) = (exp(kpe (l~M - 1)/e0) - p0) / (q - p0)
+    fpas(l~M) = (exp(kpe (l~M - 1)/e0) - p0) / (q - d),   q = exp(kpe)
 
-    Paper: p0 = 1, q = exp(kpe) (zero at l~M = 1, slightly negative below, 1 at 1.6).
-    OpenSim: p0 = exp(kpe (0.2 - 1)/e0), q = exp(kpe) (zero at 0.2, 1 at 1.6).
+    Paper: p0 = d = 1 (zero at l~M = 1, slightly negative below, 1 at 1.6).
+    OpenSim: ``zero_at`` 0.2, p0 = d = exp(kpe (0.2 - 1)/e0) (zero at 0.2, 1 at 1.6).
+    Another ``offset`` p0 keeps d = 1 (the authors' MRS v2 form; then fpas(1.6) is not 1).
     """
 
     kpe: float = 4.0

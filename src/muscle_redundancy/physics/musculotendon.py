@@ -195,7 +195,8 @@ def fiber_length_implicit(curves, params, activation, l_m_norm, fiber_velocity_c
     which has the same roots (ft is strictly increasing) but no exponential of the state:
     far from the solution (e.g. the arbitrary guess l~M = 1 on a short tendon) ft(l~T) reaches
     thousands and the force form is badly conditioned. The fiber force is at least
-    min(fpas) cos(alpha) > -c3 for a >= 0, so the logarithm stays defined. The returned
+    min(fpas) cos(alpha) > shift(kT) - c3 for a >= 0 (shift <= 0.04), so the logarithm stays
+    defined. The returned
     state's tendon force is the fiber force along the tendon, bounded too; it equals
     ft(l~T) wherever the residual vanishes. Returns (residual, state).
     """

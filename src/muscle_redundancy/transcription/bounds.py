@@ -157,10 +157,10 @@ def state_bounds(
         lower.append(
             np.clip(np.maximum(fl_low, fiber_length_for_tendon_force(ft_high)), fl_low, fl_high)
         )
-        shortest_slack = fiber_length_for_tendon_force(ft_low)
+        longest_fiber = fiber_length_for_tendon_force(ft_low)
         upper.append(
             np.clip(
-                np.where(shortest_slack > 0, np.minimum(fl_high, shortest_slack), fl_high),
+                np.where(longest_fiber > 0, np.minimum(fl_high, longest_fiber), fl_high),
                 fl_low,
                 fl_high,
             )
