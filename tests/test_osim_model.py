@@ -177,6 +177,30 @@ def test_types_strains_and_disabled(tmp_path):
     assert dgf.max_contraction_velocity_m_per_s == pytest.approx(1.0)
 
 
+def test_path_actuators_are_other_forces_not_muscles(tmp_path):
+    """A McKibben actuator (an exoskeleton's) or a PathActuator is no Muscle to OpenSim, whose
+    muscle analysis never reports it: skipped as another force without a warning, also when it
+    carries muscle-like properties (was: refused for a missing max_isometric_force, or read as
+    a muscle that was then dropped from the automatic selection without a note)."""
+    forces = [
+        _muscle_xml("Thelen2003Muscle", "soleus_r"),
+        '<McKibbenActuator name="exo_ankle"><optimal_force>1000</optimal_force>'
+        "<thread_stiffness>0</thread_stiffness><number_of_turns>1.5</number_of_turns>"
+        "</McKibbenActuator>",
+        _muscle_xml("McKibbenActuator", "looks_like_a_muscle"),
+        '<PathActuator name="cable"><optimal_force>100</optimal_force></PathActuator>',
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model = read_osim_model(_write(tmp_path, _model_xml(forces)))
+    assert model.muscle_names == ("soleus_r",)
+    assert model.other_forces == {
+        "exo_ankle": "McKibbenActuator",
+        "looks_like_a_muscle": "McKibbenActuator",
+        "cable": "PathActuator",
+    }
+
+
 def test_unknown_force_warns(tmp_path):
     forces = [_muscle_xml("Thelen2003Muscle", "m"), '<WeirdForce name="w"><a>1</a></WeirdForce>']
     path = _write(tmp_path, _model_xml(forces), "weird.osim")

@@ -61,10 +61,13 @@ KNOWN_MUSCLE_TYPES = (
     "RigidTendonMuscle",
     "Schutte1993Muscle_Deprecated",
     "Delp1990Muscle_Deprecated",
-    "McKibbenActuator",
 )
 # Forces that are known not to be muscles: skipped without a warning (listed in other_forces).
+# Path actuators (a McKibben pneumatic actuator of an exoskeleton, say) are not Muscles to
+# OpenSim either: its muscle analysis does not report them, whatever properties they hold.
 KNOWN_NON_MUSCLE_TYPES = (
+    "PathActuator",
+    "McKibbenActuator",
     "CoordinateActuator",
     "ActivationCoordinateActuator",
     "PointActuator",
