@@ -481,3 +481,27 @@ def test_barrier_floor_follows_the_formulation_the_corrector_and_the_tolerance(f
                     solver={"tolerance": 1e-12})
     assert ipopt_options(tiny)["ipopt"].get("mu_min") == (
         pytest.approx(5e-13) if formulation == "F3" else None)
+
+
+@pytest.mark.parametrize(
+    "call",
+    ["solve", "prepare", "solve_static_optimization", "static_optimization_solution"],
+)
+def test_solving_with_the_wrong_argument_types_says_what_to_pass(call):
+    """A settings dict or a formulation name, or a configuration path for the trial: a
+    TypeError that says what to pass (was: AttributeError 'str' object has no attribute
+    'split_independent_parts')."""
+    from muscle_redundancy.examples.synthetic import make_example
+    from muscle_redundancy.solving import solve as solve_module
+    from muscle_redundancy.solving import static_optimization
+
+    function = getattr(solve_module, call, None) or getattr(static_optimization, call)
+    trial = make_example().trial
+    with pytest.raises(TypeError, match=rf"{call}\(\) takes a muscle_redundancy.*Settings"
+                                        r".*got str 'F3'.*Settings\(formulation='F3'\)"):
+        function(trial, "F3")
+    with pytest.raises(TypeError, match=r"got dict \{'formulation': 'F4'\}.*Settings\(\*\*"):
+        function(trial, {"formulation": "F4"})
+    with pytest.raises(TypeError, match=rf"{call}\(\) takes a Trial.*got str 'walking.toml'"
+                                        r".*solve_config"):
+        function("walking.toml", Settings())

@@ -23,6 +23,7 @@ from ..problem.trial import Trial
 from ..transcription.derivatives import derivative_options
 from ..transcription.nlp import MuscleRedundancyNLP, build_nlp
 from .allocator import reuse_freed_memory
+from .arguments import checked_arguments
 from .initial_guess import arbitrary_guess, static_optimization_guess
 from .solution import Solution
 
@@ -170,8 +171,9 @@ class PreparedProblem:
 
 
 def prepare(trial: Trial, settings: Settings | None = None) -> PreparedProblem:
+    trial, settings = checked_arguments("prepare", trial, settings)
     # a copy: the caller may change its Settings for the next case before solving this one
-    settings = settings.model_copy(deep=True) if settings is not None else Settings()
+    settings = settings.model_copy(deep=True)
     started = _time.perf_counter()
     nlp = build_nlp(trial, settings)
     so = None
@@ -204,7 +206,7 @@ def solve(
     Raises ``SolverDidNotConverge`` (with the solution attached) when IPOPT fails, unless
     ``raise_on_failure`` is False; then check ``solution.converged``.
     """
-    settings = settings or Settings()
+    trial, settings = checked_arguments("solve", trial, settings)
     if settings.split_independent_parts:
         parts = trial.independent_parts()
         if len(parts) > 1:

@@ -26,6 +26,7 @@ from ..problem.settings import Settings
 from ..problem.trial import Trial, TrialInputs
 from ..transcription.nlp import curves_for, muscle_parameters_for
 from .allocator import reuse_freed_memory
+from .arguments import checked_arguments
 from .solution import Solution
 
 
@@ -69,7 +70,7 @@ def solve_static_optimization(
     ``settings.tendon_force_bounds.lower``; the reserve scale and weight and the curves come
     from ``settings``.
     """
-    settings = settings or Settings()
+    trial, settings = checked_arguments("solve_static_optimization", trial, settings)
     curves = curves_for(settings)
     params = muscle_parameters_for(trial, settings, curves)
     if inputs is None:
@@ -275,7 +276,7 @@ def static_optimization_solution(trial: Trial, settings: Settings | None = None)
     """
     import pandas as pd
 
-    settings = settings or Settings()
+    trial, settings = checked_arguments("static_optimization_solution", trial, settings)
     start, end = trial.cycle_s
     time = trial.time_s[(trial.time_s >= start - 1e-9) & (trial.time_s <= end + 1e-9)]
     started = _time.perf_counter()
