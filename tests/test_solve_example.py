@@ -121,6 +121,20 @@ def test_advice_after_a_failed_solve_fits_its_status_and_settings():
         SimpleNamespace(status="Infeasible_Problem_Detected", settings=used)
     )
     assert "reserve_scale_Nm 150.0" in infeasible and "loosen the bounds" in infeasible
+    # muscles at full activation with a slack tendon on a short fiber (gait2392_ultrasound's
+    # gastrocnemii, paper curves): the advice names them and the curve, not the reserves
+    held = {"med_gas_r": 1.0, "lat_gas_r": 0.999, "semimem_r": 0.8}
+    infeasible = non_convergence_advice(SimpleNamespace(
+        status="Infeasible_Problem_Detected", settings=used,
+        info={"passive_force_cancelling_muscles": held}))
+    assert "lat_gas_r, med_gas_r reach full activation" in infeasible
+    assert "semimem_r" not in infeasible and "'paper' passive" in infeasible
+    assert "curve_set = 'opensim'" in infeasible and "raise the reserves" not in infeasible
+    below = {"semimem_r": 0.8}
+    infeasible = non_convergence_advice(SimpleNamespace(
+        status="Infeasible_Problem_Detected", settings=used,
+        info={"passive_force_cancelling_muscles": below}))
+    assert "raise the reserves" in infeasible
     other = non_convergence_advice(SimpleNamespace(status="Diverging_Iterates", settings=used))
     assert "F3" not in other and "static-optimization" not in other and "finer mesh" in other
     f4 = {**used, "formulation": "F4", "initial_guess": "arbitrary"}

@@ -12,6 +12,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+#: an activation this high in a muscle that only cancels a negative passive force (the
+#: workflow's ``info['passive_force_cancelling_muscles']``) is the upper bound: see
+#: ``non_convergence_advice``
+SATURATED_ACTIVATION = 0.95
+
 
 def non_convergence_advice(solution: Solution) -> str:
     """What to try after a solve that did not converge, from its IPOPT status and the
@@ -47,6 +52,25 @@ def non_convergence_advice(solution: Solution) -> str:
             "settings.solver.max_iterations): raise it"
         )
     if status in ("Infeasible_Problem_Detected", "Restoration_Failed"):
+        held = sorted(
+            muscle
+            for muscle, activation in (
+                (getattr(solution, "info", None) or {}).get("passive_force_cancelling_muscles")
+                or {}
+            ).items()
+            if activation >= SATURATED_ACTIVATION
+        )
+        if held:  # reserves cannot help these: no activation holds such a fiber
+            return (
+                f"In the last iterate {', '.join(held)} reach full activation with a slack "
+                "tendon on a short fiber, where the "
+                f"{settings.get('curve_set')!r} passive force-length curve is negative: even "
+                "full activation cannot hold such a fiber, and more reserve does not change "
+                "that. settings.curve_set = 'opensim' (a passive force never negative) or "
+                "settings.ignore_passive_fiber_force = true removes that force; otherwise check "
+                "those muscles' tendon slack and optimal fiber lengths in the model (their "
+                "fibers are that short because the tendon takes up the path)"
+            )
         return (
             "IPOPT could not reach a point meeting all constraints: the reserves "
             "(reserve_scale_Nm "
