@@ -455,6 +455,20 @@ def test_the_command_shows_warnings_as_notes_but_not_the_libraries_deprecations(
     assert "deprecated" not in row["note"] and "soon to go" not in row["note"]
 
 
+def test_a_batch_trial_that_did_not_converge_gets_the_advice(tmp_path, g2392):
+    """The batch summary's error of a trial that did not converge says what to try, as `mrs
+    solve` does (was: the IPOPT status alone)."""
+    from muscle_redundancy.batch import run_trial
+
+    config = TrialConfig.load(small_toml(tmp_path, g2392, settings={"solver.max_iterations": 2}))
+    row = run_trial(
+        {"name": "t", "output": str(tmp_path / "batch" / "t"), "config": config.model_dump()}
+    )
+    assert row["status"] == "not converged", row
+    assert row["error"].startswith("IPOPT: Maximum_Iterations_Exceeded after 2 iterations. ")
+    assert "settings.solver.max_iterations" in row["error"]
+
+
 def test_overwrite_never_deletes_the_trials_own_inputs(tmp_path, g2392, monkeypatch):
     """`--output` pointed at the data folder with --overwrite: refused before solving, by the
     command and by a batch trial, and every input file is still there."""

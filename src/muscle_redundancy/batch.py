@@ -661,6 +661,7 @@ def _row(name: str, status: str, output=None, **values) -> dict:
 def run_trial(payload: dict) -> dict:
     """Solve one trial on a worker: build it from the JSON configuration, solve, write the
     results folder atomically; returns a small JSON-ready dict (never raises for a bad trial)."""
+    from .solving.solution import non_convergence_advice
     from .workflow import check_output_folder, solve_config
 
     started = time.perf_counter()
@@ -752,7 +753,8 @@ def run_trial(payload: dict) -> dict:
             note="; ".join(notes)[:4000] or None,
             error=None
             if solution.converged
-            else f"IPOPT: {solution.status} after {solution.iterations} iterations",
+            else f"IPOPT: {solution.status} after {solution.iterations} iterations. "
+            f"{non_convergence_advice(solution)}",
         )
     except TrialInputError as error:
         return _row(
