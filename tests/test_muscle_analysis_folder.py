@@ -177,6 +177,24 @@ def test_the_cache_key_follows_nested_and_single_quoted_includes(tmp_path):
     assert key() != first
 
 
+def test_the_cache_key_of_an_older_model_with_includes_changed_with_its_inlining(
+    tmp_path, monkeypatch
+):
+    """An OpenSim 3 model with includes reaches OpenSim inlined now; a result cached when
+    OpenSim got it with its includes dropped (and still loaded it) is not reused."""
+    from muscle_redundancy.io import muscle_analysis as ma
+
+    (tmp_path / "constraints.xml").write_text("<ConstraintSet><objects/></ConstraintSet>")
+    model = tmp_path / "old.osim"
+    model.write_text('<OpenSimDocument Version="30000"><Model><ConstraintSet '
+                     'file="constraints.xml"/></Model></OpenSimDocument>')
+    motion = tmp_path / "motion.mot"
+    motion.write_text("m\nendheader\ntime\tq\n0\t0\n")
+    inlined = ma._cache_key(model, motion, None, ["q"], None, None, 1)
+    monkeypatch.setattr(ma, "document_version", lambda path: 40000)  # as if read as it is
+    assert ma._cache_key(model, motion, None, ["q"], None, None, 1) != inlined
+
+
 def test_an_opensim3_model_with_includes_is_handed_to_opensim_inlined(tmp_path):
     """OpenSim 4.6 drops the objects an OpenSim 3 model reads from files of its own; the muscle
     analysis hands OpenSim a copy in its scratch folder with them inlined (nested ones too),
@@ -184,7 +202,11 @@ def test_an_opensim3_model_with_includes_is_handed_to_opensim_inlined(tmp_path):
     handed over as they are (no OpenSim needed here)."""
     import xml.etree.ElementTree as ET
 
-    from muscle_redundancy.io.muscle_analysis import _inlined_note, _model_for_opensim
+    from muscle_redundancy.io.muscle_analysis import (
+        MuscleAnalysisError,
+        _inlined_note,
+        _model_for_opensim,
+    )
 
     (tmp_path / "forces.xml").write_text(
         '<OpenSimDocument Version="30000"><ForceSet name="forces"><objects>'
@@ -192,12 +214,13 @@ def test_an_opensim3_model_with_includes_is_handed_to_opensim_inlined(tmp_path):
         "</Thelen2003Muscle></objects></ForceSet></OpenSimDocument>"
     )
     (tmp_path / "bodies.xml").write_text(
-        '<BodySet><objects><Body name="tibia_r"><Joint><PinJoint name="knee_r">'
-        '<CoordinateSet file="knee.xml"/></PinJoint></Joint></Body></objects></BodySet>'
+        '<OpenSimDocument Version="30000"><BodySet><objects><Body name="tibia_r"><Joint>'
+        '<PinJoint name="knee_r"><CoordinateSet file="knee.xml"/></PinJoint></Joint></Body>'
+        "</objects></BodySet></OpenSimDocument>"
     )
-    (tmp_path / "knee.xml").write_text(
-        '<CoordinateSet><objects><Coordinate name="knee_angle_r"/></objects></CoordinateSet>'
-    )
+    knee = ('<CoordinateSet><objects><Coordinate name="knee_angle_r"/></objects>'
+            "</CoordinateSet>")
+    (tmp_path / "knee.xml").write_text(f'<OpenSimDocument Version="30000">{knee}</OpenSimDocument>')
     old = tmp_path / "old.osim"
     old.write_text('<OpenSimDocument Version="30000"><Model name="m"><BodySet file="bodies.xml"/>'
                    '<ForceSet file="forces.xml"/></Model></OpenSimDocument>')
@@ -227,3 +250,29 @@ def test_an_opensim3_model_with_includes_is_handed_to_opensim_inlined(tmp_path):
                       "</Model></OpenSimDocument>")
     assert _model_for_opensim(inline, scratch) == inline
     assert sorted(p.name for p in scratch.iterdir()) == ["old.osim"]
+
+    # OpenSim updates each file from its own version (10500 without <OpenSimDocument>): one
+    # document cannot keep a mix, which is refused naming the file
+    (tmp_path / "knee.xml").write_text(knee)
+    with pytest.raises(MuscleAnalysisError) as info:
+        _model_for_opensim(old, scratch)
+    message = str(info.value)
+    assert "old.osim" in message and "format version 30000" in message
+    assert "knee.xml' (version 10500)" in message and "bodies.xml" not in message
+    assert info.value.input_error
+    # a model without <OpenSimDocument> is older than OpenSim 4's format too: inlined
+    (tmp_path / "knee.xml").write_text(knee)
+    (tmp_path / "bodies.xml").write_text(
+        (tmp_path / "bodies.xml").read_text().split(">", 1)[1].rsplit("<", 1)[0]
+    )
+    (tmp_path / "forces.xml").write_text(
+        (tmp_path / "forces.xml").read_text().split(">", 1)[1].rsplit("<", 1)[0]
+    )
+    bare = tmp_path / "bare.osim"
+    bare.write_text('<Model name="m"><BodySet file="bodies.xml"/><ForceSet file="forces.xml"/>'
+                    "</Model>")
+    inlined = ET.parse(_model_for_opensim(bare, scratch)).getroot()
+    assert inlined.tag == "Model" and inlined.find("ForceSet/objects/Thelen2003Muscle") is not None
+    # a model that is not XML is OpenSim's to report, as a prestarted worker does
+    (tmp_path / "broken.osim").write_text('<OpenSimDocument Version="30000"><Model>')
+    assert _model_for_opensim(tmp_path / "broken.osim", scratch) == tmp_path / "broken.osim"

@@ -213,13 +213,29 @@ def test_opensim3_model_with_sets_in_files_of_their_own(osim_python, data, tmp_p
     options = dict(time_window_s=(0.5, 0.7), use_cache=False, processes=1)
     original = compute_muscle_geometry(folder / "subject1.osim", *args, **options)
     prestarted = ma.PrestartedWorker(split)
+    prestarted_pid = prestarted._process.pid
     pending = start_muscle_analysis(split, *args, prestarted=prestarted, **options)
     assert not prestarted.waiting
+    assert [proc.pid for proc, _ in pending._running] != [prestarted_pid]  # another worker
     inlined = pending.result()
     assert original.lengths_m.shape == (13, 4)
     np.testing.assert_array_equal(inlined.lengths_m, original.lengths_m)
     np.testing.assert_array_equal(inlined.moment_arms_m, original.moment_arms_m)
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+    # the command does not prestart a worker on a file OpenSim is not given
+    from muscle_redundancy.io.config import TrialConfig
+    from muscle_redundancy.workflow import prestart_muscle_analysis
+
+    def config(model):
+        return TrialConfig.from_dict({"model": str(model), "motion": str(args[0]),
+                                      "moments": str(folder / "Walking_ID.sto"),
+                                      "coordinates": coords})
+
+    assert prestart_muscle_analysis(config(split)) is None
+    worker = prestart_muscle_analysis(config(folder / "subject1.osim"))
+    assert worker is not None and worker.waiting
+    worker.discard()
 
 
 RAJ_MUSCLES = ["recfem_r", "vasint_r", "vaslat_r", "vasmed_r", "bflh_r", "gasmed_r"]

@@ -237,12 +237,21 @@ def prestart_muscle_analysis(config: TrialConfig | str | Path):
     """An OpenSim worker started now for this trial's muscle analysis (a ``PrestartedWorker``
     for ``load_trial``/``solve_config``'s ``opensim_worker``), or None when the trial reads a
     MuscleAnalysis folder, its function-based paths are all polynomials (evaluated without
-    OpenSim) or its model file does not exist (then ``load_trial`` reports it).
+    OpenSim), its model file does not exist (then ``load_trial`` reports it) or it is an
+    older model that reads objects from other files (OpenSim then gets a copy, inlined).
     The worker imports OpenSim and loads the model while the caller goes on; it is stopped
     unused if the muscle analysis turns out to be cached."""
     config = _as_config(config)
     if config.muscle_analysis is not None or not Path(config.model).is_file():
         return None
+    from .io.osim_model import OPENSIM4_VERSION, document_version
+
+    version = document_version(config.model)
+    if version is not None and version < OPENSIM4_VERSION:
+        from .io.muscle_analysis import included_files
+
+        if included_files(Path(config.model)):
+            return None  # the analysis hands OpenSim an inlined copy, not this file
     if _paths_may_be_evaluated_here(config):
         from .io.function_based_paths import evaluates_natively
 

@@ -35,7 +35,12 @@ from pathlib import Path
 import numpy as np
 
 from muscle_redundancy.io.opensim_worker import WORKER_INPUT_ERROR_STATUS
-from muscle_redundancy.io.osim_model import opensim3_model_inlined
+from muscle_redundancy.io.osim_model import (
+    OPENSIM4_VERSION,
+    OsimModelError,
+    document_version,
+    opensim3_model_inlined,
+)
 from muscle_redundancy.io.temporary_files import create_temporary_file
 from muscle_redundancy.parallelism import available_cpus, in_daemonic_process
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
@@ -128,8 +133,12 @@ def _model_for_opensim(model: Path, folder: Path) -> Path:
     """The model file to hand OpenSim: ``model`` itself, or for an OpenSim 3 model that reads
     objects from files of its own, a copy of it in ``folder`` with those objects inlined
     (OpenSim 4's update of such a model drops them; see ``osim_model.opensim3_model_inlined``).
-    The user's files are left as they are."""
-    inlined = opensim3_model_inlined(model)
+    The user's files are left as they are. A missing, malformed or mixed-version included file
+    raises MuscleAnalysisError (an input error)."""
+    try:
+        inlined = opensim3_model_inlined(model)
+    except OsimModelError as error:
+        raise MuscleAnalysisError(str(error), input_error=True) from None
     if inlined is None:
         return model
     copy = folder / model.name
@@ -141,7 +150,10 @@ def _inlined_note(model: Path, opensim_model: Path | None) -> str:
     """What OpenSim read instead of ``model``, for a failure's message; empty if the model."""
     if opensim_model is None or opensim_model == model:
         return ""
-    names = ", ".join(included_files(model))
+    try:
+        names = ", ".join(included_files(model))
+    except OSError:  # gone meanwhile: the failure is still the worker's
+        names = "named in it"
     return (
         f"\n(OpenSim read a copy of this OpenSim 3 model with the objects it reads from other "
         f"files ({names}) inlined, since OpenSim 4 drops those of an OpenSim 3 model.)"
@@ -172,6 +184,10 @@ def _cache_key(
     included = included_files(model)
     if included:  # a model without any keeps the key it had
         payload["model_includes"] = {name: _file_digest(p) for name, p in included.items()}
+        version = document_version(model)
+        if version is not None and version < OPENSIM4_VERSION:
+            # OpenSim gets it inlined now (see _model_for_opensim), not with its includes dropped
+            payload["opensim3_inlined"] = True
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 

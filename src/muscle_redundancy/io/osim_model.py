@@ -381,28 +381,69 @@ def _inline_includes(
 
 #: the first version number of OpenSim 4's model format
 OPENSIM4_VERSION = 40000
+#: the version OpenSim gives a file whose root is not <OpenSimDocument> (older than the wrapper)
+BARE_DOCUMENT_VERSION = 10500
+
+
+def document_version(path: str | os.PathLike) -> int | None:
+    """The format version of the OpenSim XML file ``path`` as OpenSim reads it: the ``Version``
+    of its ``<OpenSimDocument>``, or 10500 for another root element; None for a file that
+    cannot be read or parsed, or a Version that is not a number. Reads only the first tag."""
+    try:
+        for _, element in ET.iterparse(path, events=("start",)):
+            if element.tag != "OpenSimDocument":
+                return BARE_DOCUMENT_VERSION
+            try:
+                return int(element.get("Version", ""))
+            except ValueError:
+                return None
+    except (OSError, ET.ParseError):
+        return None
+    return None
 
 
 def opensim3_model_inlined(path: str | os.PathLike) -> bytes | None:
     """The model file ``path`` as one XML document, every object it reads from a file of its
     own (``<BodySet file="BodySet.xml"/>``, nested ones too) put in its place, when the model is
-    in OpenSim 3's format (``Version`` below 40000) and reads any; None otherwise.
+    older than OpenSim 4's format (``Version`` below 40000, or no ``<OpenSimDocument>``) and
+    reads any; None otherwise, and for a file OpenSim will report on itself (unreadable, not
+    XML, no usable Version).
 
-    OpenSim 4.6 updates an OpenSim 3 model to its own format as it loads it, and that update
-    drops the objects kept in files of their own (gait2392 with its BodySet, ForceSet or a
-    joint's CoordinateSet in a file fails to load), but it loads the same model inlined. An
-    OpenSim 4 model's includes OpenSim reads itself. Raises :class:`OsimModelError` as
-    :func:`read_osim_model` does for a missing or malformed included file.
+    OpenSim 4.6 updates an older model to its own format as it loads it, and that update drops
+    the objects kept in files of their own (gait2392 with its BodySet, ForceSet or a joint's
+    CoordinateSet in a file fails to load), but it loads the same model inlined. An OpenSim 4
+    model's includes OpenSim reads itself. Raises :class:`OsimModelError` as
+    :func:`read_osim_model` does for a missing or malformed included file, and for an included
+    file in another version than the model's (OpenSim updates each file from its own version,
+    which one document cannot keep).
     """
     path = Path(path)
-    root = _parse(path)
+    version = document_version(path)
+    if version is None or version >= OPENSIM4_VERSION:
+        return None
     try:
-        version = int(root.get("Version") or OPENSIM4_VERSION)
-    except ValueError:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError):
         return None
     model = _model_element(root)
-    if version >= OPENSIM4_VERSION or model is None or not _inline_includes(model, path, path):
+    sources = _inline_includes(model, path, path) if model is not None else {}
+    if not sources:
         return None
+    others = {
+        source: document_version(source)
+        for source in dict.fromkeys(sources.values())
+        if document_version(source) != version
+    }
+    if others:
+        listed = ", ".join(f"{str(source)!r} (version {v})" for source, v in others.items())
+        raise OsimModelError(
+            f"model file {str(path)!r} is in OpenSim's format version {version} but includes "
+            f"files in another one: {listed} (a file without <OpenSimDocument> counts as "
+            f"{BARE_DOCUMENT_VERSION}). OpenSim 4 cannot load an older model's includes, and "
+            "they can only be inlined in one version: save each included file as "
+            f'<OpenSimDocument Version="{version}"> around its object, or inline the objects '
+            "in the model."
+        )
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
