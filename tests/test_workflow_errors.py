@@ -743,6 +743,10 @@ def test_an_optimal_fiber_length_override_keeps_vmmax_in_optimal_lengths_per_sec
     changes = {"optimal_fiber_length": 0.10, "max_contraction_velocity_m_per_s": 0.7}
     (both,) = apply_overrides([muscle], {"soleus_r": changes})
     assert both.max_contraction_velocity_m_per_s == 0.7
+    # overlapping entries: a vMmax given by one is not rescaled by another's lM0
+    (both,) = apply_overrides([muscle], {"soleus_r": {"max_contraction_velocity_m_per_s": 0.7},
+                                         "sol*": {"optimal_fiber_length": 0.10}})
+    assert both.optimal_fiber_length_m == 0.10 and both.max_contraction_velocity_m_per_s == 0.7
     assert muscle.with_changes(tendon_stiffness=20).max_contraction_velocity_m_per_s == 0.6
     with pytest.raises(TrialInputError) as info:
         apply_overrides([muscle], {"soleus_r": {"optimal_fiber_length": -1}})

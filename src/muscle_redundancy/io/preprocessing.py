@@ -272,6 +272,8 @@ def apply_overrides(
     :data:`OVERRIDABLE_PARAMETERS` (or the OpenSim names, or ``kT``).
     """
     result = {m.name: m for m in muscles}
+    original = dict(result)
+    merged: dict[str, dict] = {}  # each muscle's changes so far, applied to its original at once
     names = list(known_names) if known_names is not None else list(result)
     for pattern, changes in (overrides or {}).items():
         targets = _match(str(pattern), names)
@@ -286,8 +288,9 @@ def apply_overrides(
             clean[field] = None if value is None else float(value)
         for name in targets:
             if name in result:
+                merged[name] = {**merged.get(name, {}), **clean}
                 try:
-                    result[name] = result[name].with_changes(**clean)
+                    result[name] = original[name].with_changes(**merged[name])
                 except ValueError as error:
                     raise TrialInputError(f"muscle override {pattern!r}: {error}") from None
     return tuple(result[m.name] for m in muscles)
