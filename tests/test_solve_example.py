@@ -130,6 +130,19 @@ def test_advice_after_a_failed_solve_fits_its_status_and_settings():
     assert "lat_gas_r, med_gas_r reach full activation" in infeasible
     assert "semimem_r" not in infeasible and "'paper' passive" in infeasible
     assert "curve_set = 'opensim'" in infeasible and "raise the reserves" not in infeasible
+    # a solution of solve() (no workflow info): found in its own tables
+    import pandas as pd
+
+    times = pd.Index([0.0, 0.1, 0.2], name="time")
+    last_iterate = SimpleNamespace(
+        status="Infeasible_Problem_Detected", settings=used, info={},
+        activations=pd.DataFrame({"med_gas_r": [0.2, 1.0, 0.99], "soleus_r": [0.3] * 3}, times),
+        tendon_forces_normalized=pd.DataFrame({"med_gas_r": [0.0] * 3, "soleus_r": [0.5] * 3},
+                                              times),
+        fiber_lengths_normalized=pd.DataFrame({"med_gas_r": [0.4] * 3, "soleus_r": [1.0] * 3},
+                                              times))
+    infeasible = non_convergence_advice(last_iterate)
+    assert "med_gas_r reach full activation" in infeasible and "soleus_r" not in infeasible
     below = {"semimem_r": 0.8}
     infeasible = non_convergence_advice(SimpleNamespace(
         status="Infeasible_Problem_Detected", settings=used,

@@ -54,10 +54,7 @@ def non_convergence_advice(solution: Solution) -> str:
     if status in ("Infeasible_Problem_Detected", "Restoration_Failed"):
         held = sorted(
             muscle
-            for muscle, activation in (
-                (getattr(solution, "info", None) or {}).get("passive_force_cancelling_muscles")
-                or {}
-            ).items()
+            for muscle, activation in _passive_force_cancelling(solution).items()
             if activation >= SATURATED_ACTIVATION
         )
         if held:  # reserves cannot help these: no activation holds such a fiber
@@ -86,6 +83,26 @@ def non_convergence_advice(solution: Solution) -> str:
         tips.append("formulation F3")
     tips += ["more iterations (settings.solver.max_iterations)", "a finer mesh"]
     return "Try " + ", ".join(tips[:-1]) + " or " + tips[-1] + "."
+
+
+def _passive_force_cancelling(solution) -> dict:
+    """Muscle -> its largest activation at a slack tendon on a short fiber (see
+    ``passive_force_cancelling``): as the workflow recorded it in ``info``, else found in the
+    solution's tables (a solution of ``solve()``)."""
+    info = getattr(solution, "info", None) or {}
+    if "passive_force_cancelling_muscles" in info:
+        return info["passive_force_cancelling_muscles"] or {}
+    if getattr(solution, "fiber_lengths_normalized", None) is None or not solution.settings:
+        return {}
+    from ..problem.settings import Settings
+    from .passive_force_cancelling import cancelled_passive_force_muscles
+
+    try:
+        settings = Settings.model_validate(solution.settings)
+    except ValueError:
+        return {}
+    found = cancelled_passive_force_muscles(solution, settings)
+    return {muscle: float(activation) for activation, muscle, *_ in found}
 
 
 class SolverDidNotConverge(RuntimeError):
