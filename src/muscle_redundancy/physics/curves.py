@@ -192,7 +192,7 @@ class PassiveForceLength:
         )
 
     def inverse(self, normalized_force):
-        """l~M = 1 + e0 ln(f (q - p0) + p0)/kpe."""
+        """l~M = 1 + e0 ln(f (q - d) + p0)/kpe (d and p0 as in the class docstring)."""
         m = math_for(normalized_force)
         return 1.0 + self.e0 * m.log(normalized_force * self._denominator + self._offset) / self.kpe
 
