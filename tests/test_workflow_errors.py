@@ -1342,12 +1342,21 @@ def test_tendons_the_model_makes_rigid_are_noted_when_solved_compliant(tmp_path,
                               coordinates="['knee_angle_r', 'ankle_angle_r']"))
     assert trial.metadata["model_rigid_tendon_muscles"] == ["soleus_r"]
     said = [n for n in model_parameter_notes(trial, Settings()) if "ignore_tendon" in n]
-    assert len(said) == 1 and "for soleus_r (rigid tendons in OpenSim)" in said[0]
+    assert len(said) == 1 and "gives soleus_r rigid tendons (ignore_tendon_compliance" in said[0]
     assert "formulation F3 gives every tendon its compliance" in said[0]
     assert not [n for n in model_parameter_notes(trial, Settings(formulation="rigid"))
                 if "ignore_tendon" in n]
     assert not [n for n in model_parameter_notes(trial, Settings(), static_optimization=True)
                 if "ignore_tendon" in n]
+    # a RigidTendonMuscle is noted as well (was solved with a compliant tendon without a word)
+    retyped = block.replace("<ignore_tendon_compliance>true</ignore_tendon_compliance>", "")
+    retyped = retyped.replace("<Thelen2003Muscle ", "<RigidTendonMuscle ")
+    model.write_text(text[:start] + retyped + "</RigidTendonMuscle>"
+                     + text[end + len("</Thelen2003Muscle>"):])
+    trial = load_trial(config(tmp_path, g2392, model=f"'{model}'",
+                              coordinates="['knee_angle_r', 'ankle_angle_r']"))
+    assert trial.metadata["model_rigid_tendon_muscles"] == ["soleus_r"]
+    assert [n for n in model_parameter_notes(trial, Settings()) if "RigidTendonMuscle" in n]
 
 
 def test_moments_in_newton_millimetres_are_refused_before_solving(tmp_path, g2392):

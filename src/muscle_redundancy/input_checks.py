@@ -213,8 +213,9 @@ def model_parameter_notes(trial: Trial, settings, static_optimization: bool = Fa
     said_rigid = trial.metadata.get("model_rigid_tendon_muscles") or []
     if said_rigid and not rigid:
         notes.append(
-            f"model file {model!r} sets ignore_tendon_compliance for {_some(said_rigid)} "
-            f"(rigid tendons in OpenSim), but the solve's formulation "
+            f"model file {model!r} gives {_some(said_rigid)} rigid tendons "
+            f"(ignore_tendon_compliance, or the type RigidTendonMuscle), but the solve's "
+            f"formulation "
             f"{settings.formulation.value} gives every tendon its compliance: set formulation "
             "= 'rigid' in [settings] (or --formulation rigid) for rigid tendons (for all "
             "muscles: the formulation is one for the trial)"

@@ -155,8 +155,8 @@ class OsimModel:
         ``deactivation_time_constant``).
     coordinates: coordinate name -> :class:`CoordinateInfo`, in file order.
     disabled_muscles: muscles skipped because disabled (isDisabled / appliesForce=false).
-    rigid_tendon_muscles: muscles whose ``ignore_tendon_compliance`` is true (their tendons
-        rigid in OpenSim's muscle).
+    rigid_tendon_muscles: muscles whose ``ignore_tendon_compliance`` is true, and
+        RigidTendonMuscles (their tendons rigid in OpenSim's muscle).
     other_forces: name -> type of the ForceSet objects that are not muscles.
     defaulted_properties: muscle name -> properties absent from the file that took OpenSim's
         default (pennation_angle_at_optimal 0, max_contraction_velocity 10).
@@ -622,7 +622,7 @@ def read_osim_model(path: str | os.PathLike) -> OsimModel:
         strain = _tendon_strain(elem, elem.tag)
         if strain is not None:
             strains[name] = strain
-        if _bool(elem.findtext("ignore_tendon_compliance")):
+        if elem.tag == "RigidTendonMuscle" or _bool(elem.findtext("ignore_tendon_compliance")):
             rigid.append(name)
         constants = [_floats(elem.findtext(p)) for p in _TIME_CONSTANTS]
         if all(c and len(c) == 1 and c[0] > 0 for c in constants):
