@@ -211,17 +211,19 @@ def test_a_short_window_the_corrector_cycles_on_is_solved_without_it(trial):
     corrector the iterates cycle at the optimum (period 3, constraint violation 6e-4 to 2e-3)
     until the iteration limit; without it IPOPT converged in 69 iterations (2026-12-18,
     bench/README.md, sixteenth session; 56 with F3's barrier floor, seventeenth).
-    solver.corrector auto solves again without it (here with a limit of 300 instead of 2000,
-    for time)."""
+    solver.corrector auto solves again without it; the stall guard stops the cycling solve
+    after 50 iterations without a decade's fall in its constraint violation (52 iterations,
+    2026-12-18), not at the limit of 2000."""
     import dataclasses
 
     left = next(p for p in trial.independent_parts() if "knee_angle_l" in p.coordinate_names)
     window = dataclasses.replace(left, window_s=(0.6, 1.0))
-    solution = solve(
-        window,
-        Settings(formulation="F3", transcription="trapezoidal", solver={"max_iterations": 300}),
-        raise_on_failure=False,
-    )
+    solution = solve(window, Settings(formulation="F3", transcription="trapezoidal"),
+                     raise_on_failure=False)
     assert solution.converged, solution.status
     assert solution.info["corrector"] == "none"
-    assert "Maximum_Iterations_Exceeded after 300 iterations" in solution.info["corrector_retry"]
+    note = solution.info["corrector_retry"]
+    stopped_after = int(note.split("was stopped after ")[1].split(" iterations")[0])
+    assert 50 <= stopped_after < 100, note
+    assert "its constraint violation had not fallen below" in note
+    assert f"Solve_Succeeded after {solution.iterations} iterations" in note

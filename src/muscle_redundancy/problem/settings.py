@@ -96,7 +96,10 @@ class SolverSettings(BaseModel):
         "windows; the built-in example at 40-60 intervals: objectives 0.2-0.8 % apart either "
         "way). One solve cycled at its optimum until the iteration limit: when the corrector "
         "auto chose does not converge, the problem is solved again without it "
-        "(info['corrector_retry'], a note). bench/README.md, sixteenth session",
+        "(info['corrector_retry'], a note), and that solve is stopped early once its "
+        "constraint violation has not fallen a decade in 50 iterations (solving.stall_guard; "
+        "gait2392 F3 on 0.8-1.4 s: 330 iterations with the corrector, now 53 + 63 without). "
+        "bench/README.md, sixteenth and eighteenth sessions",
     )
 
     @field_validator("corrector", mode="before")

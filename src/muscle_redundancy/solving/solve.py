@@ -26,6 +26,7 @@ from .allocator import reuse_freed_memory
 from .arguments import checked_arguments
 from .initial_guess import arbitrary_guess, static_optimization_guess
 from .solution import Solution
+from .stall_guard import StallGuard
 
 
 def ipopt_options(settings: Settings, hot_start: bool | None = None) -> dict:
@@ -219,6 +220,9 @@ def solve(
     return prepare(trial, settings).solve(raise_on_failure=raise_on_failure)
 
 
+#: IPOPT's own constr_viol_tol: the stall guard never stops a solve this close to feasible
+IPOPT_CONSTRAINT_VIOLATION_TOLERANCE = 1e-4
+
 #: IPOPT stops that a solve without the corrector would meet again (the user's own limits)
 _NOT_RETRIED = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded", "User_Requested_Stop")
 
@@ -229,18 +233,24 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     window of the 3D walk's left leg, F3 trapezoidal, cycled at its optimum for 2000
     iterations with it and converged in 69 without, 56 with F3's barrier floor:
     bench/README.md, sixteenth and seventeenth sessions); ``info['corrector_retry']`` says so,
-    and the times are those of both solves."""
+    and the times are those of both solves. The corrector's solve is stopped early when its
+    constraint violation stops falling (``stall_guard``: a 0.6 s window of gait2392, F3,
+    converged after 330 iterations with the corrector, 63 without; now stopped after 53)."""
     settings = prepared.nlp.settings
     so = prepared.static_optimization
     hot_start = so is not None and so.converged
     options = ipopt_options(settings, hot_start=hot_start)
-    solution = _solve_with(prepared, options)
     auto_chose = (
         settings.solver.corrector == "auto"
         and "corrector_type" not in settings.solver.options
         and "corrector_type" in options["ipopt"]
     )
-    if auto_chose and not solution.converged and solution.status not in _NOT_RETRIED:
+    # with a solve without the corrector to fall back on, a stalled one is stopped early
+    solution = _solve_with(prepared, options, stall_guard=auto_chose)
+    stalled = solution.info.get("stalled")
+    if auto_chose and not solution.converged and (
+        stalled or solution.status not in _NOT_RETRIED
+    ):
         first = solution
         # as the user's own corrector none would solve it (F3 then gets its barrier floor)
         without = settings.model_copy(
@@ -254,10 +264,16 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
             f"{first.ipopt_log}\n===== solved again without the corrector =====\n"
             f"{solution.ipopt_log}"
         )
+        why = (
+            f"was stopped after {first.iterations} iterations ({first.wall_time_s:.1f} s): "
+            f"{stalled}"
+            if stalled
+            else f"stopped without converging ({first.status} after {first.iterations} "
+            f"iterations, {first.wall_time_s:.1f} s)"
+        )
         solution.info["corrector_retry"] = (
             f"IPOPT with its {first.info.get('corrector')} corrector (solver.corrector auto) "
-            f"stopped without converging ({first.status} after {first.iterations} iterations, "
-            f"{first.wall_time_s:.1f} s); solved again without it: {solution.status} after "
+            f"{why}; solved again without it: {solution.status} after "
             f"{solution.iterations} iterations"
         )
     if raise_on_failure:
@@ -265,7 +281,9 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     return solution
 
 
-def _solve_with(prepared: PreparedProblem, options: dict) -> Solution:
+def _solve_with(prepared: PreparedProblem, options: dict, stall_guard: bool = False) -> Solution:
+    """IPOPT with these nlpsol ``options``; ``stall_guard``: stop it when its constraint
+    violation stops falling (see ``stall_guard``; ``info['stalled']`` then says how)."""
     problem = prepared.nlp
     settings = problem.settings
     build_started = _time.perf_counter()
@@ -275,6 +293,11 @@ def _solve_with(prepared: PreparedProblem, options: dict) -> Solution:
         ipopt = {"output_file": log_path, "file_print_level": 5, **options["ipopt"]}
         options = {**options, "ipopt": ipopt}
         options.update(derivative_options(problem, settings.solver.hessian == "exact"))
+        guard = None
+        if stall_guard:
+            floor = float(ipopt.get("constr_viol_tol", IPOPT_CONSTRAINT_VIOLATION_TOLERANCE))
+            guard = StallGuard(problem.nlp["x"].shape[0], problem.lbg, problem.ubg, floor)
+            options["iteration_callback"] = guard
         set_linear_algebra_threads(settings.solver.linear_algebra_threads)
         if settings.solver.reuse_freed_memory:
             reuse_freed_memory()
@@ -300,6 +323,8 @@ def _solve_with(prepared: PreparedProblem, options: dict) -> Solution:
     solution = collect_solution(
         problem, w, stats, float(result["f"]), wall, cpu, prepared.build_time_s + build_s, log
     )
+    if guard is not None and guard.stalled:
+        solution.info["stalled"] = guard.stalled
     solution.info["ipopt_time_s"] = {
         key[len("t_wall_") :]: float(value)
         for key, value in stats.items()
