@@ -447,6 +447,8 @@ def _fake_results(folder: Path, config: TrialConfig, converged=True, marker=True
                 "iterations": 7,
                 "objective": 0.5,
                 "max_reserve_torque_Nm": 0.1,
+                "input_notes": ["a note on the data"],
+                "solution_notes": ["a large reserve"],
             }
         )
     )
@@ -611,6 +613,10 @@ def test_finished_batch_skips_without_a_cluster_and_cleans_stale_staging(fake_tr
     summary = solve_many(manifest, scheduler="tcp://127.0.0.1:9", progress=False)
     assert summary.row("a")["status"] == "skipped"
     assert summary.row("a")["iterations"] == 7
+    # the notes of its solve are carried over (were: only why it was skipped)
+    note = summary.row("a")["note"]
+    assert note.startswith("complete results found")
+    assert note.endswith("; a note on the data; a large reserve")
     assert summary.exit_code == 0 and summary.n_skipped == 1
     assert not stale.exists() and not old.exists()
     assert other.exists()  # not this batch's
@@ -797,9 +803,11 @@ def test_a_resumed_batch_writes_the_reports_its_earlier_run_did_not(fake_trial, 
     monkeypatch.setattr(report_module, "report_command", fake_report)
     summary = solve_many(manifest, scheduler="tcp://127.0.0.1:9", progress=False, report=True)
     assert made == [trial.output] and summary.n_skipped == 1 and summary.n_converged == 0
-    assert summary.row("a")["note"] == "complete results found; its report written now"
+    note = summary.row("a")["note"]  # why skipped, the solve's notes, the report
+    assert note.startswith("complete results found; ") and note.endswith("; its report written now")
     again = solve_many(manifest, scheduler="tcp://127.0.0.1:9", progress=False, report=True)
-    assert made == [trial.output] and again.row("a")["note"] == "complete results found"
+    assert made == [trial.output]
+    assert again.row("a")["note"] == "complete results found; a note on the data; a large reserve"
 
     def broken_report(folder, *args, **kwargs):
         raise ValueError("no tables")

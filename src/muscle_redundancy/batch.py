@@ -974,7 +974,11 @@ def _skipped_row(trial: BatchTrial, note: str) -> dict:
         max_reserve_Nm=summary.get("max_reserve_torque_Nm"),
         wall_time_s=marker.get("wall_time_s"),
         worker=marker.get("worker"),
-        note=note,
+        # the notes its solve gave, kept in its summary.json, after why it was skipped
+        note="; ".join(dict.fromkeys(
+            [note, *map(str, summary.get("input_notes") or []),
+             *map(str, summary.get("solution_notes") or [])]
+        ))[:4000],
     )
 
 
