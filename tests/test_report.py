@@ -117,6 +117,21 @@ def test_load_results_reads_every_table(solved_folders):
     )
     assert np.abs(balance.to_numpy()).max() < 1e-6
     assert results.table("activations").to_numpy().min() >= 0.0
+    assert results.notes == []
+
+
+def test_load_results_notes_every_missing_file(solved_folders, tmp_path):
+    """A file gone from a results folder is noted, the moments file too (its page is then
+    left out of the report; was: left out without a word)."""
+    import shutil
+
+    folder = tmp_path / "old"
+    shutil.copytree(solved_folders["compliant"], folder)
+    (folder / "moments_Nm.sto").unlink()
+    (folder / "fiber_lengths_normalized.sto").unlink()
+    results = load_results(folder)
+    assert results.notes == ["fiber_lengths_normalized.sto is missing", "moments_Nm.sto is missing"]
+    assert "moments_id_Nm" not in results.tables
 
 
 def test_load_results_errors_name_the_folder(tmp_path, solved_folders):

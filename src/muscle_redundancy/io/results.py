@@ -187,6 +187,8 @@ def load_results(folder: str | os.PathLike, label: str | None = None) -> LoadedR
                 part = frame[columns].copy()
                 part.columns = [c[: -len(suffix)] for c in columns]
                 tables[name] = part
+    else:  # the report's joint-moments page needs it
+        notes.append(f"{MOMENTS_FILE} is missing")
     summary = dict(summary)
     summary.setdefault("kind", "results")
     if label is None:
