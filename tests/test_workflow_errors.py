@@ -754,6 +754,22 @@ def test_an_optimal_fiber_length_override_keeps_vmmax_in_optimal_lengths_per_sec
     assert "max_contraction_velocity" not in str(info.value)  # only what the user gave
 
 
+def test_a_configuration_dict_is_taken_as_a_toml_files_tables(tmp_path, g2392):
+    """load_trial / solve_config with a dict (e.g. tomllib.load of a file) as with the file
+    (was: TypeError 'expected str, bytes or os.PathLike object, not dict'); anything else is
+    refused saying what to pass."""
+    import tomllib
+
+    path = write_toml(tmp_path, g2392)
+    with open(path, "rb") as f:
+        fields = tomllib.load(f)
+    from_dict, from_file = load_trial(fields), load_trial(path)
+    assert from_dict.muscle_names == from_file.muscle_names
+    np.testing.assert_array_equal(from_dict.moments_Nm, from_file.moments_Nm)
+    with pytest.raises(TypeError, match="a TrialConfig, a dict of its fields or the path"):
+        load_trial(42)
+
+
 def test_no_warning_leak_for_clean_window(tmp_path, g2392):
     cfg = config(tmp_path, g2392)
     with warnings.catch_warnings():

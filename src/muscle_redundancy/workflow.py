@@ -85,8 +85,17 @@ def _close(name: str, names) -> str:
 
 
 def _as_config(config) -> TrialConfig:
+    """A TrialConfig from itself, a dict (as a TOML file's tables; relative paths relative to
+    the current folder) or a .toml/.json file's path."""
     if isinstance(config, TrialConfig):
         return config
+    if isinstance(config, dict):
+        return TrialConfig.from_dict(config)
+    if not isinstance(config, (str, os.PathLike)):
+        raise TypeError(
+            "a trial's configuration is a TrialConfig, a dict of its fields or the path of a "
+            f".toml/.json file, got {type(config).__name__}"
+        )
     return TrialConfig.load(config)
 
 
@@ -444,9 +453,10 @@ def _window(
 
 
 def load_trial(
-    config: TrialConfig | str | Path, meanwhile=None, opensim_worker=None
+    config: TrialConfig | dict | str | Path, meanwhile=None, opensim_worker=None
 ) -> Trial:
-    """Build the :class:`Trial` described by a configuration (or a .toml/.json file).
+    """Build the :class:`Trial` described by a configuration (a dict of its fields, or a
+    .toml/.json file).
 
     ``meanwhile``: an optional callable run while the OpenSim muscle analysis runs, after the
     other inputs are read (``solve_config`` imports the solver there).
