@@ -13,7 +13,8 @@ def _run(guard: StallGuard, violations) -> int | None:
     zeros = np.zeros(3)
     for iteration, violation in enumerate(violations):
         g = np.array([0.0, violation, -0.5 * violation])
-        stop = guard(zeros, 1.0, g, zeros, np.zeros(3), np.zeros(0))
+        x = np.full(3, float(iteration))  # another iterate each time
+        stop = guard(x, 1.0, g, zeros, np.zeros(3), np.zeros(0))
         if float(stop) != 0:
             return iteration
     return None
@@ -29,15 +30,66 @@ def test_a_violation_bouncing_above_the_floor_stops_the_solve():
     assert _run(guard, bouncing) == 2 + STALL_WINDOW
     assert "had not fallen below 1.0e-04 (a tenth of 1.0e-03, reached at iteration 2)" in (
         guard.stalled)
+    # near IPOPT's constr_viol_tol the message names it, not a tenth of the level
+    guard = _guard()
+    assert _run(guard, [0.3, 5e-4] + [2e-4] * 60) == 1 + STALL_WINDOW
+    assert "had not fallen below 1.0e-04 (IPOPT's constr_viol_tol)" in guard.stalled
+
+
+def test_an_iterate_passed_twice_counts_once():
+    """CasADi passes the iterate again as IPOPT enters its restoration phase."""
+    guard = _guard()
+    zeros = np.zeros(3)
+    for _ in range(3 * STALL_WINDOW):
+        assert float(guard(zeros, 1.0, np.array([0.0, 1e-2, 0.0]), zeros, zeros, [])) == 0
 
 
 def test_converging_solves_are_not_stopped():
-    # a decade every 40 iterations, with bounces between
-    slow = [10.0 ** -(k // 40) * (3.0 if k % 3 else 1.0) for k in range(300)]
+    # a decade and a bit every 40 iterations, with bounces between
+    slow = [0.8 * 10.0 ** -(1.05 * (k // 40)) * (3.0 if k % 3 else 1.0) for k in range(300)]
     guard = _guard()
     assert _run(guard, slow) is None and guard.stalled is None
     # nearly feasible for a long time (what remains is optimality): never stopped
     assert _run(_guard(), [0.3, 1e-2] + [5e-5, 9e-5] * 100) is None
+    # a lucky first iterate, then a climb and a steady fall (a review's case): the level
+    # restarts from the climb instead of holding the fall to the lucky value
+    climb = [1e-3] + list(np.geomspace(1.0, 2e-5, 80))
+    assert _run(_guard(), climb) is None
+
+
+def test_a_stalled_corrector_solve_is_solved_again_without_it(monkeypatch):
+    """Through IPOPT on the built-in example (F3, hot start: the corrector auto chooses), with
+    a guard that stops at the first iteration without a decade's fall: the solve is stopped,
+    solved again without the corrector within what is left of the user's wall-time limit, and
+    converges. Not with a limited-memory Hessian."""
+    from muscle_redundancy.examples.synthetic import make_example
+    from muscle_redundancy.problem.settings import Settings
+    from muscle_redundancy.solving import solve as solve_module
+    from muscle_redundancy.solving import stall_guard
+
+    monkeypatch.setattr(stall_guard, "STALL_WINDOW", 1)
+    limits = []
+    solve_with = solve_module._solve_with
+
+    def recording(prepared, options, stall_guard=False):
+        limits.append((options["ipopt"].get("max_wall_time"), stall_guard))
+        return solve_with(prepared, options, stall_guard=stall_guard)
+
+    monkeypatch.setattr(solve_module, "_solve_with", recording)
+    trial = make_example().trial
+    settings = Settings(transcription="trapezoidal", mesh_intervals=30,
+                        solver={"options": {"max_wall_time": 600.0}})
+    solution = solve_module.solve(trial, settings)
+    assert solution.converged and solution.info["corrector"] == "none"
+    note = solution.info["corrector_retry"]
+    assert "was stopped after" in note and "its constraint violation had not fallen" in note
+    assert [guarded for _, guarded in limits] == [True, False]
+    assert limits[0][0] == 600.0 and 590.0 < limits[1][0] < 600.0
+
+    limits.clear()
+    lbfgs = settings.with_changes(solver={"hessian": "limited-memory", "max_iterations": 40})
+    solve_module.solve(trial, lbfgs, raise_on_failure=False)
+    assert limits[0][1] is False  # no guard
     # the bound sides count as IPOPT's inf_pr: lbg - g and g - ubg
     guard = StallGuard(2, np.array([0.0, -1.0]), np.array([0.0, 1.0]), 1e-4)
     assert guard.violation(np.array([0.0, 1.5])) == 0.5

@@ -97,7 +97,8 @@ class SolverSettings(BaseModel):
         "way). One solve cycled at its optimum until the iteration limit: when the corrector "
         "auto chose does not converge, the problem is solved again without it "
         "(info['corrector_retry'], a note), and that solve is stopped early once its "
-        "constraint violation has not fallen a decade in 50 iterations (solving.stall_guard; "
+        "constraint violation has not fallen a decade below its lowest level in 50 iterations "
+        "(exact Hessian; solving.stall_guard; "
         "gait2392 F3 on 0.8-1.4 s: 330 iterations with the corrector, now 53 + 63 without). "
         "bench/README.md, sixteenth and eighteenth sessions",
     )

@@ -245,8 +245,10 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         and "corrector_type" not in settings.solver.options
         and "corrector_type" in options["ipopt"]
     )
-    # with a solve without the corrector to fall back on, a stalled one is stopped early
-    solution = _solve_with(prepared, options, stall_guard=auto_chose)
+    # with a solve without the corrector to fall back on, a stalled one is stopped early (not
+    # with a limited-memory Hessian, whose converging solves may plateau far longer)
+    guarded = auto_chose and settings.solver.hessian == "exact"
+    solution = _solve_with(prepared, options, stall_guard=guarded)
     stalled = solution.info.get("stalled")
     if auto_chose and not solution.converged and (
         stalled or solution.status not in _NOT_RETRIED
@@ -257,6 +259,10 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
             update={"solver": settings.solver.model_copy(update={"corrector": "none"})}
         )
         options = ipopt_options(without, hot_start=hot_start)
+        for limit, spent in (("max_wall_time", first.wall_time_s),
+                             ("max_cpu_time", first.cpu_time_s)):
+            if limit in options["ipopt"]:  # the user's limit is for the whole solve
+                options["ipopt"][limit] = max(float(options["ipopt"][limit]) - spent, 1e-3)
         solution = _solve_with(prepared, options)
         solution.wall_time_s += first.wall_time_s
         solution.cpu_time_s += first.cpu_time_s
