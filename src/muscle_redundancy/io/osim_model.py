@@ -429,11 +429,8 @@ def opensim3_model_inlined(path: str | os.PathLike) -> bytes | None:
     sources = _inline_includes(model, path, path) if model is not None else {}
     if not sources:
         return None
-    others = {
-        source: document_version(source)
-        for source in dict.fromkeys(sources.values())
-        if document_version(source) != version
-    }
+    versions = {source: document_version(source) for source in dict.fromkeys(sources.values())}
+    others = {source: v for source, v in versions.items() if v != version}
     if others:
         listed = ", ".join(f"{str(source)!r} (version {v})" for source, v in others.items())
         raise OsimModelError(
