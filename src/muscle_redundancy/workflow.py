@@ -257,14 +257,10 @@ def prestart_muscle_analysis(config: TrialConfig | str | Path):
     config = _as_config(config)
     if config.muscle_analysis is not None or not Path(config.model).is_file():
         return None
-    from .io.osim_model import OPENSIM4_VERSION, document_version
+    from .io.muscle_analysis import opensim_gets_inlined_copy
 
-    version = document_version(config.model)
-    if version is not None and version < OPENSIM4_VERSION:
-        from .io.muscle_analysis import included_files
-
-        if included_files(Path(config.model)):
-            return None  # the analysis hands OpenSim an inlined copy, not this file
+    if opensim_gets_inlined_copy(Path(config.model)):
+        return None  # the analysis hands OpenSim an inlined copy, not this file
     if _paths_may_be_evaluated_here(config):
         from .io.function_based_paths import evaluates_natively
 

@@ -129,6 +129,16 @@ def included_files(model: Path) -> dict[str, Path]:
     return found
 
 
+def opensim_gets_inlined_copy(model: Path, included: dict | None = None) -> bool:
+    """Whether the muscle analysis hands OpenSim an inlined copy of ``model`` instead of the file
+    (an older model than OpenSim 4's format that reads objects from other files; see
+    ``_model_for_opensim``). ``included``: its ``included_files`` when known."""
+    if not (included_files(model) if included is None else included):
+        return False
+    version = document_version(model)
+    return version is not None and version < OPENSIM4_VERSION
+
+
 def _model_for_opensim(model: Path, folder: Path) -> Path:
     """The model file to hand OpenSim: ``model`` itself, or for an OpenSim 3 model that reads
     objects from files of its own, a copy of it in ``folder`` with those objects inlined
@@ -184,9 +194,8 @@ def _cache_key(
     included = included_files(model)
     if included:  # a model without any keeps the key it had
         payload["model_includes"] = {name: _file_digest(p) for name, p in included.items()}
-        version = document_version(model)
-        if version is not None and version < OPENSIM4_VERSION:
-            # OpenSim gets it inlined now (see _model_for_opensim), not with its includes dropped
+        if opensim_gets_inlined_copy(model, included):
+            # OpenSim gets it inlined now, not with its includes dropped
             payload["opensim3_inlined"] = True
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
