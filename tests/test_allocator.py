@@ -11,8 +11,8 @@ import pytest
 from muscle_redundancy.problem.settings import Settings
 from muscle_redundancy.solving import allocator
 
-# where a fresh 16 MB malloc lands (above glibc's default mmap threshold, below any cap of
-# it): the [heap] (brk) or an anonymous mmap region
+# where a fresh malloc of argv[2] bytes lands: the [heap] (brk) or an anonymous mmap region
+# (the block is never touched, so even a large one costs address space only)
 WHERE_A_BIG_BLOCK_LANDS = """
 import ctypes, sys
 from muscle_redundancy.solving.allocator import reuse_freed_memory
@@ -23,7 +23,7 @@ else:
 libc = ctypes.CDLL(None)
 libc.malloc.restype = ctypes.c_void_p
 libc.malloc.argtypes = [ctypes.c_size_t]
-address = libc.malloc(16 << 20)
+address = libc.malloc(int(sys.argv[2]))
 for line in open("/proc/self/maps"):
     span, *rest = line.split()
     start, end = (int(v, 16) for v in span.split("-"))
@@ -32,9 +32,9 @@ for line in open("/proc/self/maps"):
 """
 
 
-def _where(mode: str) -> list[str]:
+def _where(mode: str, size_bytes: int) -> list[str]:
     run = subprocess.run(
-        [sys.executable, "-c", WHERE_A_BIG_BLOCK_LANDS, mode],
+        [sys.executable, "-c", WHERE_A_BIG_BLOCK_LANDS, mode, str(size_bytes)],
         capture_output=True,
         text=True,
         timeout=120,
@@ -48,12 +48,33 @@ def _where(mode: str) -> list[str]:
     or allocator._mallopt() is None,
     reason="glibc's mallopt and /proc/self/maps are Linux (glibc) features",
 )
-def test_big_blocks_come_from_the_heap_after_reuse_freed_memory():
-    assert _where("untouched") == ["untouched", "anonymous"]  # glibc's default: mmap
-    reused = _where("reuse")
+@pytest.mark.parametrize(
+    "size_bytes",
+    [
+        16 << 20,  # above glibc's default mmap threshold, below any cap of it
+        1200 << 20,  # MUMPS's workspace for gait2392, Radau, 400 intervals (above 1 GiB)
+    ],
+)
+def test_big_blocks_come_from_the_heap_after_reuse_freed_memory(size_bytes):
+    assert _where("untouched", size_bytes) == ["untouched", "anonymous"]  # glibc: mmap
+    reused = _where("reuse", size_bytes)
     if reused[0] != "True":
         pytest.skip("this C library refused the mallopt settings")
+    if size_bytes > allocator._OLD_GLIBC_MAX_MMAP_THRESHOLD_BYTES and not _takes_big_threshold():
+        pytest.skip("this C library caps the mmap threshold at 32 MiB")
     assert reused == ["True", "[heap]"]
+
+
+def _takes_big_threshold() -> bool:
+    """Whether a fresh process's C library takes the 2 GiB threshold itself (not only the
+    32 MiB fallback)."""
+    check = (
+        "from muscle_redundancy.solving import allocator\n"
+        "print(allocator._mallopt()(allocator._M_MMAP_THRESHOLD, allocator.THRESHOLD_BYTES))"
+    )
+    run = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True,
+                         timeout=120)
+    return run.stdout.strip() == "1"
 
 
 def test_setting_defaults_to_on_and_can_be_turned_off():
