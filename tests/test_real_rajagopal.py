@@ -226,4 +226,4 @@ def test_a_short_window_the_corrector_cycles_on_is_solved_without_it(trial):
     stopped_after = int(note.split("was stopped after ")[1].split(" iterations")[0])
     assert 50 <= stopped_after < 100, note
     assert "its constraint violation had not fallen below" in note
-    assert f"Solve_Succeeded after {solution.iterations} iterations" in note
+    assert f"iterations ({solution.iterations} in all)" in note

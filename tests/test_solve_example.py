@@ -572,25 +572,24 @@ def test_moments_out_of_reach_are_located_and_advised_on(example):
                                     Settings(formulation="rigid")) == []
 
 
-def test_a_solve_the_auto_corrector_did_not_converge_is_solved_again_without_it(example):
+def test_the_iteration_limit_is_for_the_whole_solve(example):
     """F3 trapezoidal, 30 intervals, hot start: 36 IPOPT iterations with the affine corrector,
-    26 without (2026-12-18). With at most 31, the corrector's solve stops at the limit and the
-    package solves again without it (solver.corrector auto); chosen by the user, no retry."""
+    26 without (2026-12-18). With at most 31, the corrector's solve (solver.corrector auto)
+    stops at the user's limit and is not solved again without the corrector (which would run
+    past the limit: a user test saw 5 + 5 iterations reported as 5); with at most 40 it
+    converges with the corrector."""
+    from muscle_redundancy.solving.solution import non_convergence_advice
+
     settings = Settings(formulation="F3", transcription="trapezoidal", mesh_intervals=30,
                         solver={"max_iterations": 31})
-    retried = solve(example.trial, settings, raise_on_failure=False)
-    assert retried.converged and retried.info["corrector"] == "none"
-    note = retried.info["corrector_retry"]
-    assert "Maximum_Iterations_Exceeded after 31 iterations" in note
-    assert f"Solve_Succeeded after {retried.iterations} iterations" in note
-    # the log keeps both solves, the one that stopped first
-    first, _, second = retried.ipopt_log.partition("solved again without the corrector")
-    assert "Maximum Number of Iterations Exceeded" in first and "Optimal Solution" in second
-    without = solve(example.trial, settings.with_changes(solver={"corrector": "none"}))
-    assert retried.iterations == without.iterations
-    np.testing.assert_allclose(retried.excitations.to_numpy(), without.excitations.to_numpy())
-    assert retried.wall_time_s > without.wall_time_s * 0.5  # both solves' time, not the last's
-    chosen = solve(example.trial, settings.with_changes(solver={"corrector": "affine"}),
-                   raise_on_failure=False)
-    assert not chosen.converged and "corrector_retry" not in chosen.info
-    assert chosen.status == "Maximum_Iterations_Exceeded"
+    limited = solve(example.trial, settings, raise_on_failure=False)
+    assert not limited.converged and limited.status == "Maximum_Iterations_Exceeded"
+    assert limited.info["corrector"] == "affine" and "corrector_retry" not in limited.info
+    assert limited.iterations == 31
+    assert "Maximum Number of Iterations Exceeded" in limited.ipopt_log
+    assert "solved again without the corrector" not in limited.ipopt_log
+    assert "iteration limit (31, settings.solver.max_iterations)" in non_convergence_advice(
+        limited)
+    enough = solve(example.trial, settings.with_changes(solver={"max_iterations": 40}))
+    assert enough.converged and enough.info["corrector"] == "affine"
+    assert "corrector_retry" not in enough.info

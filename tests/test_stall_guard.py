@@ -72,19 +72,27 @@ def test_a_stalled_corrector_solve_is_solved_again_without_it(monkeypatch):
     solve_with = solve_module._solve_with
 
     def recording(prepared, options, stall_guard=False):
-        limits.append((options["ipopt"].get("max_wall_time"), stall_guard))
-        return solve_with(prepared, options, stall_guard=stall_guard)
+        limits.append((options["ipopt"].get("max_wall_time"), stall_guard,
+                       options["ipopt"]["max_iter"]))
+        solved = solve_with(prepared, options, stall_guard=stall_guard)
+        limits[-1] += (solved.iterations,)
+        return solved
 
     monkeypatch.setattr(solve_module, "_solve_with", recording)
     trial = make_example().trial
     settings = Settings(transcription="trapezoidal", mesh_intervals=30,
-                        solver={"options": {"max_wall_time": 600.0}})
+                        solver={"options": {"max_wall_time": 600.0}, "max_iterations": 500})
     solution = solve_module.solve(trial, settings)
     assert solution.converged and solution.info["corrector"] == "none"
     note = solution.info["corrector_retry"]
     assert "was stopped after" in note and "its constraint violation had not fallen" in note
-    assert [guarded for _, guarded in limits] == [True, False]
+    assert [guarded for _, guarded, *_ in limits] == [True, False]
     assert limits[0][0] == 600.0 and 590.0 < limits[1][0] < 600.0
+    # the iteration limit too is for the whole solve, and the iterations are both solves'
+    (_, _, limit_first, stopped_after), (_, _, limit_again, again) = limits
+    assert limit_first == 500 and limit_again == 500 - stopped_after
+    assert solution.iterations == stopped_after + again
+    assert f"after {again} iterations ({solution.iterations} in all)" in note
 
     limits.clear()
     lbfgs = settings.with_changes(solver={"hessian": "limited-memory", "max_iterations": 40})

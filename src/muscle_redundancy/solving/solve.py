@@ -223,8 +223,14 @@ def solve(
 #: IPOPT's own constr_viol_tol: the stall guard never stops a solve this close to feasible
 IPOPT_CONSTRAINT_VIOLATION_TOLERANCE = 1e-4
 
-#: IPOPT stops that a solve without the corrector would meet again (the user's own limits)
-_NOT_RETRIED = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded", "User_Requested_Stop")
+#: IPOPT stops at the user's own limits, which are for the whole solve (a solve again would
+#: have none of them left), or at the user's request
+_NOT_RETRIED = (
+    "Maximum_Iterations_Exceeded",
+    "Maximum_WallTime_Exceeded",
+    "Maximum_CpuTime_Exceeded",
+    "User_Requested_Stop",
+)
 
 
 def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solution:
@@ -235,7 +241,11 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     bench/README.md, sixteenth and seventeenth sessions); ``info['corrector_retry']`` says so,
     and the times are those of both solves. The corrector's solve is stopped early when its
     constraint violation stops falling (``stall_guard``: a 0.6 s window of gait2392, F3,
-    converged after 330 iterations with the corrector, 63 without; now stopped after 53)."""
+    converged after 330 iterations with the corrector, 63 without; now stopped after 53).
+
+    The user's limits are for the whole solve: a corrector's solve that reached
+    ``solver.max_iterations`` or IPOPT's time limits is not solved again, and the solve again
+    gets what is left of them; ``iterations`` and the times are those of both solves."""
     settings = prepared.nlp.settings
     so = prepared.static_optimization
     hot_start = so is not None and so.converged
@@ -263,7 +273,12 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
                              ("max_cpu_time", first.cpu_time_s)):
             if limit in options["ipopt"]:  # the user's limit is for the whole solve
                 options["ipopt"][limit] = max(float(options["ipopt"][limit]) - spent, 1e-3)
+        # a stopped solve is below the iteration limit (a solve at it is not retried)
+        options["ipopt"]["max_iter"] = max(int(options["ipopt"]["max_iter"]) - first.iterations,
+                                           1)
         solution = _solve_with(prepared, options)
+        second_iterations = solution.iterations
+        solution.iterations += first.iterations
         solution.wall_time_s += first.wall_time_s
         solution.cpu_time_s += first.cpu_time_s
         solution.ipopt_log = (
@@ -280,7 +295,7 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
         solution.info["corrector_retry"] = (
             f"IPOPT with its {first.info.get('corrector')} corrector (solver.corrector auto) "
             f"{why}; solved again without it: {solution.status} after "
-            f"{solution.iterations} iterations"
+            f"{second_iterations} iterations ({solution.iterations} in all)"
         )
     if raise_on_failure:
         solution.require_converged()
