@@ -505,3 +505,34 @@ def test_solving_with_the_wrong_argument_types_says_what_to_pass(call):
     with pytest.raises(TypeError, match=rf"{call}\(\) takes a Trial.*got str 'walking.toml'"
                                         r".*solve_config"):
         function("walking.toml", Settings())
+
+
+def test_ipopt_options_are_checked_when_the_settings_are_made(tmp_path, capfd):
+    """A user test: a misspelled IPOPT option, or a value of the wrong type, failed only
+    once the trial and the hot start were built, with CasADi's traceback and exit 1 (not
+    converged). Now the settings refuse it, naming the option and saying what IPOPT takes."""
+    cases = [
+        ({"not_an_option": 1}, "IPOPT has no option 'not_an_option'"),
+        ({"tol": "abc"}, "IPOPT's option 'tol' takes a number, got 'abc'"),
+        ({"max_iter": "10"}, "IPOPT's option 'max_iter' takes an integer, got '10'"),
+        ({"mu_strategy": "bogus"}, "IPOPT refused mu_strategy = 'bogus'"),
+        ({"print_level": 99}, "IPOPT refused print_level = 99"),
+        ({"output_file": 3}, "IPOPT's option 'output_file' takes a text value, got 3"),
+    ]
+    for options, message in cases:
+        with pytest.raises(ValidationError) as caught:
+            Settings(solver={"options": {"tol": 1e-4, **options}})
+        assert "solver.options" in str(caught.value) and message in str(caught.value)
+    # IPOPT's own explanation of a refused value is in the message, not on the terminal
+    with pytest.raises(ValidationError, match="Valid Settings:; monotone .*; adaptive"):
+        Settings(solver={"options": {"mu_strategy": "bogus"}})
+    assert "mu_strategy" not in capfd.readouterr().out
+    with pytest.raises(ValidationError, match="IPOPT has no option 'tol_typo'"):
+        Settings().with_changes(solver={"options": {"tol_typo": 1e-4}})
+    taken = {"tol": 1, "max_wall_time": 600, "mu_strategy": "monotone", "mu_min": 1e-9,
+             "mumps_pivot_order": 5, "print_timing_statistics": "yes"}
+    assert Settings(solver={"options": taken}).solver.options == taken
+    # a file option is not tried (trying would create or truncate the user's file)
+    log = tmp_path / "mine.log"
+    Settings(solver={"options": {"output_file": str(log)}})
+    assert not log.exists()

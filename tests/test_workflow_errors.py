@@ -641,6 +641,20 @@ def test_cli_set_option_reaches_nested_fields(tmp_path, g2392):
     assert result.exit_code == 2 and "filter.order" in flat(result)
 
 
+def test_cli_exit_2_on_an_option_ipopt_does_not_take(tmp_path, g2392):
+    """A user test: exit 1 (the code of 'not converged') and CasADi's traceback, after the
+    trial was loaded; now exit 2 before any work, naming the option."""
+    path = small_toml(tmp_path, g2392)
+    out = tmp_path / "never"
+    for assignment, said in (("not_an_option=1", "IPOPT has no option 'not_an_option'"),
+                             ("tol=abc", "IPOPT's option 'tol' takes a number, got 'abc'")):
+        result = runner.invoke(app, ["solve", str(path), "-o", str(out),
+                                     "--set", f"settings.solver.options.{assignment}"])
+        assert result.exit_code == 2, result.output
+        assert said in flat(result) and "Traceback" not in result.output
+        assert not out.exists()
+
+
 def test_set_values_none_and_ipopts_own_none():
     from muscle_redundancy.cli import _parse_value
 

@@ -132,8 +132,24 @@ class SolverSettings(BaseModel):
         "muscle_redundancy.solving.allocator); false leaves the allocator as it is",
     )
     options: dict[str, float | int | str] = Field(
-        default_factory=dict, description="further IPOPT options, passed as they are"
+        default_factory=dict,
+        description="further IPOPT options, passed as they are (each checked with IPOPT when "
+        "the settings are made: a misspelled name or a wrong value is refused then, naming it)",
     )
+
+    @field_validator("options")
+    @classmethod
+    def _ipopt_takes_them(cls, options):
+        from ..solving.ipopt_option_check import ipopt_option_problem
+
+        problems = [
+            problem
+            for name, value in options.items()
+            if (problem := ipopt_option_problem(name, value)) is not None
+        ]
+        if problems:
+            raise ValueError("; ".join(problems))
+        return options
 
 
 class Settings(BaseModel):
