@@ -593,3 +593,50 @@ def test_the_iteration_limit_is_for_the_whole_solve(example):
     enough = solve(example.trial, settings.with_changes(solver={"max_iterations": 40}))
     assert enough.converged and enough.info["corrector"] == "affine"
     assert "corrector_retry" not in enough.info
+
+
+def test_a_solve_from_python_carries_and_says_its_notes(example, tmp_path):
+    """A user test: from Python, solve() and solution.write() kept none of the notes mrs solve
+    prints (the model's tendon strains it does not use, reserves carrying a share of a moment,
+    ...), and summary.json had no input_notes or solution_notes. Now solve(), prepare().solve()
+    and the static optimization put them on the solution (solution.notes) and say them as
+    warnings; write() keeps them."""
+    import dataclasses
+    import warnings
+
+    from muscle_redundancy.solving.solution_notes import SolutionNote
+    from muscle_redundancy.solving.static_optimization import static_optimization_solution
+
+    trial = example.trial
+    weak = dataclasses.replace(
+        trial,
+        muscles=tuple(m.with_changes(max_isometric_force_N=0.3 * m.max_isometric_force_N)
+                      for m in trial.muscles),
+        metadata={**trial.metadata, "notes": ["an input note"], "model": "m.osim",
+                  "model_tendon_strains": {m.name: 0.1 for m in trial.muscles}},
+    )
+    settings = Settings(formulation="F3", transcription="trapezoidal", mesh_intervals=30)
+    solutions = []
+    for run in (lambda: solve(weak, settings), lambda: prepare(weak, settings).solve(),
+                lambda: static_optimization_solution(weak, settings)):
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always")
+            solution = run()
+        solutions.append(solution)
+        strains = "gives tendon strains at maximum isometric force of 0.1"
+        reserves = [n for n in solution.notes if n.startswith("the reserve torque of")]
+        assert len(reserves) >= 2, solution.notes
+        assert solution.info["solution_notes"] == reserves
+        said = [(w.category, str(w.message)) for w in said]
+        assert [(SolutionNote, n) for n in reserves] == [s for s in said if s[0] is SolutionNote]
+        if solution.formulation == "static-optimization":  # rigid: no tendon strain used
+            assert solution.info["input_notes"] == ["an input note"]
+            continue
+        (strain_note,) = [n for n in solution.info["input_notes"] if strains in n]
+        assert solution.info["input_notes"] == ["an input note", strain_note]
+        assert (UserWarning, strain_note) in said
+        assert ("an input note" not in [message for _, message in said])  # said when loaded
+    solutions[0].write(tmp_path / "results")
+    summary = json.loads((tmp_path / "results" / "summary.json").read_text())
+    assert summary["input_notes"] + summary["solution_notes"] == solutions[0].notes
+    assert weak.metadata["notes"] == ["an input note"]  # the trial's own list is left as it was

@@ -35,9 +35,10 @@ _TABLES = (
 
 
 def _solve_part(trial: Trial, settings: Settings) -> Solution:
-    from .solve import prepare
+    from .solve import prepare, run_ipopt
 
-    return prepare(trial, settings).solve(raise_on_failure=False)
+    # the notes are the whole trial's, put on the merged solution
+    return run_ipopt(prepare(trial, settings), raise_on_failure=False)
 
 
 def _solve_part_in_worker(trial: Trial, settings: Settings) -> tuple[Solution, list]:

@@ -160,6 +160,13 @@ class Solution:
         return self.excitations.index.to_numpy()
 
     @property
+    def notes(self) -> list[str]:
+        """What ``mrs solve`` notes of this solve: the notes on its inputs, then those on the
+        solution itself (``info['input_notes']``, ``info['solution_notes']``; summary.json keeps
+        both)."""
+        return [*self.info.get("input_notes", []), *self.info.get("solution_notes", [])]
+
+    @property
     def max_reserve_torque_Nm(self) -> float:
         return float(np.abs(self.reserve_torques_Nm.to_numpy()).max())
 

@@ -26,6 +26,7 @@ from .allocator import reuse_freed_memory
 from .arguments import checked_arguments
 from .initial_guess import arbitrary_guess, static_optimization_guess
 from .solution import Solution
+from .solution_notes import annotate, say_notes
 from .stall_guard import StallGuard
 
 
@@ -168,7 +169,15 @@ class PreparedProblem:
     static_optimization: object | None = None
 
     def solve(self, raise_on_failure: bool = True) -> Solution:
-        return run_ipopt(self, raise_on_failure=raise_on_failure)
+        """IPOPT on this problem (one NLP for the whole trial, unlike ``solve``, which solves
+        independent parts apart), with the solution's notes put on it and said as warnings
+        (``solving.solution_notes``)."""
+        solution = run_ipopt(self, raise_on_failure=False)
+        said = annotate(solution, self.nlp.trial, self.nlp.settings)
+        say_notes(solution, said)
+        if raise_on_failure:
+            solution.require_converged()
+        return solution
 
 
 def prepare(trial: Trial, settings: Settings | None = None) -> PreparedProblem:
@@ -205,19 +214,23 @@ def solve(
     ``settings.parallel_workers`` processes, and the solutions merged.
 
     Raises ``SolverDidNotConverge`` (with the solution attached) when IPOPT fails, unless
-    ``raise_on_failure`` is False; then check ``solution.converged``.
+    ``raise_on_failure`` is False; then check ``solution.converged``. The solution's notes
+    (``solution.notes``: the trial's input notes and the solution's own, as ``mrs solve``
+    prints them) are said as warnings, the solution's own as ``SolutionNote``.
     """
     trial, settings = checked_arguments("solve", trial, settings)
-    if settings.split_independent_parts:
-        parts = trial.independent_parts()
-        if len(parts) > 1:
-            from .independent_parts import solve_independent_parts
+    parts = trial.independent_parts() if settings.split_independent_parts else [trial]
+    if len(parts) > 1:
+        from .independent_parts import solve_independent_parts
 
-            solution = solve_independent_parts(trial, parts, settings, settings.parallel_workers)
-            if raise_on_failure:
-                solution.require_converged()
-            return solution
-    return prepare(trial, settings).solve(raise_on_failure=raise_on_failure)
+        solution = solve_independent_parts(trial, parts, settings, settings.parallel_workers)
+    else:
+        solution = run_ipopt(prepare(trial, settings), raise_on_failure=False)
+    said = annotate(solution, trial, settings)
+    say_notes(solution, said)
+    if raise_on_failure:
+        solution.require_converged()
+    return solution
 
 
 #: IPOPT's own constr_viol_tol: the stall guard never stops a solve this close to feasible

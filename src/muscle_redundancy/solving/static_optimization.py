@@ -28,6 +28,7 @@ from ..transcription.nlp import curves_for, muscle_parameters_for
 from .allocator import reuse_freed_memory
 from .arguments import checked_arguments
 from .solution import Solution
+from .solution_notes import annotate, say_notes
 
 
 @dataclass
@@ -304,7 +305,7 @@ def static_optimization_solution(trial: Trial, settings: Settings | None = None)
                  + settings.reserve_weight * np.sum(so.reserve_controls**2, axis=1))
     integral = (float(np.sum(0.5 * (per_frame[1:] + per_frame[:-1]) * np.diff(time)))
                 if len(time) > 1 else float(per_frame.sum()))
-    return Solution(
+    solution = Solution(
         trial_name=trial.name,
         formulation="static-optimization",
         transcription="none (every sample)",
@@ -328,3 +329,5 @@ def static_optimization_solution(trial: Trial, settings: Settings | None = None)
         info={"window_s": [start, end], "frames": len(time),
               "objective_sum_over_frames": so.objective},
     )
+    say_notes(solution, annotate(solution, trial, settings, static_optimization=True))
+    return solution
