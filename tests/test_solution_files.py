@@ -173,6 +173,29 @@ def test_a_static_optimization_says_why_its_ipopt_log_is_empty(solution, tmp_pat
     assert log.startswith("no IPOPT log was recorded for this static-optimization solution")
 
 
+def test_the_moco_solution_says_its_reserve_controls_are_normalized(tmp_path):
+    """moco_solution.sto's reserve controls are the torques divided by reserve_scale_Nm; its
+    header says so and names the optimal force a replay's CoordinateActuators need (a
+    key=value line, as OpenSim's readers take)."""
+    import numpy as np
+
+    from muscle_redundancy.io.solution_files import MOCO_SOLUTION, write_solution
+
+    solution = static_optimization_solution(make_example().trial, Settings(reserve_scale_Nm=2.5))
+    folder = write_solution(solution, tmp_path / "so")
+    moco = read_storage(folder / MOCO_SOLUTION)
+    assert moco.header["reserve_controls"] == (
+        "normalized: reserve torque (N m) / reserve_scale_Nm 2.5; replay with "
+        "CoordinateActuators of optimal_force 2.5"
+    )
+    reserves = read_storage(folder / "reserve_torques_Nm.sto")
+    controls = [moco.column(f"/forceset/reserve_{c}") for c in reserves.labels]
+    np.testing.assert_allclose(np.column_stack(controls) * 2.5, reserves.values, rtol=1e-12)
+    assert "reserve_controls" not in reserves.header  # the Moco-style file's own line
+    default = solution_files.moco_header({}, 150.0)["reserve_controls"]
+    assert "reserve_scale_Nm 150;" in default and default.endswith("optimal_force 150")
+
+
 def _files(folder):
     return sorted(p.name for p in folder.iterdir())
 

@@ -35,7 +35,9 @@ READER = textwrap.dedent(
             column = table.getDependentColumnAtIndex(j)
             columns.append([column[i] for i in range(column.size())])
         values = [list(row) for row in zip(*columns)]
-        out[path] = {"labels": labels, "time": times, "values": values}
+        key = "reserve_controls"
+        note = table.getTableMetaDataAsString(key) if table.hasTableMetaDataKey(key) else None
+        out[path] = {"labels": labels, "time": times, "values": values, key: note}
     json.dump(out, sys.stdout)
     """
 )
@@ -81,6 +83,7 @@ def test_opensim_reads_our_sto_files(written):
         assert np.isfinite(values).all()
     moco = tables[str(written / MOCO_SOLUTION)]
     assert any(label.endswith("/activation") for label in moco["labels"])
+    assert moco["reserve_controls"].startswith("normalized: reserve torque (N m) / reserve_scale")
 
 
 TRAJECTORY = textwrap.dedent(

@@ -230,7 +230,8 @@ def solution_tables(solution) -> dict:
         moments[f"{coordinate}_moment_reserve"] = solution.reserve_torques_Nm[coordinate].to_numpy()
     tables["moments_Nm.sto"] = ("joint moments (N m)", moments)
     moco = moco_columns(solution)
-    tables[MOCO_SOLUTION] = ("muscle_redundancy solution", moco, moco_header(moco))
+    scale = solution.settings.get("reserve_scale_Nm", 1.0)
+    tables[MOCO_SOLUTION] = ("muscle_redundancy solution", moco, moco_header(moco, scale))
     return tables
 
 
@@ -339,13 +340,22 @@ def moco_columns(solution) -> dict:
     return columns
 
 
-def moco_header(columns) -> dict:
+def moco_header(columns, reserve_scale_Nm: float = 1.0) -> dict:
     """The header keys that let ``opensim.MocoTrajectory(path)`` read ``moco_columns``: how
     many of the columns are states, controls, and (none) multipliers, derivatives, slacks and
-    parameters."""
+    parameters; and ``reserve_controls``, which says that the reserve controls are the torques
+    divided by ``reserve_scale_Nm`` (a replay needs CoordinateActuators of that optimal
+    force)."""
     state_names = ("/activation", "/normalized_tendon_force")
     states = sum(1 for label in columns if label.endswith(state_names))
+    scale = f"{reserve_scale_Nm:g}"
+    if float(scale) != reserve_scale_Nm:
+        scale = repr(float(reserve_scale_Nm))
     return {
+        "reserve_controls": (
+            f"normalized: reserve torque (N m) / reserve_scale_Nm {scale}; replay with "
+            f"CoordinateActuators of optimal_force {scale}"
+        ),
         "num_states": states,
         "num_controls": len(columns) - states,
         "num_multipliers": 0,
