@@ -8,6 +8,7 @@ Bad files are modified copies of the shared gait2392 data written into pytest's 
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -21,6 +22,8 @@ from typer.testing import CliRunner
 from muscle_redundancy.cli import app
 from muscle_redundancy.io.config import TrialConfig
 from muscle_redundancy.io.preprocessing import (
+    _ALIASES,
+    OVERRIDABLE_PARAMETERS,
     apply_overrides,
     lowpass,
     select_spanning_muscles,
@@ -744,6 +747,27 @@ def test_apply_overrides_exact_and_fnmatch():
     assert out[3].max_isometric_force_N == 500
     with pytest.raises(TrialInputError, match="matches no muscle.*soleus_r, gasmed_r"):
         apply_overrides(muscles, {"glut*": {"tendon_stiffness": 20}})
+
+
+def test_an_unknown_override_lists_every_accepted_name_as_the_readme_does():
+    """A misspelled parameter's error lists the names with their units and their aliases (was:
+    the full names only, a list unlike the README's); the README names each of them."""
+    muscles = [Muscle("soleus_r", 3000.0, 0.05, 0.25)]
+    with pytest.raises(TrialInputError) as info:
+        apply_overrides(muscles, {"soleus_r": {"max_isometric_forc": 1000}})
+    message = str(info.value)
+    assert "unknown parameter 'max_isometric_forc'" in message
+    names = [*OVERRIDABLE_PARAMETERS, *_ALIASES]
+    assert "max_isometric_force_N (or max_isometric_force)" in message
+    assert "pennation_angle_at_optimal_rad (or pennation_angle_at_optimal)" in message
+    assert "tendon_stiffness (or kT)" in message and all(name in message for name in names)
+    (changed,) = apply_overrides(muscles, {"soleus_r": {"pennation_angle_at_optimal": 0.4}})
+    assert changed.pennation_angle_at_optimal_rad == 0.4  # radians under either name
+    readme = Path(__file__).resolve().parents[1] / "README.md"
+    if readme.is_file():  # its configuration example's [overrides] table
+        block = readme.read_text().split("[overrides.", 1)[1].split("[settings]", 1)[0]
+        words = set(re.findall(r"\w+", block))
+        assert all(name in words for name in names), sorted(set(names) - words)
 
 
 def test_an_optimal_fiber_length_override_keeps_vmmax_in_optimal_lengths_per_second():

@@ -30,6 +30,7 @@ __all__ = [
     "DEFAULT_MOMENT_ARM_THRESHOLD_M",
     "OVERRIDABLE_PARAMETERS",
     "TrialInputError",
+    "accepted_override_names",
     "apply_overrides",
     "filter_geometry",
     "lowpass",
@@ -237,6 +238,18 @@ _ALIASES = {
 }
 
 
+def accepted_override_names() -> str:
+    """The parameter names an override takes, each with its alias(es): the list the README
+    gives and an unknown name's error shows."""
+    aliases: dict[str, list[str]] = {}
+    for alias, name in _ALIASES.items():
+        aliases.setdefault(name, []).append(alias)
+    return ", ".join(
+        name + (f" (or {' or '.join(aliases[name])})" if name in aliases else "")
+        for name in OVERRIDABLE_PARAMETERS
+    )
+
+
 def _match(pattern: str, names: Sequence[str]) -> list[str]:
     hits = []
     for alternative in (p.strip() for p in pattern.split("|")):
@@ -283,7 +296,8 @@ def apply_overrides(
             if field not in OVERRIDABLE_PARAMETERS:
                 raise TrialInputError(
                     f"muscle override {pattern!r}: unknown parameter {key!r}; choose from "
-                    f"{', '.join(OVERRIDABLE_PARAMETERS)}"
+                    f"{accepted_override_names()}; an alias takes its full name's unit (N, m, "
+                    "rad, m/s; kT is dimensionless)"
                 )
             clean[field] = None if value is None else float(value)
         for name in targets:
