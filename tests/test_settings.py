@@ -123,6 +123,58 @@ def test_inverted_bounds_refused(field):
     assert "must be below upper bound" in _message(excinfo)
 
 
+BOUNDS_SETTINGS = [name for name, f in Settings.model_fields.items() if f.annotation is Bounds]
+
+
+def test_every_bounds_setting_takes_a_partial_table():
+    from muscle_redundancy.problem.settings import BOUNDS_FIELDS
+
+    assert len(BOUNDS_SETTINGS) == 4 and set(BOUNDS_SETTINGS) == set(BOUNDS_FIELDS)
+
+
+@pytest.mark.parametrize("field", BOUNDS_SETTINGS)
+def test_a_bound_not_given_keeps_the_settings_default(field):
+    """fiber_length_bounds = { lower = 0.2 } (the README's advice) was refused: 'upper: required
+    field is missing', while with_changes and --set merged it with the default."""
+    default = Settings.model_fields[field].get_default(call_default_factory=True)
+    middle = (default.lower + default.upper) / 2
+    given_lower = Settings(**{field: {"lower": middle}})
+    assert getattr(given_lower, field) == Bounds(lower=middle, upper=default.upper)
+    given_upper = Settings(**{field: {"upper": middle}})
+    assert getattr(given_upper, field) == Bounds(lower=default.lower, upper=middle)
+    assert given_lower == Settings().with_changes(**{field: {"lower": middle}})
+    assigned = Settings()
+    setattr(assigned, field, {"upper": middle})
+    assert getattr(assigned, field) == Bounds(lower=default.lower, upper=middle)
+
+
+def test_a_partial_bounds_table_in_a_configuration_file(tmp_path):
+    from muscle_redundancy.io.config import TrialConfig
+
+    head = 'model = "m.osim"\nmotion = "ik.mot"\nmoments = "id.sto"\ncoordinates = ["knee"]\n'
+    for table in (
+        "[settings]\nfiber_length_bounds.lower = 0.2\n",
+        "[settings]\nfiber_length_bounds = { lower = 0.2 }\n",
+    ):
+        path = tmp_path / "fb2.toml"
+        path.write_text(head + table)
+        bounds = TrialConfig.from_toml(path).settings.fiber_length_bounds
+        assert (bounds.lower, bounds.upper) == (0.2, 1.6)
+
+
+def test_a_partial_bound_beyond_the_default_other_side_says_so():
+    with pytest.raises(ValidationError) as excinfo:
+        Settings(fiber_length_bounds={"lower": 1.7})
+    message = _message(excinfo)
+    assert "fiber_length_bounds" in message
+    assert "lower bound 1.7 must be below upper bound 1.6" in message
+    assert "the default upper bound" in message and "give upper too" in message
+    with pytest.raises(ValidationError, match="give lower too"):
+        Settings(tendon_force_control_bounds={"upper": -60.0})
+    with pytest.raises(ValidationError, match="Extra inputs"):
+        Settings(fiber_length_bounds={"lowr": 0.3})
+
+
 def test_equal_bounds_refused():
     with pytest.raises(ValidationError, match="must be below"):
         Bounds(lower=1.0, upper=1.0)

@@ -17,12 +17,17 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
 
 from ..merging import deep_merge
 from .formulation import Formulation
+
+
+def _is_finite_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 class Bounds(BaseModel):
@@ -40,7 +45,17 @@ class Bounds(BaseModel):
 
 
 def _bounds(lower: float, upper: float):
+    """A bounds setting's field: its default, and the side a partial table leaves out."""
     return Field(default_factory=lambda: Bounds(lower=lower, upper=upper))
+
+
+#: the Settings fields that are bounds (a table given without one side takes it from the default)
+BOUNDS_FIELDS = (
+    "tendon_force_bounds",
+    "fiber_length_bounds",
+    "tendon_force_control_bounds",
+    "fiber_velocity_bounds",
+)
 
 
 class SolverSettings(BaseModel):
@@ -249,6 +264,24 @@ class Settings(BaseModel):
         "the other",
     )
     solver: SolverSettings = Field(default_factory=SolverSettings)
+
+    @field_validator(*BOUNDS_FIELDS, mode="before")
+    @classmethod
+    def _missing_bound_from_the_default(cls, value, info: ValidationInfo):
+        # fiber_length_bounds.lower = 0.2 alone (the README's advice) keeps the default upper
+        # bound, as it does when merged over other settings (with_changes, --set, a manifest)
+        if not isinstance(value, Mapping) or {"lower", "upper"} <= value.keys():
+            return value
+        default = cls.model_fields[info.field_name].get_default(call_default_factory=True)
+        filled = {"lower": default.lower, "upper": default.upper, **value}
+        missing = "upper" if "upper" not in value else "lower"
+        lower, upper = filled["lower"], filled["upper"]
+        if _is_finite_number(lower) and _is_finite_number(upper) and not lower < upper:
+            raise ValueError(
+                f"lower bound {lower:g} must be below upper bound {upper:g} (the default "
+                f"{missing} bound: {missing} was not given); give {missing} too"
+            )
+        return filled
 
     @field_validator("parallel_workers", mode="before")
     @classmethod
