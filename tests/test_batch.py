@@ -305,6 +305,55 @@ overrides."soleus_r".tendon_stiffness = 20
     assert TrialConfig.model_validate(payload["config"]).settings.mesh_intervals == 50
 
 
+def test_a_trial_setting_one_mesh_setting_clears_the_bases_other(tmp_path):
+    """A base with mesh_intervals = 40 and a trial giving settings.mesh_interval_s was refused
+    ("give either mesh_intervals or mesh_interval_s, not both"), with no way in TOML to unset
+    the base's; the trial's now replaces it. A trial giving both is still refused."""
+    (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "by_length.toml").write_text(BASE.replace("mesh_intervals = 40",
+                                                          "mesh_interval_s = 0.02"))
+    manifest = tmp_path / "m.toml"
+    manifest.write_text("""
+base = "base.toml"
+[[trials]]
+name = "dotted"
+settings.mesh_interval_s = 0.01
+[[trials]]
+name = "table"
+[trials.settings]
+mesh_interval_s = 0.01
+[[trials]]
+name = "full"
+config = "by_length.toml"
+settings.mesh_intervals = 60
+[[trials]]
+name = "kept"
+""")
+    dotted, table, full, kept = (t.config.settings for t in load_manifest(manifest).trials)
+    assert (dotted.mesh_intervals, dotted.mesh_interval_s) == (None, 0.01)
+    assert (table.mesh_intervals, table.mesh_interval_s) == (None, 0.01)
+    assert (full.mesh_intervals, full.mesh_interval_s) == (60, None)
+    assert (kept.mesh_intervals, kept.mesh_interval_s) == (40, None)
+
+    csv = tmp_path / "m.csv"
+    csv.write_text("name,base,settings.mesh_interval_s\ns1,base.toml,0.01\ns2,base.toml,\n")
+    s1, s2 = (t.config.settings for t in load_manifest(csv).trials)
+    assert (s1.mesh_intervals, s1.mesh_interval_s) == (None, 0.01)
+    assert (s2.mesh_intervals, s2.mesh_interval_s) == (40, None)
+
+    inline = tmp_path / "inline.toml"
+    inline.write_text("[base]\n" + BASE.split("[settings]")[0] + "settings.mesh_intervals = 40\n"
+                      "[[trials]]\nname = 'x'\nsettings.mesh_interval_s = 0.01\n")
+    (x,) = load_manifest(inline).trials
+    assert (x.config.settings.mesh_intervals, x.config.settings.mesh_interval_s) == (None, 0.01)
+
+    both = tmp_path / "both.toml"
+    both.write_text('base = "base.toml"\n[[trials]]\nname = "b"\n'
+                    "settings.mesh_intervals = 50\nsettings.mesh_interval_s = 0.01\n")
+    with pytest.raises(ManifestError, match="not both"):
+        load_manifest(both)
+
+
 def test_toml_manifest_of_config_files_and_inline_base(tmp_path):
     (tmp_path / "one.toml").write_text(BASE.replace("default", "one"))
     (tmp_path / "two.toml").write_text(BASE.replace("default", "two"))

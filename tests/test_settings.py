@@ -302,6 +302,45 @@ def test_with_changes_changes_a_section_key_by_key():
         t.with_changes(fiber_length_bounds={"lower": 1.9})  # merged with the upper bound 1.7
 
 
+def test_with_changes_setting_one_mesh_setting_clears_the_other():
+    """Settings(mesh_intervals=50).with_changes(mesh_interval_s=0.01) was refused ("not both")
+    though only one was given; a layer of changes setting one now clears the other."""
+    by_length = Settings(mesh_intervals=50).with_changes(mesh_interval_s=0.01)
+    assert (by_length.mesh_intervals, by_length.mesh_interval_s) == (None, 0.01)
+    by_count = by_length.with_changes(mesh_intervals=40)
+    assert (by_count.mesh_intervals, by_count.mesh_interval_s) == (40, None)
+    assert by_length.with_changes(formulation="F1").mesh_interval_s == 0.01  # others: kept
+    assert by_length.with_changes(mesh_intervals=None).mesh_interval_s == 0.01  # unset: no more
+    with pytest.raises(ValidationError, match="either mesh_intervals or mesh_interval_s"):
+        by_count.with_changes(mesh_intervals=30, mesh_interval_s=0.02)  # both in one layer
+
+
+def test_a_configurations_changes_setting_one_mesh_setting_clear_the_other():
+    """TrialConfig.with_changes (the CLI's --set) with a dotted key or a settings table."""
+    from muscle_redundancy.io.config import TrialConfig, TrialInputError
+
+    config = TrialConfig.from_dict(
+        {"name": "t", "model": "m.osim", "motion": "ik.mot", "moments": "id.sto",
+         "coordinates": ["knee"], "settings": {"mesh_intervals": 50}}
+    )
+    for changes in (
+        {"settings.mesh_interval_s": 0.01},
+        {"settings": {"mesh_interval_s": 0.01}},
+        {"settings": {"formulation": "F1"}, "settings.mesh_interval_s": 0.01},
+    ):
+        changed = config.with_changes(changes).settings
+        assert (changed.mesh_intervals, changed.mesh_interval_s) == (None, 0.01), changes
+    back = config.with_changes({"settings.mesh_interval_s": 0.01}).with_changes(
+        {"settings.mesh_intervals": 30}
+    )
+    assert (back.settings.mesh_intervals, back.settings.mesh_interval_s) == (30, None)
+    assert config.with_changes({"name": "x"}).settings.mesh_intervals == 50
+    with pytest.raises(TrialInputError, match="not both"):
+        config.with_changes({"settings.mesh_intervals": 40, "settings.mesh_interval_s": 0.01})
+    with pytest.raises(TrialInputError, match="'name' is not a section"):
+        config.with_changes({"name.x": 1})
+
+
 def test_round_trip_through_a_dict():
     s = Settings(
         formulation="F4",

@@ -685,9 +685,10 @@ def test_set_corrector_none_is_the_choice_not_the_unset_state():
 
 def test_cli_set_none_unsets_a_field(tmp_path, g2392):
     """The file gives mesh_intervals; --set settings.mesh_intervals=none lets
-    settings.mesh_interval_s take over (both given is an error)."""
+    settings.mesh_interval_s take over (both given on the command line is an error)."""
     path = small_toml(tmp_path, g2392)
-    both = runner.invoke(app, ["solve", str(path), "--set", "settings.mesh_interval_s=0.05"])
+    both = runner.invoke(app, ["solve", str(path), "--mesh-intervals", "30",
+                               "--set", "settings.mesh_interval_s=0.05"])
     assert both.exit_code == 2 and "not both" in flat(both)
     out = tmp_path / "by_interval"
     result = runner.invoke(
@@ -703,6 +704,40 @@ def test_cli_set_none_unsets_a_field(tmp_path, g2392):
     start, end = summary["padded_window_s"]
     expected = Settings(mesh_interval_s=0.05).number_of_intervals(end - start)
     assert summary["mesh_intervals"] == expected != 20
+
+
+@pytest.mark.parametrize(
+    "file_setting, options, expected",
+    [
+        ("mesh_intervals = 20", ["--set", "settings.mesh_interval_s=0.05"], (None, 0.05)),
+        ("mesh_intervals = 20", ["--mesh-interval-s", "0.05"], (None, 0.05)),
+        ("mesh_interval_s = 0.05", ["--set", "settings.mesh_intervals=30"], (30, None)),
+        ("mesh_interval_s = 0.05", ["--mesh-intervals", "30"], (30, None)),
+        ("mesh_interval_s = 0.05", ["--set", "settings.formulation=F1"], (None, 0.05)),
+    ],
+)
+def test_cli_setting_one_mesh_setting_clears_the_files_other(
+    tmp_path, monkeypatch, file_setting, options, expected
+):
+    """--set settings.mesh_interval_s=0.05 on a configuration with mesh_intervals was refused
+    ("not both"); the command line's setting now replaces the file's other one."""
+    import muscle_redundancy.workflow as workflow
+
+    solved = []
+
+    def record(config, **kwargs):
+        solved.append(config)
+        raise TrialInputError("stopped before solving")
+
+    monkeypatch.setattr(workflow, "prestart_muscle_analysis", lambda config: None)
+    monkeypatch.setattr(workflow, "solve_config", record)
+    path = tmp_path / "mesh.toml"
+    path.write_text('model = "m.osim"\nmotion = "ik.mot"\nmoments = "id.sto"\n'
+                    f'coordinates = ["knee_angle_r"]\n[settings]\n{file_setting}\n')
+    result = runner.invoke(app, ["solve", str(path), *options])
+    assert "stopped before solving" in flat(result), result.output
+    (config,) = solved
+    assert (config.settings.mesh_intervals, config.settings.mesh_interval_s) == expected
 
 
 def test_cli_inspect(g2392):

@@ -31,7 +31,9 @@ values (``50``, ``true``, ``[1, 2]``) if they parse, else as text; an empty cell
 
 Paths in the manifest are relative to the manifest's folder; paths inside a base or full
 configuration file are relative to that file's folder. Per-trial fields replace the base's
-(nested tables such as ``settings``, ``filter`` and ``overrides`` are merged key by key).
+(nested tables such as ``settings``, ``filter`` and ``overrides`` are merged key by key; a
+trial's ``settings.mesh_interval_s`` clears the base's ``settings.mesh_intervals`` and the other
+way round).
 
 Results
 -------
@@ -92,7 +94,7 @@ from typing import Any
 from .io.config import PATH_FIELDS, TrialConfig, TrialInputError, format_validation_error
 from .io.solution_files import BATCH_MARKER, CONFIG_FILE, check_creatable
 from .io.temporary_files import create_temporary_file
-from .merging import deep_merge
+from .merging import merge_layer, nest_dotted_keys
 from .parallelism import importing_the_main_module_in_a_spawned_child, in_daemonic_process
 from .problem.formulation import Formulation
 
@@ -173,23 +175,6 @@ def _where(path, entry: int | None = None, name: str | None = None) -> str:
     elif name:
         where += f", trial {name!r}"
     return where
-
-
-def _nest(flat: Mapping[str, Any]) -> dict:
-    """Dotted keys ``settings.solver.tolerance`` -> nested dicts."""
-    out: dict = {}
-    for key, value in flat.items():
-        parts = str(key).split(".")
-        target = out
-        for part in parts[:-1]:
-            target = target.setdefault(part, {})
-            if not isinstance(target, dict):
-                raise ValueError(f"{key!r}: {part!r} is not a table")
-        if isinstance(value, Mapping) and isinstance(target.get(parts[-1]), dict):
-            target[parts[-1]] = deep_merge(target, {parts[-1]: value})[parts[-1]]
-        else:
-            target[parts[-1]] = value
-    return out
 
 
 def _resolve_paths(data: dict, folder: Path) -> dict:
@@ -291,7 +276,7 @@ def _build_trial(
     where = _where(manifest_path, index, name_hint)
     allowed = [*_ENTRY_KEYS, *_trial_fields()]
     _check_keys(entry, allowed, where, "key")
-    entry = _nest(entry)
+    entry = nest_dotted_keys(entry)
     _window_from(entry, where)
     if "config" in entry and "base" in entry:
         raise ManifestError(f"{where}: give 'config' (a full configuration) or 'base', not both")
@@ -310,7 +295,8 @@ def _build_trial(
     else:
         start = {}
     start = {k: v for k, v in start.items() if k != "output"}
-    data = deep_merge(start, _resolve_paths(entry, base_dir))
+    # the trial's fields over its base (or full) configuration, as one layer
+    data = merge_layer(start, _resolve_paths(entry, base_dir), settings_at=("settings",))
     if not data.get("name"):
         motion = data.get("motion")
         data["name"] = Path(motion).stem if motion else f"trial_{index}"
@@ -489,8 +475,8 @@ def load_manifest(
         )
         base.pop("name", None)
     elif isinstance(base, dict):
-        _check_keys(_nest(base), _trial_fields(), f"{_where(path)}, [base]", "field")
-        base = _resolve_paths(_nest(base), folder)
+        _check_keys(nest_dotted_keys(base), _trial_fields(), f"{_where(path)}, [base]", "field")
+        base = _resolve_paths(nest_dotted_keys(base), folder)
     elif base is not None:
         raise ManifestError(f"{_where(path)}: 'base' must be a configuration file path or a table")
     trials = [

@@ -310,10 +310,6 @@ def solve_command(
                 raise _fail(f"--{key.replace('_', '-')} was given an empty path; name the file "
                             "or folder, or leave the option out to use the configuration's")
             changes[key] = str(_user_path(value).resolve())
-    if mesh_intervals is not None:
-        changes.setdefault("settings.mesh_interval_s", None)
-    if mesh_interval_s is not None:
-        changes.setdefault("settings.mesh_intervals", None)
     if no_filter:
         changes["filter.enabled"] = False
     for item in set_ or []:

@@ -33,7 +33,6 @@ import json
 import os
 import tomllib
 import typing
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -47,7 +46,7 @@ from pydantic import (
     model_validator,
 )
 
-from muscle_redundancy.merging import deep_merge
+from muscle_redundancy.merging import merge_layer, nest_dotted_keys
 from muscle_redundancy.problem.settings import Settings
 
 from .preprocessing import DEFAULT_CUTOFF_HZ, DEFAULT_MOMENT_ARM_THRESHOLD_M, TrialInputError
@@ -340,22 +339,23 @@ class TrialConfig(BaseModel):
         """A validated copy with changes; dotted keys reach nested fields
         (``{"settings.solver.tolerance": 1e-4, "filter.cutoff_hz": 8}``), and a table given as
         a dict changes its section key by key (``{"settings": {"formulation": "F1"}}`` keeps
-        the other settings), as a manifest's tables do."""
+        the other settings), as a manifest's tables do. The changes are one layer: one that sets
+        ``settings.mesh_interval_s`` clears ``settings.mesh_intervals`` and the other way round
+        (see :func:`muscle_redundancy.merging.merge_layer`)."""
         data = self.model_dump(mode="json")
-        for key, value in changes.items():
-            target = data
-            parts = key.split(".")
-            for part in parts[:-1]:
-                if not isinstance(target.get(part), dict):
-                    if part in target and target[part] is not None:
-                        raise TrialInputError(f"option {key!r}: {part!r} is not a section")
-                    target[part] = {}
-                target = target[part]
-            if isinstance(value, Mapping) and isinstance(target.get(parts[-1]), dict):
-                # tables key by key (an empty overrides / options table clears)
-                target[parts[-1]] = deep_merge(target, {parts[-1]: value})[parts[-1]]
-            else:
-                target[parts[-1]] = value
+        for key in changes:
+            current = data
+            for part in key.split(".")[:-1]:
+                current = current.get(part) if isinstance(current, dict) else None
+                if current is not None and not isinstance(current, dict):
+                    raise TrialInputError(f"option {key!r}: {part!r} is not a section")
+        try:
+            layer = nest_dotted_keys(changes)
+        except ValueError as error:
+            raise TrialInputError(f"option {error}") from None
+        # tables key by key (an empty overrides / options table clears), and a layer giving
+        # settings.mesh_interval_s clears settings.mesh_intervals (and the other way round)
+        data = merge_layer(data, layer, settings_at=("settings",))
         try:
             changed = TrialConfig.model_validate(data)
         except ValidationError as error:

@@ -22,7 +22,7 @@ from pydantic import (
     model_validator,
 )
 
-from ..merging import deep_merge
+from ..merging import merge_layer
 from .formulation import Formulation
 
 
@@ -387,13 +387,14 @@ class Settings(BaseModel):
         key by key: ``with_changes(solver={"max_iterations": 50})`` keeps the other solver
         settings (and ``solver={"options": {...}}`` the other IPOPT options; an empty
         ``options`` table clears them, an empty section changes nothing); a section given as
-        an object (``solver=SolverSettings(...)``) replaces the whole section."""
+        an object (``solver=SolverSettings(...)``) replaces the whole section. Setting one of
+        ``mesh_intervals`` / ``mesh_interval_s`` clears the other (giving both is refused)."""
         data = self.model_dump()
+        layer = {}
         for key, value in changes.items():
-            if isinstance(value, BaseModel):
-                data[key] = value.model_dump()
-            elif isinstance(value, Mapping) and isinstance(data.get(key), dict):
-                data[key] = deep_merge(data, {key: value})[key]
-            else:
-                data[key] = value
+            if isinstance(value, BaseModel):  # the whole section, not merged with the old one
+                data.pop(key, None)
+                value = value.model_dump()
+            layer[key] = value
+        data = merge_layer(data, layer)
         return Settings.model_validate(data)
