@@ -365,6 +365,87 @@ def test_values_that_would_break_the_model_are_refused(changes, message):
         Settings(**changes)
 
 
+FLOAT_SETTINGS = [
+    (model, name)
+    for model in (Settings, SolverSettings)
+    for name, field in model.model_fields.items()
+    if "float" in str(field.annotation) and name != "options"
+]
+
+
+def test_the_float_settings_are_found():
+    names = {name for _, name in FLOAT_SETTINGS}
+    assert {"reserve_scale_Nm", "tendon_stiffness", "mesh_interval_s", "tolerance",
+            "barrier_min_centering"} <= names
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), float("-inf"), "NaN", "inf"])
+@pytest.mark.parametrize("model, field", FLOAT_SETTINGS)
+def test_a_non_finite_float_setting_is_refused_by_name(model, field, value):
+    """Settings(reserve_scale_Nm=inf) was accepted (and inf in padding_min_s, tendon_stiffness,
+    mesh_interval_s and others); a NaN tolerance was 'less than 1' at fault."""
+    with pytest.raises(ValidationError) as excinfo:
+        model(**{field: value})
+    assert f"{field} must be " in _message(excinfo) and "a finite number" in _message(excinfo)
+    assigned = model()
+    with pytest.raises(ValidationError, match=f"{field} must be "):
+        setattr(assigned, field, value)
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"solver": {"tolerance": float("nan")}}, "tolerance must be a finite number in (0, 1)"),
+        ({"reserve_scale_Nm": float("inf")}, "reserve_scale_Nm must be a finite number > 0"),
+        ({"padding_min_s": float("inf")}, "padding_min_s must be a finite number >= 0"),
+        ({"activation_time_constant_s": float("nan")}, "a finite number in (0, 1]"),
+        ({"activation_lower_bound": float("nan")}, "a finite number in [0, 1)"),
+        ({"solver": {"barrier_min_centering": float("nan")}},
+         "barrier_min_centering must be 'auto' or a finite number in (0, 1)"),
+        ({"fiber_length_bounds": {"lower": float("-inf")}}, "lower must be a finite number"),
+    ],
+)
+def test_a_non_finite_value_says_what_the_setting_takes(changes, message):
+    with pytest.raises(ValidationError) as excinfo:
+        Settings(**changes)
+    assert message in _message(excinfo)
+
+
+def test_a_non_finite_setting_in_a_configuration_file_names_it(tmp_path):
+    from muscle_redundancy.io.config import TrialConfig, TrialInputError
+
+    path = tmp_path / "nan.toml"
+    path.write_text('model = "m.osim"\nmotion = "ik.mot"\nmoments = "id.sto"\n'
+                    'coordinates = ["knee"]\n[settings]\nreserve_scale_Nm = inf\n'
+                    "solver.tolerance = nan\n")
+    with pytest.raises(TrialInputError) as excinfo:
+        TrialConfig.from_toml(path)
+    message = str(excinfo.value)
+    assert "nan.toml" in message
+    assert "field 'settings.reserve_scale_Nm': reserve_scale_Nm must be a finite number" in message
+    assert "field 'settings.solver.tolerance': tolerance must be a finite number in (0, 1)" in (
+        message
+    )
+
+
+def test_ipopts_own_options_are_passed_as_they_are():
+    assert Settings(solver={"options": {"max_wall_time": float("inf")}}).solver.options == {
+        "max_wall_time": float("inf")
+    }
+
+
+@pytest.mark.parametrize("weight", [0, 0.0, -1.0])
+def test_a_reserve_weight_of_zero_is_refused_saying_why(weight):
+    """With reserve_weight = 0 the reserves cost nothing (transcription.nlp: the integrand is
+    e^2 + w eT^2): the muscles may stay idle, and the static optimization divides by w."""
+    with pytest.raises(ValidationError) as excinfo:
+        Settings(reserve_weight=weight)
+    message = _message(excinfo)
+    assert "reserve_weight must be above 0" in message
+    assert "cost nothing" in message and "muscles stay idle" in message
+    assert Settings(reserve_weight=1e-3).reserve_weight == 1e-3
+
+
 def test_a_mesh_interval_giving_too_many_intervals_is_refused():
     with pytest.raises(ValueError, match="more than 100000"):
         Settings(mesh_interval_s=1e-7).number_of_intervals(1.2)

@@ -9,6 +9,8 @@ with a message naming the field and the reason (pydantic ``ValidationError``).
 from __future__ import annotations
 
 import math
+import numbers
+import typing
 from collections.abc import Mapping
 from typing import Annotated, Literal
 
@@ -21,21 +23,82 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+from pydantic.fields import FieldInfo
 
 from ..merging import merge_layer
 from .formulation import Formulation
 
 
 def _is_finite_number(value) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
 
 
-class Bounds(BaseModel):
+def _non_finite(value) -> bool:
+    """Whether a value is a NaN or an infinity: a number, or a text such as 'inf' or 'NaN'
+    (which pydantic would read as one)."""
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, str):
+        try:
+            value = float(value)
+        except ValueError:
+            return False
+    return isinstance(value, numbers.Real) and not math.isfinite(value)
+
+
+def _what_a_field_takes(field: FieldInfo) -> str:
+    """'a finite number in (0, 1)', "'auto' or a finite number > 0": a field's numbers, from
+    its constraints (and the words it takes besides, from a Literal in its annotation)."""
+    metadata = list(field.metadata)
+    words: list = []
+    for argument in typing.get_args(field.annotation):
+        if typing.get_origin(argument) is Literal:
+            words += typing.get_args(argument)
+        for extra in getattr(argument, "__metadata__", ()):
+            metadata += getattr(extra, "metadata", [extra])
+    limits = {
+        name: getattr(item, name)
+        for item in metadata
+        for name in ("gt", "ge", "lt", "le")
+        if getattr(item, name, None) is not None
+    }
+    low = high = None
+    if "gt" in limits or "ge" in limits:
+        low = ("(", limits["gt"]) if "gt" in limits else ("[", limits["ge"])
+    if "lt" in limits or "le" in limits:
+        high = (limits["lt"], ")") if "lt" in limits else (limits["le"], "]")
+    if low and high:
+        span = f" in {low[0]}{low[1]:g}, {high[0]:g}{high[1]}"
+    elif low:
+        span = f" {'>' if low[0] == '(' else '>='} {low[1]:g}"
+    elif high:
+        span = f" {'<' if high[1] == ')' else '<='} {high[0]:g}"
+    else:
+        span = ""
+    choices = "".join(f"{word!r} or " for word in words)
+    return f"{choices}a finite number{span}"
+
+
+class _FiniteNumbers(BaseModel):
+    """Refuses a NaN or an infinity in any field, naming the field and what it takes (pydantic
+    checked the constraints alone: a NaN tolerance was 'not less than 1', an infinite reserve
+    scale was accepted)."""
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _finite(cls, value, info: ValidationInfo):
+        if _non_finite(value):
+            field = cls.model_fields[info.field_name]
+            raise ValueError(f"{info.field_name} must be {_what_a_field_takes(field)}")
+        return value
+
+
+class Bounds(_FiniteNumbers):
     """A closed interval [lower, upper]."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
-    lower: float = Field(allow_inf_nan=False)
-    upper: float = Field(allow_inf_nan=False)
+    lower: float
+    upper: float
 
     @model_validator(mode="after")
     def _ordered(self) -> Bounds:
@@ -58,7 +121,7 @@ BOUNDS_FIELDS = (
 )
 
 
-class SolverSettings(BaseModel):
+class SolverSettings(_FiniteNumbers):
     """IPOPT options (paper: exact Hessian, tolerance 1e-6, at most 2000 iterations)."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
@@ -167,7 +230,7 @@ class SolverSettings(BaseModel):
         return options
 
 
-class Settings(BaseModel):
+class Settings(_FiniteNumbers):
     """Settings of the optimal control problem, its transcription and its solution.
 
     Units: seconds, N m; normalized quantities: a, e (0..1), F~T = FT/FM0, l~M = lM/lM0,
@@ -233,7 +296,7 @@ class Settings(BaseModel):
     )
 
     reserve_scale_Nm: float = Field(150.0, gt=0, description="Tmax: reserve torque = eT Tmax")
-    reserve_weight: float = Field(1000.0, ge=0, description="w of eq. 8 on eT^2")
+    reserve_weight: float = Field(1000.0, gt=0, description="w of eq. 8 on eT^2")
     reserve_control_limit: float = Field(
         1.0,
         gt=0,
@@ -282,6 +345,19 @@ class Settings(BaseModel):
                 f"{missing} bound: {missing} was not given); give {missing} too"
             )
         return filled
+
+    @field_validator("reserve_weight", mode="before")
+    @classmethod
+    def _reserves_cost_something(cls, value):
+        if _is_finite_number(value) and value <= 0:
+            raise ValueError(
+                "reserve_weight must be above 0: the cost is the squared excitations plus "
+                "reserve_weight times the squared reserve controls, so at 0 the reserve torques "
+                "cost nothing and may supply the joint moments (up to reserve_control_limit * "
+                "reserve_scale_Nm) while the muscles stay idle, which makes the muscle forces "
+                "meaningless (and the static optimization divides by it); the paper uses 1000"
+            )
+        return value
 
     @field_validator("parallel_workers", mode="before")
     @classmethod
