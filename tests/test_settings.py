@@ -72,7 +72,7 @@ def test_explicit_formulations_refuse_zero_activation(formulation):
         Settings(formulation=formulation, activation_lower_bound=0.0)
     message = _message(excinfo)
     assert "divides by the activation" in message
-    assert "F3 or F4" in message
+    assert "use F3, F4 or rigid for a lower bound of 0" in message
 
 
 @pytest.mark.parametrize("formulation", ["F3", "F4", "rigid"])

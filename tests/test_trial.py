@@ -73,3 +73,15 @@ def test_a_window_that_is_not_start_and_end_is_refused(example):
         Trial(example.muscles, example.geometry, example.moments_Nm, (0.0, 0.5, 1.0))
     with pytest.raises(ValueError, match=r"window_s must be \(start, end\) in s"):
         Trial(example.muscles, example.geometry, example.moments_Nm, (0.0, None))
+
+
+def test_a_pennation_angle_that_looks_like_degrees_says_radians(example):
+    """A user test: an override of pennation_angle_at_optimal = 25 said only 'must be in
+    [0, pi/2)'; the unit is radians, and the message now says what 25 degrees would be."""
+    muscle = example.muscles[0]
+    with pytest.raises(ValueError, match=r"got 25\.0 \(radians: 25\.0 degrees would be 0\.4363\)"):
+        muscle.with_changes(pennation_angle_at_optimal_rad=25.0)
+    with pytest.raises(ValueError) as caught:
+        muscle.with_changes(pennation_angle_at_optimal_rad=120.0)  # not an angle in degrees
+    assert "would be" not in str(caught.value)
+    assert muscle.with_changes(pennation_angle_at_optimal_rad=0.4363).pennation_angle_at_optimal_rad

@@ -50,7 +50,11 @@ class Muscle:
                 problems.append(f"{field} must be a positive finite number, got {value!r}")
         alpha = self.pennation_angle_at_optimal_rad
         if not (math.isfinite(alpha) and 0 <= alpha < math.pi / 2):
-            problems.append(f"pennation_angle_at_optimal_rad must be in [0, pi/2), got {alpha!r}")
+            in_degrees = (f" (radians: {alpha!r} degrees would be {math.radians(alpha):.4g})"
+                          if math.isfinite(alpha) and math.pi / 2 <= alpha < 90 else "")
+            problems.append(
+                f"pennation_angle_at_optimal_rad must be in [0, pi/2), got {alpha!r}{in_degrees}"
+            )
         if self.max_contraction_velocity_m_per_s is None:
             object.__setattr__(
                 self, "max_contraction_velocity_m_per_s", 10.0 * self.optimal_fiber_length_m

@@ -409,7 +409,7 @@ class Settings(_FiniteNumbers):
             raise ValueError(
                 f"formulation {self.formulation.value} divides by the activation: "
                 "activation_lower_bound must be positive (the paper uses 0.01); "
-                "use F3 or F4 for a lower bound of 0"
+                "use F3, F4 or rigid for a lower bound of 0"
             )
         if self.fiber_length_bounds.lower <= 0.15:
             raise ValueError(
