@@ -817,6 +817,107 @@ def test_ctrl_c_counts_a_trial_whose_folder_was_written_in_this_batch(fake_trial
     assert rows["c"]["status"] == "cancelled"
 
 
+# A batch script run as `mrs batch` is: its own session (a terminal's job), its trials fake
+# (no solve), trial 'b' still running when the test sends SIGINT to the whole process group, as
+# a terminal's Ctrl-C does. The fake trial is defined in the script's __main__, so Dask ships
+# it to the worker by value.
+_CTRL_C_SCRIPT = """
+import json, os, signal, sys, time
+from pathlib import Path
+
+import muscle_redundancy.batch as batch
+from muscle_redundancy.io.config import TrialConfig
+
+
+def fake_run_trial(payload):
+    name, final = payload["name"], Path(payload["output"])
+    config = TrialConfig.model_validate(payload["config"])
+    converged = name != "b"
+    if name == "b":
+        (final.parent / "b_running").write_text("")
+        time.sleep(2.0)  # SIGINT comes meanwhile; the trial goes on to write its folder
+    staging = final.parent / f".{name}.test.partial"
+    staging.mkdir(parents=True)
+    summary = {"converged": converged, "status": "Solve_Succeeded" if converged
+               else "Maximum_Iterations_Exceeded", "iterations": 5, "objective": 0.25,
+               "max_reserve_torque_Nm": 0.5}
+    (staging / "summary.json").write_text(json.dumps(summary))
+    if not converged:
+        (staging / "NOT_CONVERGED.txt").write_text("NOT CONVERGED")
+    effective = config.with_changes({"output": str(final)})
+    (staging / "config.json").write_text(effective.to_json())
+    (staging / batch.BATCH_MARKER).write_text(json.dumps(
+        {"input_digests": batch.input_digests(config), "wall_time_s": 2.0, "worker": "w"}))
+    os.replace(staging, final)
+    return batch._row(name, "converged" if converged else "not converged", final,
+                      converged=converged, iterations=5)
+
+
+if __name__ == "__main__":
+    # Python's own SIGINT handler, as in a terminal (a test run in the background of a shell
+    # ignores SIGINT, and its children would inherit that)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    batch.run_trial = fake_run_trial
+    sys.exit(batch.batch_command(sys.argv[1], workers=1, report=False))
+"""
+
+
+def _ctrl_c_while_b_runs(tmp_path):
+    """Run the batch of fake trials a, b, c on 1 local worker; SIGINT to its process group
+    while b runs. Returns (exit code, what it printed, the written summary's rows by trial)."""
+    import subprocess
+    import sys
+
+    import muscle_redundancy.batch as batch_module
+
+    manifest = _fake_manifest(
+        tmp_path,
+        trials="".join(
+            f"[[trials]]\nname = '{name}'\nmotion = 'a_IK.mot'\nmoments = 'a_ID.mot'\n"
+            for name in ("b", "c")
+        ),
+    )
+    script = tmp_path / "batch_script.py"
+    script.write_text(_CTRL_C_SCRIPT)
+    running = tmp_path / "m_results" / "b_running"
+    # the package under test, wherever the script (and its workers) run from
+    package = str(Path(batch_module.__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [package, *filter(None, [os.environ.get("PYTHONPATH")])]))
+    with open(tmp_path / "printed.txt", "w+") as printed:
+        run = subprocess.Popen([sys.executable, str(script), str(manifest)], cwd=tmp_path,
+                               env=env, stdout=printed, stderr=subprocess.STDOUT,
+                               start_new_session=True)
+        try:
+            deadline = time.monotonic() + 60
+            while not running.exists() and time.monotonic() < deadline and run.poll() is None:
+                time.sleep(0.05)
+            assert running.exists(), "trial b never ran"
+            os.killpg(run.pid, signal.SIGINT)  # the batch and its workers, as Ctrl-C
+            code = run.wait(timeout=60)
+        finally:
+            if run.poll() is None:
+                os.killpg(run.pid, signal.SIGKILL)
+                run.wait()
+        printed.seek(0)
+        text = printed.read()
+    summary_file = tmp_path / "m_results" / "batch_summary.json"
+    assert summary_file.exists(), text
+    summary = json.loads(summary_file.read_text())
+    assert summary["interrupted"] is True
+    return code, text, {row["trial"]: row for row in summary["trials"]}
+
+
+def test_ctrl_c_on_the_batch_prints_no_worker_tracebacks(tmp_path):
+    """Ctrl-C signals the local workers too: each printed about 30 lines of traceback
+    (CancelledError ... KeyboardInterrupt) before the summary. They leave it to the batch, which
+    prints its summary and one line on how to resume."""
+    code, printed, _ = _ctrl_c_while_b_runs(tmp_path)
+    assert code == 130, printed
+    assert "Traceback" not in printed and "KeyboardInterrupt" not in printed, printed
+    assert printed.rstrip().splitlines()[-1] == "interrupted: rerun the same command to resume"
+
+
 def test_an_output_root_of_another_manifest_is_refused(fake_trial, tmp_path):
     """A second manifest pointed at the first one's output root would replace its summary and
     its trials of the same names: refused, naming the other manifest; the first manifest may

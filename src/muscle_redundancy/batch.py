@@ -68,6 +68,13 @@ worker saturation of 1 (one trial per worker at a time), so a crash is charged t
 was running and is not retried elsewhere. On an existing cluster these are the scheduler's
 settings (``distributed.scheduler.allowed-failures``, default 3 retries on other workers, and
 ``distributed.scheduler.worker-saturation``).
+
+Interrupting
+------------
+Ctrl-C (SIGINT, which a terminal sends to the batch and its local workers alike) writes the
+summary of what finished, marks the other trials ``cancelled`` and ends with exit status 130; a
+rerun resumes. The local workers leave the signal to the batch (:mod:`.batch_worker`, their
+Dask preload), which stops them.
 """
 
 from __future__ import annotations
@@ -968,6 +975,9 @@ def _skipped_row(trial: BatchTrial, note: str) -> dict:
     )
 
 
+#: The Dask preload of the batch's local workers (they leave SIGINT to the driver).
+WORKER_SETUP = "muscle_redundancy.batch_worker"
+
 UNGUARDED_SCRIPT = (
     "a script that calls solve_many must call it under `if __name__ == \"__main__\":`: the "
     "local Dask workers are new Python processes that import the script, and without the "
@@ -992,6 +1002,9 @@ def _client_for(scheduler, workers: int):
                     dashboard_address=":0",  # any free port: batches may run side by side
                     silence_logs=logging.ERROR,
                     scheduler_kwargs={"allowed_failures": 0},
+                    # Ctrl-C reaches the workers too (one process group): they leave it to
+                    # this process, which stops them (no traceback of theirs on the terminal)
+                    preload=[WORKER_SETUP],
                 )
         except RuntimeError as error:
             if "failed to start" not in str(error):
