@@ -918,6 +918,23 @@ def test_ctrl_c_on_the_batch_prints_no_worker_tracebacks(tmp_path):
     assert printed.rstrip().splitlines()[-1] == "interrupted: rerun the same command to resume"
 
 
+def test_ctrl_c_counts_a_trial_that_completed_its_folder_as_the_workers_stopped(tmp_path):
+    """A trial running at Ctrl-C goes on until the workers are stopped and may complete its
+    results folder meanwhile: the summary was made before, and listed it 'cancelled' although
+    its folder was complete (a rerun skipped it as done). Now the folders are read once the
+    workers are stopped: such a trial is listed as finished, converged or not as its
+    summary.json says; only the trial that had not started is cancelled."""
+    code, printed, rows = _ctrl_c_while_b_runs(tmp_path)
+    assert code == 130, printed
+    assert rows["a"]["status"] == "converged"
+    b = rows["b"]
+    assert (b["status"], b["converged"], b["iterations"]) == ("not converged", False, 5), b
+    assert b["error"].startswith("IPOPT: Maximum_Iterations_Exceeded after 5 iterations. "), b
+    assert b["note"].startswith("finished as the batch was interrupted"), b
+    assert rows["c"]["status"] == "cancelled" and rows["c"]["error"] == "interrupted"
+    assert (tmp_path / "m_results" / "b" / "summary.json").exists()
+
+
 def test_an_output_root_of_another_manifest_is_refused(fake_trial, tmp_path):
     """A second manifest pointed at the first one's output root would replace its summary and
     its trials of the same names: refused, naming the other manifest; the first manifest may

@@ -72,9 +72,14 @@ settings (``distributed.scheduler.allowed-failures``, default 3 retries on other
 Interrupting
 ------------
 Ctrl-C (SIGINT, which a terminal sends to the batch and its local workers alike) writes the
-summary of what finished, marks the other trials ``cancelled`` and ends with exit status 130; a
-rerun resumes. The local workers leave the signal to the batch (:mod:`.batch_worker`, their
-Dask preload), which stops them.
+summary and ends with exit status 130; a rerun resumes. The local workers leave the signal to
+the batch (:mod:`.batch_worker`, their Dask preload), which cancels the trials and stops the
+workers (a trial running still gets the few seconds a worker is given to close: it may complete
+its results folder meanwhile, or is cut short). Then the summary lists each trial whose results
+folder was completed during this batch as finished (converged or not, as its ``summary.json``
+says), the others ``cancelled``. On an existing cluster the batch cannot stop the trials its
+workers are running (Dask does not stop a running task): one that completes its folder after
+the summary is not in it, and a rerun finds it complete.
 """
 
 from __future__ import annotations
@@ -581,6 +586,14 @@ def _comparable(config: TrialConfig) -> dict:
 
 def check_results(folder: str | os.PathLike, config: TrialConfig) -> tuple[bool, str]:
     """Whether ``folder`` holds complete, converged results of ``config`` (and why not)."""
+    return _check_results(folder, config, require_converged=True)
+
+
+def _check_results(
+    folder: str | os.PathLike, config: TrialConfig, require_converged: bool
+) -> tuple[bool, str]:
+    """:func:`check_results`; with ``require_converged=False`` the complete results of a solve
+    that did not converge pass too (a trial that finished as the batch was interrupted)."""
     folder = Path(folder)
     if not folder.is_dir():
         return False, "no results yet"
@@ -591,7 +604,9 @@ def check_results(folder: str | os.PathLike, config: TrialConfig) -> tuple[bool,
         summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError):
         return False, "summary.json missing or unreadable"
-    if summary.get("converged") is not True or (folder / "NOT_CONVERGED.txt").exists():
+    if require_converged and (
+        summary.get("converged") is not True or (folder / "NOT_CONVERGED.txt").exists()
+    ):
         return False, "the earlier solve did not converge"
     try:
         found = TrialConfig.from_json(folder / CONFIG_FILE)
@@ -952,22 +967,50 @@ def _report_for_earlier_results(folder: Path, reason: str) -> str:
 
 
 def _skipped_row(trial: BatchTrial, note: str) -> dict:
+    """The row of a trial whose complete, converged results from an earlier run are kept."""
+    return _row_from_folder(trial, note, "skipped")
+
+
+def _row_from_folder(trial: BatchTrial, note: str, status: str | None = None) -> dict:
+    """A trial's row read from its complete results folder (summary.json, batch_trial.json).
+    ``status`` None: "converged" or "not converged" as its summary says (a trial that finished
+    as the batch was interrupted: ``run_trial``'s answer was lost), with the same error."""
     summary = json.loads((trial.output / "summary.json").read_text(encoding="utf-8"))
     try:
         marker = json.loads((trial.output / BATCH_MARKER).read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError):
         marker = {}
+    converged = summary.get("converged") is True and not (
+        trial.output / "NOT_CONVERGED.txt").exists()
+    status = status or ("converged" if converged else "not converged")
+    error = None
+    if not converged:
+        from types import SimpleNamespace
+
+        from .solving.solution import non_convergence_advice
+
+        solved = SimpleNamespace(  # what the advice reads of a Solution, from its summary.json
+            settings=summary.get("settings"),
+            status=summary.get("status"),
+            formulation=summary.get("formulation"),
+            info=summary,  # the solve's info is written into summary.json
+        )
+        error = (
+            f"IPOPT: {summary.get('status')} after {summary.get('iterations')} iterations. "
+            f"{non_convergence_advice(solved)}"
+        )
     return _row(
         trial.name,
-        "skipped",
+        status,
         trial.output,
-        converged=True,
+        converged=converged,
+        error=error,
         iterations=summary.get("iterations"),
         objective=summary.get("objective"),
         max_reserve_Nm=summary.get("max_reserve_torque_Nm"),
         wall_time_s=marker.get("wall_time_s"),
         worker=marker.get("worker"),
-        # the notes its solve gave, kept in its summary.json, after why it was skipped
+        # the notes its solve gave, kept in its summary.json, after this row's own note
         note="; ".join(dict.fromkeys(
             [note, *map(str, summary.get("input_notes") or []),
              *map(str, summary.get("solution_notes") or [])]
@@ -1262,30 +1305,41 @@ def _run(
                     if pending:
                         submit_next()
             except KeyboardInterrupt:
-                _harvest_finished(futures, rows, started, submitted)
-                for trial in todo:
-                    if trial.name not in rows:
-                        rows[trial.name] = _row(
-                            trial.name,
-                            "cancelled",
-                            trial.output,
-                            converged=False,
-                            error="interrupted",
-                        )
+                try:
+                    _take_finished(futures, rows, started)
+                    # The local workers stop (a trial running still may complete its folder
+                    # meanwhile, or is cut short): only then do the folders say what finished.
+                    _close_all(to_close)
+                finally:  # (also if Ctrl-C is pressed again meanwhile)
+                    _count_written_folders(futures, rows, submitted)
+                    for trial in todo:
+                        if trial.name not in rows:
+                            rows[trial.name] = _row(
+                                trial.name,
+                                "cancelled",
+                                trial.output,
+                                converged=False,
+                                error="interrupted",
+                            )
                 raise
     finally:
-        for thing in to_close:
-            try:
-                thing.close()
-            except Exception:  # closing a broken cluster is best effort
-                pass
+        _close_all(to_close)
 
 
-def _harvest_finished(futures: dict, rows: dict, started: dict, submitted: dict) -> None:
-    """On Ctrl-C: the rows of trials that finished but were not yet counted (their results
-    are written: not 'cancelled'), from their futures or, where the workers went down with
-    the interrupt, from their results folders written during this batch (``submitted``:
-    trial name -> wall-clock time of its submission); the other futures are cancelled."""
+def _close_all(to_close: list) -> None:
+    """Close the client and the cluster the batch opened (best effort), once."""
+    while to_close:
+        thing = to_close.pop(0)
+        try:
+            thing.close()
+        except Exception:  # closing a broken cluster is best effort
+            pass
+
+
+def _take_finished(futures: dict, rows: dict, started: dict) -> None:
+    """On Ctrl-C, while the workers still hold their answers: the rows of trials whose futures
+    finished but were not yet counted (their results, or the trial's own crash); the other
+    futures are cancelled."""
     for future, trial in futures.items():
         if trial.name in rows:
             continue
@@ -1293,21 +1347,31 @@ def _harvest_finished(futures: dict, rows: dict, started: dict, submitted: dict)
             try:
                 rows[trial.name] = future.result(timeout=1)
                 continue
-            except TimeoutError:  # the workers are gone: see the folder below
+            except TimeoutError:  # its worker is gone: see its folder later
                 pass
+            except KeyboardInterrupt:  # pressed again: the folders will tell
+                raise
             except BaseException as error:  # the trial's own crash
                 rows[trial.name] = _crash_row(trial, error, started.get(trial.name))
                 continue
         future.cancel()
+
+
+def _count_written_folders(futures: dict, rows: dict, submitted: dict) -> None:
+    """On Ctrl-C, once the local workers are stopped: the rows of submitted trials not counted
+    yet whose results folder was completed during this batch (``submitted``: trial name ->
+    wall-clock time of its submission; older results solved again with force do not count),
+    converged or not as their summary.json says; the others stay to be marked cancelled."""
+    for trial in futures.values():
+        if trial.name in rows:
+            continue
         marker = trial.output / BATCH_MARKER
         try:
             fresh = marker.stat().st_mtime >= submitted[trial.name] - 1.0
         except (OSError, KeyError):
             fresh = False
-        if fresh and check_results(trial.output, trial.config)[0]:
-            row = _skipped_row(trial, "finished as the batch was interrupted")
-            row["status"] = "converged"
-            rows[trial.name] = row
+        if fresh and _check_results(trial.output, trial.config, require_converged=False)[0]:
+            rows[trial.name] = _row_from_folder(trial, "finished as the batch was interrupted")
 
 
 def batch_command(
