@@ -981,6 +981,16 @@ def test_config_with_changes_merges_tables_as_a_manifest_does():
     assert config.settings.formulation.value == "F3"  # the original is unchanged
     overridden = TrialConfig.from_dict({**base, "overrides": {"a_r": {"tendon_stiffness": 20}}})
     assert overridden.with_changes({"overrides": {}}).overrides == {}  # an empty table clears
+    # ... and keys after it fill the cleared table (a review: one layer merged them, and the
+    # old table came back: --set overrides={} --set overrides.gas_r.kT=30)
+    refilled = overridden.with_changes({"overrides": {}, "overrides.gas_r.kT": 30})
+    assert list(refilled.overrides) == ["gas_r"]
+    tuned = TrialConfig.from_dict({**base, "settings": {"solver": {"options": {"mu_min": 1e-9}}}})
+    retuned = tuned.with_changes({"settings.solver.options": {},
+                                  "settings.solver.options.tol": 1e-7})
+    assert retuned.settings.solver.options == {"tol": 1e-7}
+    assert tuned.with_changes({"settings.solver.options.tol": 1e-7}).settings.solver.options == {
+        "mu_min": 1e-9, "tol": 1e-7}  # without the empty table: added to the old one
 
 
 def test_activation_that_only_cancels_a_negative_passive_force_is_noted():
