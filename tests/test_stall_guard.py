@@ -96,8 +96,15 @@ def test_a_stalled_corrector_solve_is_solved_again_without_it(monkeypatch):
 
     limits.clear()
     lbfgs = settings.with_changes(solver={"hessian": "limited-memory", "max_iterations": 40})
-    solve_module.solve(trial, lbfgs, raise_on_failure=False)
+    limited = solve_module.solve(trial, lbfgs, raise_on_failure=False)
     assert limits[0][1] is False  # no guard
+    # ... so the corrector's solve gets half of the iterations (a review: one that cycled
+    # would otherwise use them all, with no solve again left), the solve again the rest
+    # (L-BFGS on the example takes more than 20 iterations with the corrector: 2026-12-24)
+    assert [limit for _, _, limit, _ in limits] == [20, 20] and limits[0][3] == 20
+    assert limited.iterations == 20 + limits[1][3]
+    assert "half of max_iterations: its share without the stall guard" in (
+        limited.info["corrector_retry"])
     # the bound sides count as IPOPT's inf_pr: lbg - g and g - ubg
     guard = StallGuard(2, np.array([0.0, -1.0]), np.array([0.0, 1.0]), 1e-4)
     assert guard.violation(np.array([0.0, 1.5])) == 0.5

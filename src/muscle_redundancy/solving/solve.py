@@ -249,16 +249,19 @@ _NOT_RETRIED = (
 def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solution:
     """IPOPT on the prepared problem. When the corrector that ``solver.corrector`` auto chose
     did not converge, the problem is solved again as with ``solver.corrector`` none (a 0.4 s
-    window of the 3D walk's left leg, F3 trapezoidal, cycled at its optimum for 2000
-    iterations with it and converged in 69 without, 56 with F3's barrier floor:
-    bench/README.md, sixteenth and seventeenth sessions); ``info['corrector_retry']`` says so,
+    window of the 3D walk's left leg, F3 trapezoidal, cycled at its optimum until the limit of
+    2000 iterations with it and converged in 69 without, 56 with F3's barrier floor:
+    bench/README.md, sixteenth and seventeenth sessions; the stall guard now stops it after
+    52); ``info['corrector_retry']`` says so,
     and the times are those of both solves. The corrector's solve is stopped early when its
     constraint violation stops falling (``stall_guard``: a 0.6 s window of gait2392, F3,
     converged after 330 iterations with the corrector, 63 without; now stopped after 53).
 
     The user's limits are for the whole solve: a corrector's solve that reached
     ``solver.max_iterations`` or IPOPT's time limits is not solved again, and the solve again
-    gets what is left of them; ``iterations`` and the times are those of both solves."""
+    gets what is left of them; ``iterations`` and the times are those of both solves. Without
+    the stall guard (a limited-memory Hessian) the corrector's solve gets half of the
+    iterations, so that one that cycles still leaves the other half to the solve again."""
     settings = prepared.nlp.settings
     so = prepared.static_optimization
     hot_start = so is not None and so.converged
@@ -271,10 +274,16 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
     # with a solve without the corrector to fall back on, a stalled one is stopped early (not
     # with a limited-memory Hessian, whose converging solves may plateau far longer)
     guarded = auto_chose and settings.solver.hessian == "exact"
+    iteration_limit = int(options["ipopt"]["max_iter"])
+    if auto_chose and not guarded and iteration_limit > 1:
+        # nothing stops a cycling corrector's solve early: it gets half of the iterations
+        options["ipopt"]["max_iter"] = (iteration_limit + 1) // 2
     solution = _solve_with(prepared, options, stall_guard=guarded)
     stalled = solution.info.get("stalled")
+    halved = (solution.status == "Maximum_Iterations_Exceeded"
+              and solution.iterations < iteration_limit)
     if auto_chose and not solution.converged and (
-        stalled or solution.status not in _NOT_RETRIED
+        stalled or halved or solution.status not in _NOT_RETRIED
     ):
         first = solution
         # as the user's own corrector none would solve it (F3 then gets its barrier floor)
@@ -286,9 +295,8 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
                              ("max_cpu_time", first.cpu_time_s)):
             if limit in options["ipopt"]:  # the user's limit is for the whole solve
                 options["ipopt"][limit] = max(float(options["ipopt"][limit]) - spent, 1e-3)
-        # a stopped solve is below the iteration limit (a solve at it is not retried)
-        options["ipopt"]["max_iter"] = max(int(options["ipopt"]["max_iter"]) - first.iterations,
-                                           1)
+        # a stopped or halved solve is below the iteration limit (one at it is not retried)
+        options["ipopt"]["max_iter"] = max(iteration_limit - first.iterations, 1)
         solution = _solve_with(prepared, options)
         second_iterations = solution.iterations
         solution.iterations += first.iterations
@@ -303,7 +311,9 @@ def run_ipopt(prepared: PreparedProblem, raise_on_failure: bool = True) -> Solut
             f"{stalled}"
             if stalled
             else f"stopped without converging ({first.status} after {first.iterations} "
-            f"iterations, {first.wall_time_s:.1f} s)"
+            f"iterations, {first.wall_time_s:.1f} s"
+            + (", half of max_iterations: its share without the stall guard)" if halved
+               else ")")
         )
         solution.info["corrector_retry"] = (
             f"IPOPT with its {first.info.get('corrector')} corrector (solver.corrector auto) "
