@@ -1596,3 +1596,28 @@ def test_the_results_folder_is_said_absolute_and_a_static_optimizations_time_in_
     text = flat(result)
     assert f"results written to {tmp_path / 'so'}" in text
     assert "IPOPT 0.0 s" not in text and " solve " in text
+
+
+def test_the_solutions_notes_are_said_once_by_the_cli_and_by_solve_config(tmp_path, g2392):
+    """The solution's notes (here reserves carrying a share of the moments the few muscles
+    cannot give) are printed once by mrs solve, as before, and said by solve_config from
+    Python as SolutionNote warnings (a review: solve_config kept them quiet)."""
+    import warnings
+
+    from muscle_redundancy.solving.solution_notes import SolutionNote
+    from muscle_redundancy.workflow import solve_config
+
+    path = small_toml(tmp_path, g2392, muscles="['med_gas_r']")
+    out = tmp_path / "cli"
+    result = runner.invoke(app, ["solve", str(path), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    notes = json.loads((out / "summary.json").read_text())["solution_notes"]
+    assert notes and all(n.startswith("the reserve torque of") for n in notes), notes
+    printed = flat(result)
+    for note in notes:
+        assert printed.count(" ".join(note.split())[:80]) == 1, note
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        solution = solve_config(path, output=tmp_path / "python")
+    assert [str(w.message) for w in said if w.category is SolutionNote] == notes
+    assert solution.info["solution_notes"] == notes

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from pathlib import Path
 
@@ -84,7 +85,7 @@ def demo(
     except ValueError as error:
         console.print(f"[red]error:[/red] {error}")
         raise typer.Exit(2) from None
-    with spinner(console, "solving the built-in example..."):
+    with spinner(console, "solving the built-in example..."), warnings_as_notes():
         try:
             report = run_demo(output, settings, overwrite=overwrite)
         except SolverDidNotConverge as error:
@@ -156,6 +157,22 @@ def _split_names(values: list[str] | None) -> list[str] | None:
 def show_note(message, *args, **kwargs) -> None:
     """A warning or remark as a yellow note (also ``warnings.showwarning``'s signature)."""
     console.print(f"[yellow]note:[/yellow] {escape(str(message))}", soft_wrap=True)
+
+
+@contextlib.contextmanager
+def warnings_as_notes():
+    """Inside the block every warning is shown as a note (``show_note``), each time it is
+    raised: the notes on the inputs as they are read and on the solution after the solve
+    (``solving.solution_notes.SolutionNote``); the libraries' deprecations, addressed to their
+    developers, are not shown."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", PendingDeprecationWarning)
+        warnings.showwarning = show_note  # restored on leaving the block
+        yield
 
 
 def ignored_option_notes(config, given: list[str], static_optimization: bool) -> list[str]:
@@ -268,8 +285,6 @@ def solve_command(
     Exit status: 0 converged, 1 not converged (results written for diagnosis, marked
     NOT_CONVERGED.txt), 2 bad input (nothing solved).
     """
-    import warnings
-
     from pydantic import ValidationError
 
     from .io.config import PATH_FIELDS, TrialConfig
@@ -322,12 +337,7 @@ def solve_command(
             changes[key] = str(_user_path(changes[key]))
 
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("always")
-            # the libraries' deprecations are addressed to their developers, not to this user
-            warnings.simplefilter("ignore", DeprecationWarning)
-            warnings.simplefilter("ignore", PendingDeprecationWarning)
-            warnings.showwarning = show_note  # restored on leaving the block
+        with warnings_as_notes():
             cfg = TrialConfig.load(config)
             if changes:
                 cfg = cfg.with_changes(changes)
@@ -366,8 +376,6 @@ def solve_command(
     folder = solution.info.get("output_folder")
     if folder is not None:  # absolute, whether it came from --output or the configuration
         folder = Path(folder).resolve()
-    for note in solution.info.get("solution_notes", []):  # the edges' notes among them
-        show_note(note)
     if not solution.converged:
         console.print(
             f"[bold red]NOT CONVERGED[/bold red] [red]({escape(solution.status)} after "

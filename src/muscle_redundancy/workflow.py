@@ -816,16 +816,14 @@ def solve_config(
         )
     from .transcription.bounds import InfeasibleBoundsError
 
-    # the solution's notes are on it (annotate): the caller says them, not as warnings
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", SolutionNote)
-        if static_optimization:
-            solution = static_optimization_solution(trial, config.settings)
-        else:
-            try:
-                solution = solve(trial, config.settings, raise_on_failure=False)
-            except InfeasibleBoundsError as error:  # found at the mesh's nodes only
-                raise TrialInputError(f"{config.trial_name}: {error}") from None
+    # the solution's notes are said as warnings (SolutionNote) and kept on it
+    if static_optimization:
+        solution = static_optimization_solution(trial, config.settings)
+    else:
+        try:
+            solution = solve(trial, config.settings, raise_on_failure=False)
+        except InfeasibleBoundsError as error:  # found at the mesh's nodes only
+            raise TrialInputError(f"{config.trial_name}: {error}") from None
     check_output_folder(folder, overwrite, config)
     solution.write(folder, overwrite=overwrite)
     effective = config.with_changes({"output": str(folder.resolve())})
