@@ -708,3 +708,14 @@ def test_ipopt_options_are_checked_when_the_settings_are_made(tmp_path, capfd):
     log = tmp_path / "mine.log"
     Settings(solver={"options": {"output_file": str(log)}})
     assert not log.exists()
+
+
+def test_the_option_check_reads_no_ipopt_opt_of_the_current_folder(tmp_path, monkeypatch):
+    """A review: IPOPT reads ./ipopt.opt when a solver is created, so the check truncated the
+    output_file that file names and blamed its errors on the option checked."""
+    kept = tmp_path / "kept.log"
+    kept.write_text("the user's log\n")
+    (tmp_path / "ipopt.opt").write_text(f"output_file {kept}\nmu_strategy bogus\n")
+    monkeypatch.chdir(tmp_path)
+    assert Settings(solver={"options": {"tol": 1.234e-7}}).solver.options == {"tol": 1.234e-7}
+    assert kept.read_text() == "the user's log\n"

@@ -218,7 +218,7 @@ class SolverSettings(_FiniteNumbers):
     @field_validator("options")
     @classmethod
     def _ipopt_takes_them(cls, options):
-        from ..solving.ipopt_option_check import ipopt_option_problem
+        from .ipopt_option_check import ipopt_option_problem
 
         problems = [
             problem

@@ -7,7 +7,9 @@ explanation of a value out of range (through CasADi, to Python's ``sys.stdout``)
 option is tried alone, on a one-variable problem whose solver is created and never run (1-10
 ms, remembered per name and value), with that output captured, and the answer is one sentence
 naming the option. Options that make IPOPT touch files or print on creation (``output_file``,
-``option_file_name``, ``print_options_documentation``) are only checked for being text.
+``option_file_name``, ``print_options_documentation``) are only checked for being text, and no
+``ipopt.opt`` of the current folder is read. It lives with the settings (the problem's data),
+not the solving layer: it only asks CasADi's IPOPT whether it takes a value.
 """
 
 from __future__ import annotations
@@ -42,7 +44,10 @@ def _tried(name: str, type_name: str, value: object) -> str | None:
     import casadi as ca
 
     x = ca.MX.sym("x")
-    options = {"ipopt": {"print_level": 0, "sb": "yes", name: value}, "print_time": False}
+    # option_file_name "": IPOPT would read ./ipopt.opt otherwise (whose output_file it would
+    # truncate, and whose errors it would blame on this option)
+    options = {"ipopt": {"print_level": 0, "sb": "yes", "option_file_name": "", name: value},
+               "print_time": False}
     printed = io.StringIO()
     # CasADi hands IPOPT's printing to Python's sys.stdout
     with contextlib.redirect_stdout(printed):
