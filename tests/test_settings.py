@@ -403,6 +403,14 @@ def test_a_non_finite_float_setting_is_refused_by_name(model, field, value):
         ({"solver": {"barrier_min_centering": float("nan")}},
          "barrier_min_centering must be 'auto' or a finite number in (0, 1)"),
         ({"fiber_length_bounds": {"lower": float("-inf")}}, "lower must be a finite number"),
+        # a review: these said 'a finite number' of words, integers and optional settings
+        ({"radau_degree": float("nan")}, "radau_degree must be an integer in [1, 9]"),
+        ({"mesh_intervals": float("inf")}, "an integer in [2, 100000] or none"),
+        ({"tendon_stiffness": float("nan")}, "tendon_stiffness must be a finite number > 0 or "
+                                             "none"),
+        ({"curve_set": float("nan")}, "Input should be 'paper' or 'opensim'"),
+        ({"solver": {"linear_solver": "nan"}}, "Input should be 'mumps', 'ma27'"),
+        ({"initial_activation": float("inf")}, "Input should be 'auto', 'free'"),
     ],
 )
 def test_a_non_finite_value_says_what_the_setting_takes(changes, message):

@@ -46,15 +46,31 @@ def _non_finite(value) -> bool:
     return isinstance(value, numbers.Real) and not math.isfinite(value)
 
 
-def _what_a_field_takes(field: FieldInfo) -> str:
-    """'a finite number in (0, 1)', "'auto' or a finite number > 0": a field's numbers, from
-    its constraints (and the words it takes besides, from a Literal in its annotation)."""
+def _annotation_parts(annotation) -> list:
+    """The annotation and, within unions and ``Annotated``, each type it is made of."""
+    parts = [annotation]
+    for argument in typing.get_args(annotation):
+        if typing.get_origin(annotation) is Literal:
+            break
+        parts += _annotation_parts(argument)
+    return parts
+
+
+def _what_a_field_takes(field: FieldInfo) -> str | None:
+    """'a finite number in (0, 1)', "'auto' or a finite number > 0", 'an integer >= 2 or
+    none': what a numeric field takes, from its constraints (and the words and None it takes
+    besides, from its annotation); None for a field that takes no number (pydantic's own
+    message then says what it takes)."""
+    parts = _annotation_parts(field.annotation)
+    numbers = [part for part in parts if part in (int, float)]
+    if not numbers:
+        return None
     metadata = list(field.metadata)
     words: list = []
-    for argument in typing.get_args(field.annotation):
-        if typing.get_origin(argument) is Literal:
-            words += typing.get_args(argument)
-        for extra in getattr(argument, "__metadata__", ()):
+    for part in parts:
+        if typing.get_origin(part) is Literal:
+            words += typing.get_args(part)
+        for extra in getattr(part, "__metadata__", ()):
             metadata += getattr(extra, "metadata", [extra])
     limits = {
         name: getattr(item, name)
@@ -75,8 +91,10 @@ def _what_a_field_takes(field: FieldInfo) -> str:
         span = f" {'<' if high[1] == ')' else '<='} {high[0]:g}"
     else:
         span = ""
+    kind = "an integer" if float not in numbers else "a finite number"
     choices = "".join(f"{word!r} or " for word in words)
-    return f"{choices}a finite number{span}"
+    unset = " or none" if type(None) in parts else ""
+    return f"{choices}{kind}{span}{unset}"
 
 
 class _FiniteNumbers(BaseModel):
@@ -88,8 +106,9 @@ class _FiniteNumbers(BaseModel):
     @classmethod
     def _finite(cls, value, info: ValidationInfo):
         if _non_finite(value):
-            field = cls.model_fields[info.field_name]
-            raise ValueError(f"{info.field_name} must be {_what_a_field_takes(field)}")
+            takes = _what_a_field_takes(cls.model_fields[info.field_name])
+            if takes is not None:  # else pydantic's own message says what the field takes
+                raise ValueError(f"{info.field_name} must be {takes}")
         return value
 
 
