@@ -1621,3 +1621,22 @@ def test_the_solutions_notes_are_said_once_by_the_cli_and_by_solve_config(tmp_pa
         solution = solve_config(path, output=tmp_path / "python")
     assert [str(w.message) for w in said if w.category is SolutionNote] == notes
     assert solution.info["solution_notes"] == notes
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ({"window_s": [float("nan"), 1.0]}, "the start and the end must be finite numbers"),
+        ({"window_s": [0.0, float("inf")]}, "the start and the end must be finite numbers"),
+        ({"moment_arm_threshold_m": float("inf")}, "moment_arm_threshold_m must be a finite"),
+        ({"muscle_analysis_max_rate_hz": float("inf")}, "muscle_analysis_max_rate_hz must be"),
+        ({"filter": {"cutoff_hz": float("inf")}}, "a cutoff must be a positive finite number"),
+        ({"filter": {"moments_hz": float("nan")}}, "a cutoff must be a positive finite number"),
+    ],
+)
+def test_a_non_finite_number_in_a_configuration_is_refused_by_name(extra, message):
+    """A helper's check: window_s = [nan, 1] said 'the start must be before the end', and an
+    infinite window end, moment-arm threshold, posing rate or filter cutoff was accepted."""
+    base = {"model": "m.osim", "motion": "q.mot", "moments": "id.sto", "coordinates": ["a"]}
+    with pytest.raises(TrialInputError, match=re.escape(message)):
+        TrialConfig.from_dict({**base, **extra})

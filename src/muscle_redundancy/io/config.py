@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import math
 import os
 import tomllib
 import typing
@@ -42,6 +43,7 @@ from pydantic import (
     Field,
     PrivateAttr,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
@@ -108,8 +110,9 @@ class FilterConfig(BaseModel):
     @field_validator("cutoff_hz", "lengths_hz", "moment_arms_hz", "moments_hz")
     @classmethod
     def _positive(cls, value):
-        if isinstance(value, float) and not value > 0:
-            raise ValueError("a cutoff must be positive (or false to switch it off)")
+        if isinstance(value, float) and not (value > 0 and math.isfinite(value)):
+            raise ValueError("a cutoff must be a positive finite number of Hz (or false to "
+                             "switch it off)")
         return value
 
     def cutoff(self, signal: Literal["lengths", "moment_arms", "moments"]) -> float | None:
@@ -248,8 +251,20 @@ class TrialConfig(BaseModel):
             )
         return value
 
+    @field_validator("muscle_analysis_max_rate_hz", "moment_arm_threshold_m")
+    @classmethod
+    def _finite(cls, value, info: ValidationInfo):
+        if value is not None and not math.isfinite(value):
+            raise ValueError(f"{info.field_name} must be a finite number")
+        return value
+
     @model_validator(mode="after")
     def _window(self) -> TrialConfig:
+        if self.window_s is not None and not all(math.isfinite(t) for t in self.window_s):
+            raise ValueError(
+                f"window_s {list(self.window_s)}: the start and the end must be finite numbers "
+                "of seconds (leave window_s out for all the data)"
+            )
         if self.window_s is not None and not self.window_s[0] < self.window_s[1]:
             raise ValueError(f"window_s {list(self.window_s)}: the start must be before the end")
         return self
