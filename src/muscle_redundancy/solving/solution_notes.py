@@ -2,9 +2,10 @@
 (``info['solution_notes']``, summary.json): the ends of the window padded too little, reserves
 that carry a notable share of a moment, muscles active only to cancel a negative passive
 force, a solve again without IPOPT's corrector; and, with them, the trial's notes on its inputs
-(``info['input_notes']``). ``annotate`` puts them on a solution; ``solve`` and the static
-optimization call it and say each note as a warning (``SolutionNote`` for the solution's own),
-so that a Python user sees what ``mrs solve`` prints.
+(``info['input_notes']``). ``annotate`` puts them on a solution and ``noted`` also says each
+as a warning (``SolutionNote`` for the solution's own), as ``solve``, ``prepare(...).solve()``
+and the static optimization return their solutions: a Python user sees what ``mrs solve``
+prints (which shows these warnings as its notes).
 """
 
 from __future__ import annotations
@@ -203,6 +204,13 @@ def annotate(solution, trial, settings, static_optimization: bool = False) -> li
     for key in ("selected_muscles", "geometry_source", "muscle_analysis_posed", "filter_hz"):
         info[key] = trial.metadata.get(key)
     return new
+
+
+def noted(solution, trial, settings, static_optimization: bool = False, stacklevel: int = 4):
+    """``solution`` with its notes put on it (``annotate``) and said (``say_notes``), as
+    every public solve returns it."""
+    say_notes(solution, annotate(solution, trial, settings, static_optimization), stacklevel)
+    return solution
 
 
 def say_notes(solution, new_input_notes=(), stacklevel: int = 3) -> None:

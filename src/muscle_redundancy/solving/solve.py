@@ -26,7 +26,7 @@ from .allocator import reuse_freed_memory
 from .arguments import checked_arguments
 from .initial_guess import arbitrary_guess, static_optimization_guess
 from .solution import Solution
-from .solution_notes import annotate, say_notes
+from .solution_notes import noted
 from .stall_guard import StallGuard
 
 
@@ -172,9 +172,8 @@ class PreparedProblem:
         """IPOPT on this problem (one NLP for the whole trial, unlike ``solve``, which solves
         independent parts apart), with the solution's notes put on it and said as warnings
         (``solving.solution_notes``)."""
-        solution = run_ipopt(self, raise_on_failure=False)
-        said = annotate(solution, self.nlp.trial, self.nlp.settings)
-        say_notes(solution, said)
+        solution = noted(run_ipopt(self, raise_on_failure=False), self.nlp.trial,
+                         self.nlp.settings)
         if raise_on_failure:
             solution.require_converged()
         return solution
@@ -226,8 +225,7 @@ def solve(
         solution = solve_independent_parts(trial, parts, settings, settings.parallel_workers)
     else:
         solution = run_ipopt(prepare(trial, settings), raise_on_failure=False)
-    said = annotate(solution, trial, settings)
-    say_notes(solution, said)
+    solution = noted(solution, trial, settings)
     if raise_on_failure:
         solution.require_converged()
     return solution

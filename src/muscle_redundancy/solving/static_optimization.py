@@ -28,7 +28,7 @@ from ..transcription.nlp import curves_for, muscle_parameters_for
 from .allocator import reuse_freed_memory
 from .arguments import checked_arguments
 from .solution import Solution
-from .solution_notes import annotate, say_notes
+from .solution_notes import noted
 
 
 @dataclass
@@ -329,5 +329,4 @@ def static_optimization_solution(trial: Trial, settings: Settings | None = None)
         info={"window_s": [start, end], "frames": len(time),
               "objective_sum_over_frames": so.objective},
     )
-    say_notes(solution, annotate(solution, trial, settings, static_optimization=True))
-    return solution
+    return noted(solution, trial, settings, static_optimization=True)
