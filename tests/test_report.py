@@ -682,3 +682,23 @@ def test_the_fiber_pages_draw_the_bounds_used_and_the_passive_curves_dip(report)
     assert {round(bounds["lower"], 6), round(bounds["upper"], 6)} <= dashed
     if CurveSet.named(primary.summary["settings"]["curve_set"]).passive_force_length(0.5) < 0:
         assert top.get_ylim()[0] < 0  # the paper's passive curve below zero is shown
+
+
+def test_sets_of_other_time_ranges_are_noted():
+    """A user test: results of 0.8-1.3 s against references of 0.6-1.9 s with --percent were
+    drawn as if they lined up (each scaled to its own range), and references of another trial
+    (no time in common) drew without a word."""
+    def shifted(label, start, end):
+        result = _two_sided(label, 1.0)
+        table = result.tables["activations"]
+        table.index = pd.Index(np.linspace(start, end, len(table)), name="time")
+        return result
+
+    ours = shifted("ours", 0.8, 1.3)
+    assert make_report(ours, [shifted("same", 0.81, 1.29)], percent_of_trial=True).notes == []
+    (apart,) = make_report(ours, [shifted("Moco", 0.6, 1.9)], percent_of_trial=True).notes
+    assert apart.startswith("Moco covers 0.6-1.9 s, ours 0.8-1.3 s: with the time in %")
+    (part,) = make_report(ours, [shifted("Moco", 0.6, 1.9)]).notes
+    assert part.endswith("they compare within 0.8-1.3 s only")
+    (none,) = make_report(ours, [shifted("other", 2.9, 3.4)]).notes
+    assert "other covers 2.9-3.4 s, ours 0.8-1.3 s: no time in common" in none

@@ -266,6 +266,32 @@ def _x_values(result: LoadedResults, index: pd.Index, percent: bool) -> np.ndarr
     return 100.0 * (time - start) / (end - start) if end > start else np.zeros_like(time)
 
 
+#: time ranges whose ends differ by at most this much are the same window: collocation rows
+#: lie up to one mesh interval inside the window's edges (MocoInverse's 0.02 s mesh)
+SAME_WINDOW_TOLERANCE_S = 0.03
+
+
+def time_range_note(primary: LoadedResults, other: LoadedResults, percent: bool) -> str | None:
+    """A note when ``other`` covers another time range than ``primary`` (ends more than
+    :data:`SAME_WINDOW_TOLERANCE_S` apart): none in common, part of it, or, on axes in % of
+    each set's own range (``percent``), curves that do not line up in time; None otherwise."""
+    (start, end), (other_start, other_end) = primary.time_range_s, other.time_range_s
+    if (abs(start - other_start) <= SAME_WINDOW_TOLERANCE_S
+            and abs(end - other_end) <= SAME_WINDOW_TOLERANCE_S):
+        return None
+    ranges = (f"{other.label} covers {other_start:.4g}-{other_end:.4g} s, {primary.label} "
+              f"{start:.4g}-{end:.4g} s")
+    common_start, common_end = max(start, other_start), min(end, other_end)
+    if common_end <= common_start:
+        return (f"{ranges}: no time in common, so their curves do not compare (are they the "
+                "same trial?)")
+    if percent:
+        return (f"{ranges}: with the time in % of each one's own range their curves do not "
+                "line up in time; draw the report in seconds (without --percent), or compare "
+                "results of the same window")
+    return f"{ranges}: they compare within {common_start:.4g}-{common_end:.4g} s only"
+
+
 def _x_label(percent: bool) -> str:
     return "time (% of trial)" if percent else "time (s)"
 
@@ -879,6 +905,9 @@ def make_report(
         mismatch = _input_mismatch(primary, other)
         if mismatch is not None:
             notes.append(mismatch)
+        apart = time_range_note(primary, other, percent_of_trial)
+        if apart is not None:
+            notes.append(apart)
         if (other.kind != primary.kind and other.summary.get("objective") is not None
                 and primary.summary.get("objective") is not None):
             notes.append(
