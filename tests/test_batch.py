@@ -1024,3 +1024,24 @@ def test_an_empty_settings_table_in_a_trial_keeps_the_bases(tmp_path):
     assert (a.config.settings.formulation.value, a.config.settings.mesh_intervals) == ("rigid", 40)
     assert a.config.overrides and b.config.overrides == {}
     assert b.config.settings.mesh_intervals == 40
+
+
+def test_a_csv_row_with_fewer_cells_than_the_header_is_refused(tmp_path):
+    """A user test: a row without its last cell (the window) was taken, and the trial solved
+    the whole recording; an empty cell between commas still takes the base's value."""
+    (tmp_path / "cfg").mkdir()
+    (tmp_path / "cfg" / "base.toml").write_text(BASE)  # no window: all the data
+    short = tmp_path / "short.csv"
+    short.write_text("name,base,motion,window_s\n"
+                     "s1,cfg/base.toml,a_IK.mot,1.0 1.5\n"
+                     "s2,cfg/base.toml,b_IK.mot\n")
+    with pytest.raises(ManifestError, match=r"short.csv', trial 2") as info:
+        load_manifest(short)
+    assert "3 cells but the header has 4 columns" in str(info.value)
+    assert "missing window_s" in str(info.value)
+    empty = tmp_path / "empty.csv"
+    empty.write_text("name,base,motion,window_s\n"
+                     "s1,cfg/base.toml,a_IK.mot,1.0 1.5\n"
+                     "s2,cfg/base.toml,b_IK.mot,\n")
+    s1, s2 = load_manifest(empty).trials
+    assert s1.config.window_s == (1.0, 1.5) and s2.config.window_s is None

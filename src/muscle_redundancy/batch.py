@@ -436,9 +436,14 @@ def _load_csv_manifest(path: Path) -> list[dict]:
         )
     entries = []
     for i, row in enumerate(reader, start=1):
-        if len(row) > len(header):
+        if len(row) != len(header):
+            # a short row would leave its last columns to the base (e.g. no window: all data)
+            missing = ("; give every column a cell (an empty one, between commas, takes the "
+                       f"base's value): missing {', '.join(header[len(row):])}"
+                       if len(row) < len(header) else "")
             raise ManifestError(
-                f"{_where(path, i)}: {len(row)} cells but the header has {len(header)} columns"
+                f"{_where(path, i)}: {len(row)} cells but the header has {len(header)} "
+                f"columns{missing}"
             )
         entry = {}
         for column, cell in zip(header, row, strict=False):
