@@ -1640,3 +1640,23 @@ def test_a_non_finite_number_in_a_configuration_is_refused_by_name(extra, messag
     base = {"model": "m.osim", "motion": "q.mot", "moments": "id.sto", "coordinates": ["a"]}
     with pytest.raises(TrialInputError, match=re.escape(message)):
         TrialConfig.from_dict({**base, **extra})
+
+
+def test_cli_inspect_a_muscle_analysis_folder(g2392, tmp_path):
+    """A user test: mrs inspect refused the MuscleAnalysis folder the README names as an
+    input ('not a muscle_redundancy results folder'). Now it summarizes it: muscles, frames,
+    the coordinates with moment arms and the muscles crossing each (the ankle: the 12 leg
+    muscles below the knee)."""
+    folder = g2392 / "muscle_analysis"
+    result = runner.invoke(app, ["inspect", str(folder)])
+    assert result.exit_code == 0, result.output
+    text = flat(result)
+    assert "92 muscles, 87 frames, 0.516667 to 1.95 s, 60 Hz" in text
+    assert "moment arms for 5 coordinates" in text and "(80 more: --all)" in text
+    assert re.search(r"ankle_angle_r\s*│\s*12\s*│", result.output)
+    length_only = tmp_path / "ma"
+    length_only.mkdir()
+    (length_only / "run_MuscleAnalysis_Length.sto").write_bytes(
+        next(folder.glob("*_MuscleAnalysis_Length.sto")).read_bytes())
+    refused = runner.invoke(app, ["inspect", str(length_only)])
+    assert refused.exit_code == 2 and "no MomentArm files" in flat(refused)

@@ -438,18 +438,26 @@ def _peak_table(title: str, peaks, cancelling):
 def inspect_command(
     file: Path = typer.Argument(
         ...,
-        help="an .osim model, a .sto/.mot table, a FunctionBasedPathSet .xml or a results folder",
+        help="an .osim model, a .sto/.mot table, a FunctionBasedPathSet .xml, an OpenSim "
+        "MuscleAnalysis folder or a results folder",
     ),
     all_rows: bool = typer.Option(False, "--all", metavar="", help="list every muscle/column/path"),
 ) -> None:
     """Summarize an .osim model (muscles, types, coordinates), a .sto/.mot table, a
-    FunctionBasedPathSet .xml (its paths, and whether OpenSim is needed to evaluate them) or a
-    results folder of 'mrs solve' (converged or not, objective, reserves, peak activations)."""
+    FunctionBasedPathSet .xml (its paths, and whether OpenSim is needed to evaluate them), an
+    OpenSim MuscleAnalysis folder (muscles, frames, the coordinates it has moment arms for and
+    the muscles crossing each) or a results folder of 'mrs solve' (converged or not,
+    objective, reserves, peak activations)."""
     import warnings
 
     file = _user_path(file)
     if file.is_dir():
+        from .io.muscle_analysis_folder import is_muscle_analysis_folder
         from .io.results import ResultsError, load_results
+
+        if is_muscle_analysis_folder(file) and not (file / "summary.json").exists():
+            _inspect_muscle_analysis_folder(file, all_rows)
+            return
 
         try:
             loaded = load_results(file)
@@ -507,6 +515,57 @@ def inspect_command(
             f"{file}: unknown kind of file; give an .osim, .sto, .mot or FunctionBasedPathSet "
             ".xml file"
         )
+
+
+def _inspect_muscle_analysis_folder(folder: Path, all_rows: bool) -> None:
+    """An OpenSim MuscleAnalysis folder: its muscles, time range, the coordinates it has
+    moment arms for, and per coordinate the muscles that cross it (|moment arm| above the
+    configuration's default moment_arm_threshold_m at some frame, as the muscle selection)."""
+    import numpy as np
+
+    from .io.muscle_analysis_folder import (
+        MuscleAnalysisFolderError,
+        moment_arm_coordinates,
+        read_muscle_analysis_folder,
+    )
+    from .io.preprocessing import DEFAULT_MOMENT_ARM_THRESHOLD_M
+    from .io.storage import StorageError
+
+    try:
+        coordinates = moment_arm_coordinates(folder)
+        if not coordinates:
+            raise _fail(f"MuscleAnalysis folder {folder} has a Length file but no MomentArm "
+                        "files; rerun the MuscleAnalysis with moment arms for your coordinates")
+        geometry = read_muscle_analysis_folder(folder, coordinates)
+    except (MuscleAnalysisFolderError, StorageError) as error:
+        raise _fail(str(error)) from None
+    time = geometry.time_s
+    steps = np.diff(time)
+    rate = (f", {1.0 / np.median(steps):.4g} Hz" + ("" if np.ptp(steps) <= 1e-6 * np.median(steps)
+                                                    else " (uneven: median step)")
+            if len(steps) else "")
+    console.print(
+        f"[bold]OpenSim MuscleAnalysis folder[/bold] {escape(str(folder))}: "
+        f"{len(geometry.muscle_names)} muscles, {len(time)} frames, {time[0]:g} to {time[-1]:g} s"
+        f"{rate}; moment arms for {len(coordinates)} coordinates",
+        soft_wrap=True,
+    )
+    table = Table("coordinate", "muscles crossing it", "largest |moment arm| (m)")
+    crossing = np.abs(geometry.moment_arms_m).max(axis=0)  # (muscles, coordinates)
+    for k, name in enumerate(coordinates):
+        spanning = [m for m, arm in zip(geometry.muscle_names, crossing[:, k], strict=True)
+                    if arm > DEFAULT_MOMENT_ARM_THRESHOLD_M]
+        table.add_row(name, str(len(spanning)), f"{crossing[:, k].max():.4f}")
+    console.print(table)
+    names = list(geometry.muscle_names)
+    shown = names if all_rows else names[:12]
+    more = "" if all_rows or len(names) <= 12 else f", ... ({len(names) - 12} more: --all)"
+    console.print(f"muscles: {escape(', '.join(shown))}{more}", soft_wrap=True)
+    console.print(
+        "use it with muscle_analysis = \"<this folder>\" in the configuration (coordinates "
+        "among those above)",
+        soft_wrap=True,
+    )
 
 
 def _inspect_results(loaded, all_rows: bool) -> None:

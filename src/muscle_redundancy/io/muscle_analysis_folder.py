@@ -18,7 +18,12 @@ import numpy as np
 from muscle_redundancy.io.storage import StorageTable, read_storage
 from muscle_redundancy.problem.muscle_geometry import MuscleGeometry
 
-__all__ = ["MuscleAnalysisFolderError", "read_muscle_analysis_folder"]
+__all__ = [
+    "MuscleAnalysisFolderError",
+    "is_muscle_analysis_folder",
+    "moment_arm_coordinates",
+    "read_muscle_analysis_folder",
+]
 
 _LENGTH_SUFFIX = "_MuscleAnalysis_Length.sto"
 _MOMENT_ARM_TAG = "_MuscleAnalysis_MomentArm_"
@@ -50,6 +55,23 @@ def _find_length_file(folder: Path, prefix: str | None) -> tuple[Path, str]:
             f"({', '.join(p.name for p in found)}); pass prefix=... to choose one run."
         )
     return found[0], found[0].name[: -len(_LENGTH_SUFFIX)]
+
+
+def is_muscle_analysis_folder(folder: str | os.PathLike) -> bool:
+    """Whether ``folder`` holds an OpenSim MuscleAnalysis Length file."""
+    return Path(folder).is_dir() and any(Path(folder).glob(f"*{_LENGTH_SUFFIX}"))
+
+
+def moment_arm_coordinates(folder: str | os.PathLike, prefix: str | None = None) -> list[str]:
+    """The run's prefix-free coordinates with a MomentArm file in ``folder`` (sorted); raises
+    :class:`MuscleAnalysisFolderError` as ``read_muscle_analysis_folder`` does for a folder
+    without a (single) Length file."""
+    folder = Path(folder)
+    _, prefix = _find_length_file(folder, prefix)
+    start = f"{prefix}{_MOMENT_ARM_TAG}"
+    return sorted(
+        p.name[len(start) : -len(".sto")] for p in folder.glob(f"{start}*.sto") if p.is_file()
+    )
 
 
 def read_muscle_analysis_folder(
@@ -90,9 +112,7 @@ def read_muscle_analysis_folder(
         )
     length_path, prefix = _find_length_file(folder, prefix)
     start = f"{prefix}{_MOMENT_ARM_TAG}"
-    available = sorted(
-        p.name[len(start) : -len(".sto")] for p in folder.glob(f"{start}*.sto") if p.is_file()
-    )
+    available = moment_arm_coordinates(folder, prefix)
     missing = [c for c in coordinates if c not in available]
     if missing:
         hints = []
