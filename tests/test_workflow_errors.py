@@ -1660,3 +1660,22 @@ def test_cli_inspect_a_muscle_analysis_folder(g2392, tmp_path):
         next(folder.glob("*_MuscleAnalysis_Length.sto")).read_bytes())
     refused = runner.invoke(app, ["inspect", str(length_only)])
     assert refused.exit_code == 2 and "no MomentArm files" in flat(refused)
+
+
+def test_cli_inspect_a_table_of_loads_and_an_uneven_one(tmp_path):
+    """A user test: an inverse-dynamics table was told 'as a motion, its angles would be read
+    as radians', and an unevenly sampled file got one rate as if even."""
+    loads = tmp_path / "id.mot"
+    loads.write_text("id\nversion=1\nnRows=3\nnColumns=3\ninDegrees=no\nendheader\n"
+                     "time\tknee_angle_r_moment\tground_force_vx\n"
+                     "0.0\t1\t2\n0.01\t1\t2\n0.02\t1\t400\n")
+    text = flat(runner.invoke(app, ["inspect", str(loads)]))
+    assert "2 columns (plus time)" in text and "100 Hz;" in text
+    assert "no column is an angle by its name" in text and "radians" not in text
+    uneven = tmp_path / "q.mot"
+    uneven.write_text("q\nversion=1\nnRows=4\nnColumns=2\ninDegrees=yes\nendheader\n"
+                      "time\tknee_angle_r\n0.0\t1\n0.01\t2\n0.02\t3\n0.1\t4\n")
+    text = flat(runner.invoke(app, ["inspect", str(uneven)]))
+    assert "1 column (plus time)" in text
+    assert "uneven: steps of 0.01 to 0.08 s, mean rate 30 Hz" in text
+    assert "angles in degrees (inDegrees=yes)" in text

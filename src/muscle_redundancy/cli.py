@@ -713,18 +713,26 @@ def _inspect_table(table, all_rows: bool) -> None:
     time = table.time_s
     dt = np.diff(time)
     rate = f", {1 / np.median(dt):.4g} Hz" if dt.size else ""
-    if table.in_degrees_declared:
+    if dt.size and dt.min() > 0 and dt.max() > 1.01 * dt.min():  # beyond printed rounding
+        rate += (f" (median step; uneven: steps of {dt.min():.3g} to {dt.max():.3g} s, "
+                 f"mean rate {(len(time) - 1) / (time[-1] - time[0]):.4g} Hz)")
+    angles = any(_maybe_angle(short) for short in table.short_labels)
+    if not angles:
+        units = "; no column is an angle by its name (moments, forces, translations)"
+    elif table.in_degrees_declared:
         units = "; angles in " + (
             "degrees (inDegrees=yes)" if table.in_degrees else "radians (inDegrees=no)"
         )
     else:
         units = "; no inDegrees line (as a motion, its angles would be read as radians)"
     console.print(f"[bold]{escape(table.name)}[/bold] ({escape(str(table.path))})")
+    columns = len(table.labels)
     console.print(
-        f"{len(time)} rows, {len(table.labels)} columns (plus time), time "
-        f"{time[0]:g} to {time[-1]:g} s{rate}{units}"
+        f"{len(time)} rows, {columns} column{'' if columns == 1 else 's'} (plus time), time "
+        f"{time[0]:g} to {time[-1]:g} s{rate}{units}",
+        soft_wrap=True,
     )
-    if not table.in_degrees_declared:
+    if not table.in_degrees_declared and angles:
         _note_values_beyond_radians(table)
     out = Table(title="columns")
     for column in ("column", "short label", "min", "max"):
@@ -741,6 +749,14 @@ def _inspect_table(table, all_rows: bool) -> None:
         console.print(f"... {len(table.labels) - len(labels)} more (use --all)")
 
 
+def _maybe_angle(short_label: str) -> bool:
+    """Whether a column may hold an angle: not a translation (``_tx`` ...) nor, by its name, a
+    moment, force or torque (inverse dynamics, ground reactions' ``_vx``, ``_px`` ...)."""
+    loads = ("moment", "force", "torque")
+    return (not short_label.endswith(("_tx", "_ty", "_tz"))
+            and not any(word in short_label.lower() for word in loads))
+
+
 def _note_values_beyond_radians(table) -> None:
     """A table without an inDegrees line whose largest value, outside the columns that are
     translations, moments, forces or torques by their names (ground reactions' ``_vx``, ``_px``
@@ -748,14 +764,8 @@ def _note_values_beyond_radians(table) -> None:
     read as radians, and ``mrs solve`` refuses it once the model says which are angles."""
     import numpy as np
 
-    translations = ("_tx", "_ty", "_tz")
-    loads = ("moment", "force", "torque")  # inverse dynamics, ground reactions (_vx, _px ...)
-
-    def maybe_angle(short: str) -> bool:
-        return not short.endswith(translations) and not any(w in short.lower() for w in loads)
-
     candidates = [i for i, short in enumerate(table.short_labels)
-                  if maybe_angle(short) and np.isfinite(table.values[:, i]).any()]
+                  if _maybe_angle(short) and np.isfinite(table.values[:, i]).any()]
     if not candidates:
         return
     peaks = [float(np.nanmax(np.abs(table.values[:, i]))) for i in candidates]
