@@ -540,10 +540,7 @@ def _inspect_muscle_analysis_folder(folder: Path, all_rows: bool) -> None:
     except (MuscleAnalysisFolderError, StorageError) as error:
         raise _fail(str(error)) from None
     time = geometry.time_s
-    steps = np.diff(time)
-    rate = (f", {1.0 / np.median(steps):.4g} Hz" + ("" if np.ptp(steps) <= 1e-6 * np.median(steps)
-                                                    else " (uneven: median step)")
-            if len(steps) else "")
+    rate = _rate_text(time)
     console.print(
         f"[bold]OpenSim MuscleAnalysis folder[/bold] {escape(str(folder))}: "
         f"{len(geometry.muscle_names)} muscles, {len(time)} frames, {time[0]:g} to {time[-1]:g} s"
@@ -708,14 +705,9 @@ def _inspect_model(model, all_rows: bool) -> None:
 
 
 def _inspect_table(table, all_rows: bool) -> None:
-    import numpy as np
 
     time = table.time_s
-    dt = np.diff(time)
-    rate = f", {1 / np.median(dt):.4g} Hz" if dt.size else ""
-    if dt.size and dt.min() > 0 and dt.max() > 1.01 * dt.min():  # beyond printed rounding
-        rate += (f" (median step; uneven: steps of {dt.min():.3g} to {dt.max():.3g} s, "
-                 f"mean rate {(len(time) - 1) / (time[-1] - time[0]):.4g} Hz)")
+    rate = _rate_text(time)
     angles = any(_maybe_angle(short) for short in table.short_labels)
     if not angles:
         units = "; no column is an angle by its name (moments, forces, translations)"
@@ -747,6 +739,21 @@ def _inspect_table(table, all_rows: bool) -> None:
     console.print(out)
     if len(labels) < len(table.labels):
         console.print(f"... {len(table.labels) - len(labels)} more (use --all)")
+
+
+def _rate_text(time) -> str:
+    """', 100 Hz' (the median step's rate), with the steps and the mean rate when they are
+    uneven beyond the rounding of printed time stamps; '' for a single row."""
+    import numpy as np
+
+    steps = np.diff(np.asarray(time, dtype=float))
+    if not steps.size:
+        return ""
+    rate = f", {1 / np.median(steps):.4g} Hz"
+    if steps.min() > 0 and steps.max() > 1.01 * steps.min():
+        rate += (f" (median step; uneven: steps of {steps.min():.3g} to {steps.max():.3g} s, "
+                 f"mean rate {len(steps) / (time[-1] - time[0]):.4g} Hz)")
+    return rate
 
 
 def _maybe_angle(short_label: str) -> bool:
