@@ -38,7 +38,8 @@ def cancelled_passive_force_notes(solution, settings, found=None) -> list[str]:
         f"{len(found)} muscle(s) are active while their tendons carry almost no force "
         f"(F~T < {IDLE_TENDON_FORCE:g}): {listed}. Their fibers are short, where the "
         f"{settings.curve_set!r} passive force-length curve is negative (down to -0.019 FM0), "
-        "and with a slack tendon the activation only cancels that force: it moves no joint. "
+        "and at a tendon force near zero the activation only cancels that force: it moves no "
+        "joint. "
         "settings.curve_set = 'opensim' (a passive force never negative, as in the authors' "
         "later solver) or settings.ignore_passive_fiber_force = true avoids it"
     ]
