@@ -82,3 +82,18 @@ def nest_dotted_keys(flat: Mapping[str, Any]) -> dict[str, Any]:
         else:
             target[parts[-1]] = copy.deepcopy(value)
     return out
+
+
+def steps_at_clearing_tables(changes: dict[str, Any]) -> list[dict[str, Any]]:
+    """``changes`` cut, in their order, before and after each empty ``overrides`` or
+    ``options`` table (which clears the old one: :data:`CLEARED_BY_AN_EMPTY_TABLE`), so
+    that merging the steps one after the other clears first and then adds what follows."""
+    steps: list[dict[str, Any]] = [{}]
+    for key, value in changes.items():
+        clears = (isinstance(value, Mapping) and not value
+                  and str(key).split(".")[-1] in CLEARED_BY_AN_EMPTY_TABLE)
+        if clears:
+            steps += [{key: value}, {}]
+        else:
+            steps[-1][key] = value
+    return [step for step in steps if step]

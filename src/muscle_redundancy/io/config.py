@@ -48,7 +48,7 @@ from pydantic import (
     model_validator,
 )
 
-from muscle_redundancy.merging import CLEARED_BY_AN_EMPTY_TABLE, merge_layer, nest_dotted_keys
+from muscle_redundancy.merging import merge_layer, nest_dotted_keys, steps_at_clearing_tables
 from muscle_redundancy.problem.settings import Settings
 
 from .preprocessing import DEFAULT_CUTOFF_HZ, DEFAULT_MOMENT_ARM_THRESHOLD_M, TrialInputError
@@ -368,7 +368,7 @@ class TrialConfig(BaseModel):
         # settings.mesh_interval_s clears settings.mesh_intervals (and the other way round);
         # a clearing table is a step of its own, so that keys after it fill the cleared table
         # (--set overrides={} --set overrides.gas_r.kT=30: only gas_r's)
-        for step in _steps_at_clearing_tables(changes):
+        for step in steps_at_clearing_tables(changes):
             try:
                 layer = nest_dotted_keys(step)
             except ValueError as error:
@@ -447,18 +447,3 @@ def format_validation_error(
         # a check of the whole configuration names its fields in its message
         lines.append(f"  field {loc!r}: {message}{shown}" if loc else f"  {message}")
     return f"{where} is invalid:\n" + "\n".join(lines)
-
-
-def _steps_at_clearing_tables(changes: dict[str, Any]) -> list[dict[str, Any]]:
-    """``changes`` cut, in their order, before and after each empty ``overrides`` or
-    ``options`` table (which clears the old one: ``merging.CLEARED_BY_AN_EMPTY_TABLE``), so
-    that merging the steps one after the other clears first and then adds what follows."""
-    steps: list[dict[str, Any]] = [{}]
-    for key, value in changes.items():
-        clears = (isinstance(value, dict) and not value
-                  and str(key).split(".")[-1] in CLEARED_BY_AN_EMPTY_TABLE)
-        if clears:
-            steps += [{key: value}, {}]
-        else:
-            steps[-1][key] = value
-    return [step for step in steps if step]
